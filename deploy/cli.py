@@ -1,0 +1,64 @@
+"""The `smartswarm` command: one entry point, one module per subcommand.
+
+Each subcommand lives in its own module under ``deploy/`` and exposes
+``register(subparsers) -> None`` (adds its parser and sets ``func``) and the function it sets,
+``func(args) -> int`` (the exit code). Bad input exits with code 2 and a one-line message
+naming the field and the accepted values, before any process starts.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# Subcommand modules, in the order `smartswarm --help` lists them.
+COMMANDS: list[str] = [
+    "deploy.cmd_run",
+    "deploy.cmd_tap",
+    "deploy.cmd_sweep",
+    "deploy.cmd_cpprop",
+    "deploy.cmd_report",
+    "deploy.cmd_replay",
+    "deploy.cmd_bench",
+]
+
+
+class UsageError(Exception):
+    """Bad user input: printed as one line, exit code 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="smartswarm",
+        description="Run robot swarms: guides shape a worker swarm into a pattern and move it. "
+        "All quantities are SI (metres, seconds, radians).",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+            continue  # subcommand not built yet
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except UsageError as exc:
+        print(f"smartswarm {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
