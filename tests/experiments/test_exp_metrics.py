@@ -1,0 +1,121 @@
+"""Metrics against values computed by hand on tiny synthetic recordings."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from synthrec import moving_swarm, write_recording
+from world import metrics
+
+TIMELINE = [(0.0, "task_allocation"), (10.0, "shaping_setup"), (50.0, "shaping"),
+            (120.0, "movement")]
+
+
+def test_rigid_translation_has_zero_distortion_and_known_speed(tmp_path):
+    out = write_recording(tmp_path / "r", workers=9, guides=4, steps=2000, timeline=TIMELINE,
+                          xy=moving_swarm(9, 4, t_move=120.0, speed=0.01))
+    d = metrics.summarize(out)["distortion"]
+    assert d["t_s"] == pytest.approx(120.0)
+    assert d["t_f"] == pytest.approx(200.0)
+    assert d["raw"] == pytest.approx(0.0, abs=1e-6)
+    assert metrics.run_metrics(out)["speed"] == pytest.approx(0.01, rel=1e-6)
+
+
+def test_uniform_scaling_of_unit_square_gives_hand_computed_distortion(tmp_path):
+    # Four workers on a unit square: ordered-pair distances sum to 8 + 4*sqrt(2); scaling by
+    # 1.5 changes each by half of itself, so Y = 0.5 * (8 + 4*sqrt(2)) / 4 = 1 + sqrt(2)/2.
+    square = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], dtype=float)
+
+    def xy(t):
+        s = 1.0 + 0.5 * max(0.0, t - 100.0) / 100.0
+        return np.vstack([square * s, [[5.0, 5.0]]])
+
+    out = write_recording(tmp_path / "r", workers=4, guides=1, steps=2000, xy=xy,
+                          timeline=[(0.0, "shaping"), (100.0, "movement")])
+    assert metrics.summarize(out)["distortion"]["raw"] == pytest.approx(1 + math.sqrt(2) / 2)
+
+
+def test_one_worker_moving_away_gives_hand_computed_distortion(tmp_path):
+    # Worker 2 goes from (0, 1) to (0, 2): d02 1 -> 2, d12 sqrt2 -> sqrt5, d01 unchanged.
+    def xy(t):
+        y2 = 1.0 + min(1.0, max(0.0, t - 10.0) / 10.0)
+        return np.array([[0, 0], [1, 0], [0, y2], [9, 9]], dtype=float)
+
+    out = write_recording(tmp_path / "r", workers=3, guides=1, steps=300, xy=xy,
+                          timeline=[(10.0, "movement")])
+    want = 2 * (1 + math.sqrt(5) - math.sqrt(2)) / 3
+    assert metrics.summarize(out)["distortion"]["raw"] == pytest.approx(want)
+
+
+def test_distortion_function_counts_ordered_pairs():
+    a = np.array([[0.0, 0.0], [3.0, 0.0]])
+    b = np.array([[0.0, 0.0], [5.0, 0.0]])
+    assert metrics.distortion(a, b) == pytest.approx(2 * 2.0 / 2)
+    with pytest.raises(ValueError):
+        metrics.distortion(a, b[:1])
+
+
+def test_state_seconds_from_known_events(tmp_path):
+    out = write_recording(tmp_path / "r", workers=4, guides=2, steps=2000, timeline=TIMELINE,
+                          xy=moving_swarm(4, 2, t_move=120.0))
+    assert metrics.summarize(out)["states"] == pytest.approx(
+        {"task_allocation": 10.0, "shaping_setup": 40.0, "shaping": 70.0, "movement": 80.0})
+
+
+def test_staggered_guides_first_enter_to_last_leave(tmp_path):
+    # Guide 4 enters shaping at 50 s, guide 5 at 53 s; both leave for movement at 120/121 s.
+    extra = [
+        {"step": 500, "time": 50.0, "robot": 4, "kind": "status", "state": "shaping"},
+        {"step": 530, "time": 53.0, "robot": 5, "kind": "status", "state": "shaping"},
+        {"step": 1200, "time": 120.0, "robot": 4, "kind": "status", "state": "movement"},
+        {"step": 1210, "time": 121.0, "robot": 5, "kind": "status", "state": "movement"},
+    ]
+    out = write_recording(tmp_path / "r", workers=4, guides=2, steps=2000, extra_events=extra,
+                          timeline=[(0.0, "task_allocation")], xy=moving_swarm(4, 2, t_move=121))
+    s = metrics.summarize(out)
+    assert s["states"]["task_allocation"] == pytest.approx(53.0)  # until guide 5 leaves it
+    assert s["states"]["shaping"] == pytest.approx(71.0)          # 50 .. 121
+    assert s["states"]["movement"] == pytest.approx(80.0)         # 120 .. 200
+    assert s["distortion"]["t_s"] == pytest.approx(121.0)         # both in movement
+
+
+def test_no_movement_phase_gives_no_distortion(tmp_path):
+    out = write_recording(tmp_path / "r", workers=4, guides=2, steps=100, completed=False,
+                          reason="timeout", timeline=[(0.0, "task_allocation")],
+                          xy=moving_swarm(4, 2, t_move=1e9))
+    row = metrics.run_metrics(out)
+    assert math.isnan(row["distortion"]) and math.isnan(row["speed"])
+    assert (row["completed"], row["reason"]) == (False, "timeout")
+
+
+def test_completion_inferred_without_summary(tmp_path):
+    out = write_recording(tmp_path / "r", workers=4, guides=2, steps=100, timeline=TIMELINE[:1],
+                          xy=moving_swarm(4, 2, t_move=1e9))
+    (out / "summary.json").unlink()
+    assert metrics.completion(metrics.load_recording(out)) == (True, "done")
+
+
+def test_fault_events_are_counted(tmp_path):
+    extra = [{"step": 5, "time": 0.5, "robot": 1, "kind": "lost"},
+             {"step": 6, "time": 0.6, "robot": 2, "kind": "error", "text": "boom"}]
+    out = write_recording(tmp_path / "r", workers=4, guides=2, steps=100, extra_events=extra,
+                          timeline=TIMELINE[:1], xy=moving_swarm(4, 2, t_move=1e9))
+    row = metrics.run_metrics(out)
+    assert (row["n_lost"], row["n_error"], row["n_fault"]) == (1, 1, 0)
+
+
+def test_malformed_events_line_is_a_one_line_error(tmp_path):
+    out = write_recording(tmp_path / "r", workers=2, guides=1, steps=10, timeline=TIMELINE[:1],
+                          xy=moving_swarm(2, 1, t_move=1e9))
+    with open(out / "events.jsonl", "a") as fh:
+        fh.write("{not json\n")
+    with pytest.raises(metrics.RecordingError, match="events.jsonl: line"):
+        metrics.load_recording(out)
+
+
+def test_normalize_by_largest():
+    assert metrics.normalize([1.0, 4.0, float("nan"), 2.0])[:2] == [0.25, 1.0]
+    assert metrics.normalize([0.0, 0.0]) == [0.0, 0.0]

@@ -1,0 +1,353 @@
+"""The paper's metrics, computed from a run's ground-truth recording (CONTRACTS.md section 6).
+
+A recording directory holds ``config.json``, ``robots.csv``, ``trajectory.csv``,
+``events.jsonl`` and, once the run has ended, ``summary.json``. From it this module computes:
+
+- time per guide state (s of simulated time): for each state, the union of the intervals during
+  which at least one guide is in it. For a single-shape mission, where barriers make the guides
+  change state together, this is "first guide to enter until last guide to leave"; for a
+  multi-shape mission it sums the visits.
+- distortion Υ (m): (1/N) Σ_i Σ_{j≠i} | ‖x_ij(t_s)‖ − ‖x_ij(t_f)‖ | over the N workers, with
+  t_s the first time every guide is in "movement" and t_f the time the run completed (the end
+  of the recording when it did not). Normalizing over a sweep is :func:`normalize`.
+- movement speed (m/s): displacement of the worker centroid from t_s to t_f over t_f − t_s.
+- completion and failure reasons, and counts of faults, errors, lost robots, missed deadlines.
+
+:func:`summarize` gives the ``states`` and ``distortion`` fields of ``summary.json`` (the
+recorder calls it when a run ends); :func:`run_metrics` gives one flat row per run for tables.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+from scipy.spatial.distance import pdist
+
+# The guide states of SPEC.md section 4, in mission order; "done" is the terminal state.
+GUIDE_STATES: tuple[str, ...] = ("task_allocation", "shaping_setup", "shaping", "movement")
+DONE_STATE = "done"
+# Event kinds counted in a run's row (CONTRACTS.md section 6).
+FAULT_KINDS: tuple[str, ...] = ("fault", "error", "lost", "deadline_missed")
+
+
+class RecordingError(ValueError):
+    """A recording directory is missing a file or holds malformed data."""
+
+
+@dataclass
+class Recording:
+    """A run's recording loaded into memory. Times in s, positions in m, angles in rad."""
+
+    out_dir: Path
+    config: dict[str, Any]
+    roles: dict[int, str]                 # robot id -> role
+    steps: np.ndarray                     # int64[k]: the recorded steps, ascending
+    times: np.ndarray                     # float64[k]: their times (s)
+    ids: np.ndarray                       # int64[n]: robot ids, ascending
+    xy: np.ndarray                        # float64[k, n, 2]; NaN where a robot has no row
+    theta: np.ndarray                     # float64[k, n]
+    events: list[dict[str, Any]] = field(default_factory=list)
+    summary: dict[str, Any] | None = None
+
+    def ids_with_role(self, role: str) -> np.ndarray:
+        return np.array([i for i in self.ids if self.roles.get(int(i)) == role], dtype=np.int64)
+
+    def frame_index(self, t: float) -> int:
+        """Index of the recorded frame nearest to time ``t`` (s); ties go to the earlier one."""
+        if len(self.times) == 0:
+            raise RecordingError("trajectory.csv: no rows")
+        return int(np.argmin(np.abs(self.times - t)))
+
+    def positions(self, t: float, robot_ids: Iterable[int]) -> np.ndarray:
+        """Positions (m) of ``robot_ids`` at the recorded frame nearest to ``t``: float64[m, 2]."""
+        cols = np.searchsorted(self.ids, np.asarray(list(robot_ids), dtype=np.int64))
+        return self.xy[self.frame_index(t)][cols]
+
+    @property
+    def end_time(self) -> float:
+        """Simulated time (s) at which the run ended (or the last thing recorded)."""
+        if self.summary and isinstance(self.summary.get("sim_seconds"), (int, float)):
+            return float(self.summary["sim_seconds"])
+        last = [float(self.times[-1])] if len(self.times) else [0.0]
+        last += [float(e.get("time", 0.0)) for e in self.events[-1:]]
+        return max(last)
+
+
+def load_recording(out_dir: str | Path) -> Recording:
+    """Read a recording directory (CONTRACTS.md section 6) into a :class:`Recording`."""
+    out = Path(out_dir)
+    config = _read_json(out / "config.json")
+    roles = _read_roles(out, config)
+    steps, times, ids, xy, theta = _read_trajectory(out / "trajectory.csv")
+    events = _read_events(out / "events.jsonl")
+    summary_path = out / "summary.json"
+    summary = _read_json(summary_path) if summary_path.exists() else None
+    return Recording(out, config, roles, steps, times, ids, xy, theta, events, summary)
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except FileNotFoundError:
+        raise RecordingError(f"{path.name}: missing in {path.parent}") from None
+    except json.JSONDecodeError as exc:
+        raise RecordingError(f"{path.name}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
+    if not isinstance(data, dict):
+        raise RecordingError(f"{path.name}: expected a JSON object")
+    return data
+
+
+def _read_roles(out: Path, config: dict[str, Any]) -> dict[int, str]:
+    path = out / "robots.csv"
+    if path.exists():
+        with open(path, newline="", encoding="utf-8") as fh:
+            return {int(row["id"]): str(row["role"]) for row in csv.DictReader(fh)}
+    # Fall back on the run config, which lists every robot with its role.
+    return {int(r["id"]): str(r["role"]) for r in config.get("robots", [])}
+
+
+def _read_trajectory(path: Path):
+    """Read trajectory.csv into dense frame arrays (one frame per recorded step)."""
+    if not path.exists():
+        raise RecordingError(f"trajectory.csv: missing in {path.parent}")
+    try:
+        raw = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=np.float64)
+    except ValueError as exc:
+        raise RecordingError(f"trajectory.csv: malformed row ({exc})") from None
+    if raw.size == 0:
+        empty = np.zeros(0)
+        return empty.astype(np.int64), empty, empty.astype(np.int64), np.zeros((0, 0, 2)), np.zeros((0, 0))
+    if raw.shape[1] != 6:
+        raise RecordingError("trajectory.csv: expected columns step,time,id,x,y,theta")
+    step_col = raw[:, 0].astype(np.int64)
+    steps, frame = np.unique(step_col, return_inverse=True)
+    ids, col = np.unique(raw[:, 2].astype(np.int64), return_inverse=True)
+    times = np.zeros(len(steps))
+    times[frame] = raw[:, 1]
+    xy = np.full((len(steps), len(ids), 2), np.nan)
+    theta = np.full((len(steps), len(ids)), np.nan)
+    xy[frame, col, 0] = raw[:, 3]
+    xy[frame, col, 1] = raw[:, 4]
+    theta[frame, col] = raw[:, 5]
+    return steps, times, ids, xy, theta
+
+
+def _read_events(path: Path) -> list[dict[str, Any]]:
+    if not path.exists():
+        return []
+    events = []
+    with open(path, encoding="utf-8") as fh:
+        for lineno, line in enumerate(fh, 1):
+            line = line.strip()
+            if not line:
+                continue
+            try:
+                ev = json.loads(line)
+            except json.JSONDecodeError:
+                raise RecordingError(f"events.jsonl: line {lineno} is not valid JSON") from None
+            if not isinstance(ev, dict) or "kind" not in ev:
+                raise RecordingError(f"events.jsonl: line {lineno} lacks the field 'kind'")
+            events.append(ev)
+    events.sort(key=lambda e: (float(e.get("time", 0.0)), int(e.get("step", 0))))
+    return events
+
+
+# ---------------------------------------------------------------------------------------------
+# Guide states
+
+
+def state_intervals(rec: Recording, role: str = "guide") -> dict[int, list[tuple[str, float, float]]]:
+    """Per robot of ``role``: its ``(state, enter_s, leave_s)`` intervals from status events.
+
+    A robot that never left its last state is in it until the end of the run.
+    """
+    members = {int(i) for i, r in rec.roles.items() if r == role}
+    current: dict[int, tuple[str, float]] = {}
+    out: dict[int, list[tuple[str, float, float]]] = {i: [] for i in sorted(members)}
+    for ev in rec.events:
+        robot = ev.get("robot")
+        if ev["kind"] != "status" or robot not in members or "state" not in ev:
+            continue
+        t, state = float(ev.get("time", 0.0)), str(ev["state"])
+        prev = current.get(robot)
+        if prev is not None and prev[0] == state:
+            continue
+        if prev is not None:
+            out[robot].append((prev[0], prev[1], t))
+        current[robot] = (state, t)
+    end = rec.end_time
+    for robot, (state, t) in current.items():
+        out[robot].append((state, t, max(t, end)))
+    return out
+
+
+def _union_length(intervals: list[tuple[float, float]]) -> float:
+    total, cur_start, cur_end = 0.0, None, None
+    for a, b in sorted(intervals):
+        if cur_end is None or a > cur_end:
+            if cur_end is not None:
+                total += cur_end - cur_start
+            cur_start, cur_end = a, b
+        else:
+            cur_end = max(cur_end, b)
+    if cur_end is not None:
+        total += cur_end - cur_start
+    return total
+
+
+def state_seconds(rec: Recording) -> dict[str, float]:
+    """Seconds of simulated time spent in each guide state (see the module docs).
+
+    Always holds the four states of SPEC.md section 4 (0.0 when never entered), plus any other
+    non-terminal state a guide reported.
+    """
+    per_state: dict[str, list[tuple[float, float]]] = {s: [] for s in GUIDE_STATES}
+    for intervals in state_intervals(rec).values():
+        for state, a, b in intervals:
+            if state != DONE_STATE:
+                per_state.setdefault(state, []).append((a, b))
+    return {s: round(_union_length(iv), 9) for s, iv in per_state.items()}
+
+
+def all_in_state_time(rec: Recording, state: str) -> float | None:
+    """First time (s) at which every guide is in ``state`` at once, or None if never."""
+    intervals = state_intervals(rec)
+    if not intervals:
+        return None
+    # Candidate instants are entries into the state; check each in time order.
+    entries = sorted(a for ivs in intervals.values() for s, a, _ in ivs if s == state)
+    for t in entries:
+        # Intervals are half-open [enter, leave); a zero-length last one still counts.
+        if all(any(s == state and (a <= t < b or a == t == b) for s, a, b in ivs)
+               for ivs in intervals.values()):
+            return t
+    return None
+
+
+# ---------------------------------------------------------------------------------------------
+# Distortion and speed
+
+
+def distortion(xy_s: np.ndarray, xy_f: np.ndarray) -> float:
+    """Υ (m) between two snapshots of the same N workers (float[N, 2] each, same order).
+
+    Υ = (1/N) Σ_i Σ_{j≠i} | ‖x_ij(t_s)‖ − ‖x_ij(t_f)‖ |; each unordered pair counts twice.
+    """
+    xy_s, xy_f = np.asarray(xy_s, dtype=np.float64), np.asarray(xy_f, dtype=np.float64)
+    if xy_s.shape != xy_f.shape or xy_s.ndim != 2 or xy_s.shape[1] != 2:
+        raise ValueError("distortion: both snapshots must be float[N, 2] of the same N")
+    n = len(xy_s)
+    if n < 2:
+        return 0.0
+    return float(2.0 * np.abs(pdist(xy_s) - pdist(xy_f)).sum() / n)
+
+
+def normalize(values: Iterable[float]) -> list[float]:
+    """Υ normalized to [0, 1] by the largest finite value among those compared (NaN kept)."""
+    vals = [float(v) if v is not None else math.nan for v in values]
+    finite = [v for v in vals if math.isfinite(v)]
+    top = max(finite, default=0.0)
+    return [v / top if math.isfinite(v) and top > 0 else (0.0 if math.isfinite(v) else math.nan)
+            for v in vals]
+
+
+def completion_time(rec: Recording) -> float:
+    """t_f (s): when the run completed; the end of the recording if it did not."""
+    return rec.end_time
+
+
+def _distortion_window(rec: Recording) -> tuple[float | None, float]:
+    return all_in_state_time(rec, "movement"), completion_time(rec)
+
+
+def distortion_of(rec: Recording) -> dict[str, float | None]:
+    """``{"raw", "t_s", "t_f"}``: Υ (m) of the workers between t_s and t_f (raw None if no t_s)."""
+    t_s, t_f = _distortion_window(rec)
+    workers = rec.ids_with_role("worker")
+    raw = None
+    if t_s is not None and len(workers) >= 1:
+        a, b = rec.positions(t_s, workers), rec.positions(t_f, workers)
+        keep = ~(np.isnan(a).any(axis=1) | np.isnan(b).any(axis=1))
+        raw = distortion(a[keep], b[keep])
+    return {"raw": raw, "t_s": t_s, "t_f": t_f}
+
+
+def movement_speed(rec: Recording) -> float | None:
+    """Speed (m/s) of the worker centroid between t_s and t_f, or None without a movement phase."""
+    t_s, t_f = _distortion_window(rec)
+    workers = rec.ids_with_role("worker")
+    if t_s is None or t_f <= t_s or len(workers) == 0:
+        return None
+    a = np.nanmean(rec.positions(t_s, workers), axis=0)
+    b = np.nanmean(rec.positions(t_f, workers), axis=0)
+    return float(np.hypot(*(b - a)) / (t_f - t_s))
+
+
+# ---------------------------------------------------------------------------------------------
+# Completion
+
+
+def completion(rec: Recording) -> tuple[bool, str]:
+    """(completed, reason). From summary.json when present; else inferred from done events."""
+    if rec.summary is not None and "completed" in rec.summary:
+        return bool(rec.summary["completed"]), str(rec.summary.get("reason", ""))
+    finishers = set(rec.config.get("finish_roles", ["guide"]))
+    members = {i for i, r in rec.roles.items() if r in finishers}
+    done = {ev.get("robot") for ev in rec.events if ev["kind"] == "done"}
+    if members and members <= done:
+        return True, "done"
+    return False, "unfinished"
+
+
+def event_counts(rec: Recording) -> dict[str, int]:
+    counts = {k: 0 for k in FAULT_KINDS}
+    for ev in rec.events:
+        if ev["kind"] in counts:
+            counts[ev["kind"]] += 1
+    return counts
+
+
+def summarize(out_dir: str | Path) -> dict[str, Any]:
+    """The ``states`` and ``distortion`` fields of summary.json for a recording directory."""
+    rec = load_recording(out_dir)
+    return {"states": state_seconds(rec), "distortion": distortion_of(rec)}
+
+
+def run_metrics(out_dir: str | Path) -> dict[str, Any]:
+    """One flat row of metrics for a recorded run (units in the column names' docs below).
+
+    Columns: ``completed`` (bool), ``reason``, ``workers``, ``guides``, ``sim_seconds`` (s),
+    ``wall_seconds`` (s), ``time_<state>`` (s) per guide state, ``distortion`` (Υ, m),
+    ``speed`` (m/s), and the counts ``n_fault``, ``n_error``, ``n_lost``, ``n_deadline_missed``.
+    """
+    rec = load_recording(out_dir)
+    completed, reason = completion(rec)
+    summary = rec.summary or {}
+    row: dict[str, Any] = {
+        "completed": completed,
+        "reason": reason,
+        "workers": int(sum(1 for r in rec.roles.values() if r == "worker")),
+        "guides": int(sum(1 for r in rec.roles.values() if r == "guide")),
+        "sim_seconds": float(rec.end_time),
+        "wall_seconds": _float_or_nan(summary.get("wall_seconds")),
+    }
+    for state, secs in state_seconds(rec).items():
+        row[f"time_{state}"] = secs
+    dist = distortion_of(rec)
+    row["distortion"] = _float_or_nan(dist["raw"])
+    row["t_s"] = _float_or_nan(dist["t_s"])
+    row["t_f"] = _float_or_nan(dist["t_f"])
+    row["speed"] = _float_or_nan(movement_speed(rec))
+    for kind, n in event_counts(rec).items():
+        row[f"n_{kind}"] = n
+    return row
+
+
+def _float_or_nan(v: Any) -> float:
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
