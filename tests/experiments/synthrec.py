@@ -109,3 +109,25 @@ def moving_swarm(workers: int, guides: int, *, t_move: float, speed: float = 0.0
         return np.vstack([base * (1.0 + scale_rate * tau) + shift, gpos + shift])
 
     return xy
+
+
+def fake_runner(params: dict, out_dir: Path) -> dict:
+    """A sweep runner that writes a synthetic recording instead of simulating.
+
+    Workers scale about their centroid at ``params["scale_rate"]`` (1/s) during movement, so
+    distortion grows with it; ``params["fail"]`` makes the run raise; every call appends the
+    run's directory name to ``params["calls_file"]`` when given.
+    """
+    if params.get("calls_file"):
+        with open(params["calls_file"], "a") as fh:
+            fh.write(Path(out_dir).name + "\n")
+    if params.get("fail"):
+        raise RuntimeError("synthetic failure")
+    w, g = int(params.get("workers", 4)), int(params.get("guides", 2))
+    write_recording(Path(out_dir), workers=w, guides=g, steps=400,
+                    timeline=[(0.0, "task_allocation"), (5.0, "shaping_setup"),
+                              (10.0, "shaping"), (20.0, "movement")],
+                    xy=moving_swarm(w, g, t_move=20.0, speed=0.01 * params["seed"],
+                                    scale_rate=float(params.get("scale_rate", 0.0))),
+                    params=params)
+    return json.loads((Path(out_dir) / "summary.json").read_text())

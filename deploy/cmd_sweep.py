@@ -1,0 +1,63 @@
+"""`smartswarm sweep SWEEP.toml --jobs J --out DIR`: run a grid of missions and tabulate it.
+
+The sweep file format is in ``deploy.experiments.sweepspec``; the out dir layout in
+``deploy.experiments.runner``. Rerunning the same command resumes: finished runs are kept.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from deploy.cli import UsageError
+from deploy.experiments import runner, sweepspec, table
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "sweep", help="run a sweep file's grid of runs in parallel and write the results table",
+        description="Run the cross product of a sweep file (missions, worker and guide counts, "
+        "shapes, seeds, any mission field) over J processes. Resumable: finished runs are "
+        "not rerun. Writes runs.csv, results.csv and results.parquet in DIR.")
+    p.add_argument("sweep", help="sweep file (TOML), or the name of one shipped in agents/sweeps")
+    p.add_argument("--jobs", "-j", type=int, default=1, help="parallel runs (default 1)")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--dry-run", action="store_true", help="list the runs and exit")
+    p.set_defaults(func=main)
+
+
+def shipped_sweep(name: str) -> Path:
+    """Path of a sweep file given as a path or as a name shipped in agents/sweeps."""
+    path = Path(name)
+    if path.exists():
+        return path
+    import agents
+
+    shipped = Path(agents.__file__).parent / "sweeps" / f"{name.removesuffix('.toml')}.toml"
+    if shipped.exists():
+        return shipped
+    names = sorted(p.stem for p in shipped.parent.glob("*.toml"))
+    raise UsageError(f"sweep: {name!r} is neither a file nor a shipped sweep; shipped: {', '.join(names)}")
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.jobs < 1 or args.jobs > 4 * (os.cpu_count() or 1):
+        raise UsageError(f"--jobs: expected 1..{4 * (os.cpu_count() or 1)}, got {args.jobs}")
+    path = shipped_sweep(args.sweep)
+    try:
+        sweep = sweepspec.load_sweep(path)
+    except sweepspec.SweepError as exc:
+        raise UsageError(str(exc)) from None
+    out = Path(args.out)
+    if args.dry_run:
+        for spec in sweep.runs:
+            print(spec.name)
+        print(f"{len(sweep.runs)} runs", file=sys.stderr)
+        return 0
+    counts = runner.run_sweep(sweep, out, args.jobs, sweep_text=path.read_text(encoding="utf-8"))
+    results = table.write_tables(out)
+    print(f"sweep {sweep.name}: {counts['ran']} run, {counts['skipped']} kept, "
+          f"{counts['failed']} failed; {len(results)} configurations in {out / 'results.csv'}",
+          file=sys.stderr)
+    return 1 if counts["failed"] else 0

@@ -1,0 +1,151 @@
+"""Running a sweep: runs in parallel worker processes, resumable, with progress and an ETA.
+
+Layout of a sweep's out dir::
+
+    sweep.toml            the sweep file, copied
+    runs/<run name>/      one recording per run (CONTRACTS.md section 6) plus run.json
+    runs.csv              one row per finished run (fields and metrics)
+    results.csv/.parquet  one row per configuration: mean, std and n of every metric
+
+A run is *finished* when its directory holds ``summary.json`` and a ``run.json`` whose fields
+equal the sweep's; finished runs are not rerun. An unfinished directory (a crash, an
+interrupted sweep) is emptied and run again.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import importlib
+import json
+import multiprocessing
+import shutil
+import sys
+import time
+import traceback
+from pathlib import Path
+from typing import Any, Callable, TextIO
+
+from .sweepspec import RunSpec, Sweep
+
+RUN_FILE = "run.json"
+FAILED_FILE = "failed.txt"
+
+
+def resolve(target: str) -> Callable[..., Any]:
+    """Import ``package.module:function``."""
+    module, _, func = target.partition(":")
+    return getattr(importlib.import_module(module), func)
+
+
+def run_mission(params: dict[str, Any], out_dir: Path) -> dict[str, Any]:
+    """The default runner: one ``smartswarm run`` worth of work, in this process.
+
+    ``params["mission"]`` names the mission, ``params["seed"]`` is the run seed, every other
+    field overrides the mission's. Returns the run's summary.
+    """
+    from agents.missions import load_mission  # late: the sweep parent never needs them
+    from deploy import supervisor
+
+    overrides = {k: v for k, v in params.items() if k not in ("mission", "seed")}
+    mission = load_mission(params["mission"], **overrides)
+    config = mission.run_config(int(params["seed"]))
+    return supervisor.run(config, out_dir)
+
+
+def is_finished(run_dir: Path, spec: RunSpec) -> bool:
+    try:
+        recorded = json.loads((run_dir / RUN_FILE).read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return False
+    return (run_dir / "summary.json").exists() and recorded.get("params") == spec.params
+
+
+def _run_one(runner: str, spec: RunSpec, run_dir: Path) -> dict[str, Any]:
+    """Worker-process body: run one configuration; never raises (failures are reported)."""
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    run_dir.mkdir(parents=True)
+    started = time.monotonic()
+    try:
+        summary = resolve(runner)(dict(spec.params), run_dir) or {}
+        if not (run_dir / "summary.json").exists():
+            raise RuntimeError("the runner wrote no summary.json")
+        (run_dir / RUN_FILE).write_text(json.dumps({"name": spec.name, "params": spec.params}))
+        return {"ok": True, "completed": bool(summary.get("completed")),
+                "reason": str(summary.get("reason", "")),
+                "sim_seconds": summary.get("sim_seconds"), "wall": time.monotonic() - started}
+    except Exception as exc:  # a failed run must not stop the sweep
+        (run_dir / FAILED_FILE).write_text(traceback.format_exc())
+        return {"ok": False, "error": f"{type(exc).__name__}: {exc}".splitlines()[0],
+                "wall": time.monotonic() - started}
+
+
+def _fmt_duration(seconds: float) -> str:
+    seconds = max(0, int(round(seconds)))
+    h, rem = divmod(seconds, 3600)
+    m, s = divmod(rem, 60)
+    return f"{h}h{m:02d}m{s:02d}s" if h else f"{m}m{s:02d}s"
+
+
+class Progress:
+    """Prints one line per finished run with counts, elapsed time and an ETA."""
+
+    def __init__(self, total: int, skipped: int, jobs: int, stream: TextIO = sys.stderr):
+        self.total, self.done, self.jobs, self.stream = total, skipped, jobs, stream
+        self.new, self.failed, self.started = 0, 0, time.monotonic()
+
+    def eta(self) -> float | None:
+        if self.new == 0:
+            return None
+        return (time.monotonic() - self.started) / self.new * (self.total - self.done)
+
+    def report(self, name: str, outcome: dict[str, Any]) -> None:
+        self.done += 1
+        self.new += 1
+        if not outcome["ok"]:
+            self.failed += 1
+            what = f"FAILED ({outcome['error']})"
+        else:
+            sim = outcome.get("sim_seconds")
+            sim_txt = f", {sim:.1f} s simulated" if isinstance(sim, (int, float)) else ""
+            what = ("completed" if outcome["completed"] else f"not completed: {outcome['reason']}") + sim_txt
+        eta = self.eta()
+        print(f"[{self.done}/{self.total}] {name}: {what} in {outcome['wall']:.1f} s wall | "
+              f"elapsed {_fmt_duration(time.monotonic() - self.started)}, "
+              f"ETA {_fmt_duration(eta) if eta is not None else '?'}",
+              file=self.stream, flush=True)
+
+
+def run_sweep(sweep: Sweep, out: Path, jobs: int, *, stream: TextIO = sys.stderr,
+              sweep_text: str | None = None) -> dict[str, int]:
+    """Run every unfinished run of ``sweep`` under ``out`` over ``jobs`` processes.
+
+    Returns counts ``{"total", "skipped", "ran", "failed"}``. Tables are written by
+    :func:`deploy.experiments.table.write_tables` afterwards.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    if sweep_text is not None:
+        (out / "sweep.toml").write_text(sweep_text, encoding="utf-8")
+    runs_dir = out / "runs"
+    todo = [s for s in sweep.runs if not is_finished(runs_dir / s.name, s)]
+    skipped = len(sweep.runs) - len(todo)
+    progress = Progress(len(sweep.runs), skipped, jobs, stream)
+    print(f"sweep {sweep.name}: {len(sweep.runs)} runs, {skipped} already finished, "
+          f"{len(todo)} to run on {jobs} process(es)", file=stream, flush=True)
+    if todo:
+        # spawn, not fork: a runner may hold zenoh sessions; one run per child keeps runs apart.
+        ctx = multiprocessing.get_context("spawn")
+        with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, max_tasks_per_child=1) as pool:
+            futures = {pool.submit(_run_one, sweep.runner, s, runs_dir / s.name): s for s in todo}
+            try:
+                for fut in cf.as_completed(futures):
+                    try:
+                        outcome = fut.result()
+                    except Exception as exc:  # the worker process died (e.g. killed)
+                        outcome = {"ok": False, "error": f"{type(exc).__name__}: {exc}", "wall": 0.0}
+                    progress.report(futures[fut].name, outcome)
+            except KeyboardInterrupt:
+                for fut in futures:
+                    fut.cancel()
+                raise
+    return {"total": len(sweep.runs), "skipped": skipped, "ran": len(todo),
+            "failed": progress.failed}

@@ -1,0 +1,93 @@
+"""The results table of a sweep: one row per run, and mean/std/n per configuration.
+
+Columns of ``runs.csv``: the run's fields (``mission``, ``seed``, mission overrides such as
+``workers``, ``guides``, ``shape``), then :func:`world.metrics.run_metrics`'s columns (times in
+s, ``distortion`` Υ in m, ``speed`` in m/s) and ``distortion_norm`` (Υ over the largest Υ of
+the sweep). ``results.csv`` and ``results.parquet`` hold, per configuration (the fields without
+the seed), ``<metric>_mean``, ``<metric>_std`` and ``<metric>_n`` (runs with a value) for every
+numeric metric, ``runs`` (runs in the configuration), ``completed_rate`` and ``reasons``
+(``reason:count`` pairs), and ``distortion_norm`` (the configuration's mean Υ over the largest
+configuration mean).
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from world import metrics
+
+from .runner import RUN_FILE
+
+METRIC_COLUMNS = ("sim_seconds", "wall_seconds", "time_task_allocation", "time_shaping_setup",
+                  "time_shaping", "time_movement", "distortion", "speed", "n_fault", "n_error",
+                  "n_lost", "n_deadline_missed")
+
+
+def collect_runs(out: Path) -> pd.DataFrame:
+    """One row per finished run under ``out/runs`` (fields first, then metrics)."""
+    rows: list[dict[str, Any]] = []
+    for run_dir in sorted((out / "runs").glob("*")):
+        if not (run_dir / RUN_FILE).exists() or not (run_dir / "summary.json").exists():
+            continue
+        params = json.loads((run_dir / RUN_FILE).read_text())["params"]
+        row = {f: _cell(v) for f, v in params.items()}
+        row["run"] = run_dir.name
+        for key, value in metrics.run_metrics(run_dir).items():
+            row.setdefault(key, value)  # a field named like a metric (workers) keeps its value
+        rows.append(row)
+    df = pd.DataFrame(rows)
+    if not df.empty:
+        df["distortion_norm"] = metrics.normalize(df["distortion"].tolist())
+    return df
+
+
+def _cell(v: Any) -> Any:
+    return json.dumps(v) if isinstance(v, (list, dict)) else v
+
+
+def config_columns(runs: pd.DataFrame) -> list[str]:
+    """The columns that identify a configuration: the run fields other than the seed."""
+    metric_like = set(METRIC_COLUMNS) | {"run", "seed", "completed", "reason", "t_s", "t_f",
+                                         "distortion_norm", "workers", "guides"}
+    fields = [c for c in runs.columns if c not in metric_like]
+    # workers/guides identify a configuration even when they come from the mission defaults.
+    return fields + [c for c in ("workers", "guides") if c in runs.columns]
+
+
+def aggregate(runs: pd.DataFrame) -> pd.DataFrame:
+    """Mean, std and n of every metric per configuration."""
+    if runs.empty:
+        return pd.DataFrame()
+    keys = config_columns(runs)
+    table = []
+    for key, group in runs.groupby(keys, dropna=False, sort=True):
+        key = key if isinstance(key, tuple) else (key,)
+        row: dict[str, Any] = dict(zip(keys, key))
+        row["runs"] = len(group)
+        row["completed_rate"] = float(group["completed"].astype(float).mean())
+        counts = group["reason"].fillna("").value_counts()
+        row["reasons"] = ";".join(f"{r}:{n}" for r, n in sorted(counts.items()))
+        for col in METRIC_COLUMNS:
+            if col in group:
+                vals = pd.to_numeric(group[col], errors="coerce")
+                row[f"{col}_mean"] = float(vals.mean()) if vals.notna().any() else float("nan")
+                row[f"{col}_std"] = float(vals.std(ddof=1)) if vals.notna().sum() > 1 else float("nan")
+                row[f"{col}_n"] = int(vals.notna().sum())
+        table.append(row)
+    df = pd.DataFrame(table)
+    df["distortion_norm"] = metrics.normalize(df["distortion_mean"].tolist())
+    return df
+
+
+def write_tables(out: Path) -> pd.DataFrame:
+    """Write runs.csv, results.csv and results.parquet under ``out``; return the results."""
+    runs = collect_runs(out)
+    runs.to_csv(out / "runs.csv", index=False)
+    results = aggregate(runs)
+    results.to_csv(out / "results.csv", index=False)
+    if not results.empty:
+        results.to_parquet(out / "results.parquet", index=False)
+    return results

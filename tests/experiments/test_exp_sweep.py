@@ -1,0 +1,116 @@
+"""Sweep files, the parallel resumable runner and the results table (synthetic runner)."""
+from __future__ import annotations
+
+import io
+import math
+import textwrap
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from deploy.cli import main as cli_main
+from deploy.experiments import sweepspec
+from deploy.experiments.runner import run_sweep
+from deploy.experiments.table import write_tables
+
+SWEEP = """
+name = "t"
+seeds = [1, 2]
+runner = "synthrec:fake_runner"
+[fixed]
+mission = "synthetic"
+calls_file = "{calls}"
+[[grid]]
+scale_rate = [0.0, 0.01]
+size = [{{workers = 4, guides = 2}}, {{workers = 9, guides = 3}}]
+"""
+
+
+def test_cross_product_with_linked_fields_and_union_of_blocks():
+    sweep = sweepspec.parse_sweep({
+        "seeds": {"first": 1, "count": 3},
+        "fixed": {"mission": "m"},
+        "grid": [{"shape": ["clover", "dumbbell"],
+                  "size": [{"workers": 50, "guides": 4}, {"workers": 100, "guides": 8}]},
+                 {"shape": ["circle"], "size": [{"workers": 50, "guides": 9}]}]})
+    assert len(sweep.runs) == (2 * 2 + 1) * 3
+    combos = {(r.params["shape"], r.params["workers"], r.params["guides"]) for r in sweep.runs}
+    assert ("circle", 50, 9) in combos and ("clover", 100, 8) in combos
+    assert ("circle", 100, 8) not in combos
+    assert len({r.name for r in sweep.runs}) == len(sweep.runs)
+    assert {r.params["seed"] for r in sweep.runs} == {1, 2, 3}
+
+
+@pytest.mark.parametrize("data, field", [
+    ({"fixed": {"mission": "m"}, "seeds": "1..3"}, "'seeds'"),
+    ({"fixed": {"mission": "m"}, "grid": [{"workers": []}]}, "grid[0].workers"),
+    ({"fixed": {"mission": "m"}, "gird": []}, "'gird'"),
+    ({"grid": [{"workers": [5]}]}, "'mission'"),
+    ({"fixed": {"mission": "m"}, "runner": "nocolon"}, "'runner'"),
+])
+def test_bad_sweep_fields_are_named(data, field):
+    with pytest.raises(sweepspec.SweepError, match=field.replace("[", r"\[").replace("]", r"\]")):
+        sweepspec.parse_sweep(data)
+
+
+def test_sweep_runs_in_parallel_resumes_and_tabulates(tmp_path):
+    calls = tmp_path / "calls.txt"
+    path = tmp_path / "t.toml"
+    path.write_text(SWEEP.format(calls=calls))
+    sweep = sweepspec.load_sweep(path)
+    out = tmp_path / "out"
+    log = io.StringIO()
+    counts = run_sweep(sweep, out, jobs=2, stream=log)
+    assert counts == {"total": 8, "skipped": 0, "ran": 8, "failed": 0}
+    assert "[8/8]" in log.getvalue() and "ETA" in log.getvalue()
+    assert len(calls.read_text().split()) == 8
+
+    # Resume: one run's directory lost its summary (interrupted): only that one reruns.
+    victim = out / "runs" / sweep.runs[3].name
+    (victim / "summary.json").unlink()
+    counts = run_sweep(sweep, out, jobs=2, stream=io.StringIO())
+    assert (counts["skipped"], counts["ran"]) == (7, 1)
+    assert calls.read_text().split().count(victim.name) == 2
+
+    results = write_tables(out)
+    assert len(results) == 4 and set(results["runs"]) == {2}
+    assert (out / "results.parquet").exists()
+    back = pd.read_parquet(out / "results.parquet")
+    assert list(back.columns) == list(results.columns)
+    rigid = results[results["scale_rate"] == 0.0]
+    assert rigid["distortion_mean"].abs().max() < 1e-6
+    # speed = 0.01 * seed for seeds 1 and 2: mean 0.015, sample std 0.00707.
+    assert rigid["speed_mean"].tolist() == pytest.approx([0.015, 0.015], rel=1e-5)
+    assert rigid["speed_std"].tolist() == pytest.approx([0.01 / math.sqrt(2)] * 2, rel=1e-4)
+    assert results["distortion_norm"].max() == pytest.approx(1.0)
+    assert (results["completed_rate"] == 1.0).all()
+    assert results["time_shaping_mean"].tolist() == pytest.approx([10.0] * 4)
+    # The hand value for 4 workers on a 0.7 m unit grid scaled by 1 + 0.01 * 20 s = 1.2:
+    # ordered pair distances 0.7 * (8 + 4 sqrt 2), Y = 0.2 * that / 4.
+    four = results[(results["scale_rate"] == 0.01) & (results["workers"] == 4)]
+    assert four["distortion_mean"].iloc[0] == pytest.approx(0.2 * 0.7 * (8 + 4 * math.sqrt(2)) / 4)
+
+
+def test_failed_run_is_reported_and_rerun(tmp_path):
+    path = tmp_path / "f.toml"
+    path.write_text(textwrap.dedent("""
+        runner = "synthrec:fake_runner"
+        [fixed]
+        mission = "synthetic"
+        [[grid]]
+        fail = [true, false]
+    """))
+    out = tmp_path / "out"
+    rc = cli_main(["sweep", str(path), "--jobs", "1", "--out", str(out)])
+    assert rc == 1
+    failed = [p for p in (out / "runs").iterdir() if (p / "failed.txt").exists()]
+    assert len(failed) == 1 and "synthetic failure" in (failed[0] / "failed.txt").read_text()
+    assert len(pd.read_csv(out / "runs.csv")) == 1
+
+
+def test_cli_rejects_bad_jobs(tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text('[fixed]\nmission = "m"\n')
+    assert cli_main(["sweep", str(path), "--jobs", "0", "--out", str(tmp_path / "o")]) == 2
+    assert "--jobs" in capsys.readouterr().err
