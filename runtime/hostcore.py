@@ -1,0 +1,158 @@
+"""The transport-free part of a robot host: a set of VMs stepped by tick batches.
+
+A host (``runtime.host``, one OS process) and the in-process driver (``world.inprocess``) both
+hold a :class:`HostCore`: it builds the VMs of its robots from the run config, turns a decoded
+:class:`~runtime.wire.TickBatch` into one ``TickIn`` per VM (in robot id order), steps them and
+gathers their ``TickOut``s into one :class:`~runtime.wire.ActBatch`. Nothing here imports zenoh.
+
+Scripts are named ``"package.module:Class"`` or ``"path/to/file.py"`` (the file's only
+``Script`` subclass) or ``"path/to/file.py:Class"``.
+"""
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import math
+import os
+import sys
+import traceback
+from typing import Any
+
+import numpy as np
+
+from runtime.wire import ActBatch, TickBatch
+
+
+class ScriptError(ValueError):
+    """A script spec that cannot be loaded (one-line message)."""
+
+
+def load_script(spec: str) -> type:
+    """The ``Script`` subclass named by ``spec`` ("module:Class", "file.py" or "file.py:Class")."""
+    from runtime import Script
+
+    if not isinstance(spec, str) or not spec:
+        raise ScriptError("script: expected 'module:Class' or a path to a .py file")
+    path, _, name = spec.partition(":") if not spec.endswith(".py") else (spec, "", "")
+    if path.endswith(".py"):
+        if not os.path.isfile(path):
+            raise ScriptError(f"script: file {path!r} not found")
+        mod_name = "_smartswarm_script_" + os.path.splitext(os.path.basename(path))[0]
+        if mod_name in sys.modules:
+            module = sys.modules[mod_name]
+        else:
+            sp = importlib.util.spec_from_file_location(mod_name, path)
+            module = importlib.util.module_from_spec(sp)  # type: ignore[arg-type]
+            sys.modules[mod_name] = module
+            try:
+                sp.loader.exec_module(module)  # type: ignore[union-attr]
+            except Exception as exc:
+                del sys.modules[mod_name]
+                raise ScriptError(f"script: {path}: {type(exc).__name__}: {exc}") from None
+    else:
+        if not name:
+            raise ScriptError(f"script: {spec!r} is not 'module:Class' or a .py file")
+        try:
+            module = importlib.import_module(path)
+        except ImportError as exc:
+            raise ScriptError(f"script: cannot import {path!r}: {exc}") from None
+    if name:
+        cls = getattr(module, name, None)
+        if not (isinstance(cls, type) and issubclass(cls, Script)):
+            raise ScriptError(f"script: {spec!r} does not name a runtime.Script subclass")
+        return cls
+    found = [
+        v for v in vars(module).values()
+        if isinstance(v, type) and issubclass(v, Script) and v is not Script
+        and v.__module__ == module.__name__
+    ]
+    if len(found) != 1:
+        raise ScriptError(f"script: {spec!r} defines {len(found)} Script subclasses; name one with ':Class'")
+    return found[0]
+
+
+class HostCore:
+    """The VMs of one host, in robot id order.
+
+    ``robots`` are the run config's robot entries for this host; ``seed`` the run seed.
+    """
+
+    def __init__(self, name: str, robots: list[dict], *, seed: int) -> None:
+        from runtime.vm import VM
+
+        self.name = name
+        self.robots = sorted(robots, key=lambda r: int(r["id"]))
+        self.ids = np.array([int(r["id"]) for r in self.robots], dtype=np.int32)
+        self.vms: list[Any] = []
+        for r in self.robots:
+            cls = load_script(r["script"])
+            self.vms.append(
+                VM(
+                    int(r["id"]),
+                    cls(),
+                    role=str(r.get("role", "worker")),
+                    seed=int(seed),
+                    params=dict(r.get("params") or {}),
+                    localization=bool(r.get("localization", False)),
+                )
+            )
+        self._by_id = {int(i): vm for i, vm in zip(self.ids, self.vms)}
+        self.started = False
+
+    def start(self) -> None:
+        for vm in self.vms:
+            vm.start()
+        self.started = True
+
+    def stop(self) -> None:
+        if not self.started:
+            return
+        self.started = False
+        for vm in self.vms:
+            try:
+                vm.stop()
+            except Exception:  # destroy() of one script must not keep the others alive
+                traceback.print_exc()
+
+    def snapshot(self, robot_id: int) -> dict | None:
+        vm = self._by_id.get(int(robot_id))
+        return None if vm is None else vm.snapshot()
+
+    def step(self, tick: TickBatch) -> ActBatch:
+        """Run every VM for ``tick`` and gather the answers."""
+        from runtime.vm import TickIn
+
+        if not np.array_equal(tick.ids, self.ids):
+            raise ValueError(f"tick.ids: {tick.ids.tolist()} are not host {self.name}'s robots")
+        n = len(self.vms)
+        cmd = np.zeros((n, 2), dtype=np.float32)
+        pkt: list[bytes | None] = [None] * n
+        status: list[dict | None] = [None] * n
+        events: list[list[Any]] = []
+        done: list[list[Any]] = []
+        errors: list[list[Any]] = []
+        poses = tick.pose.tolist()
+        dead = list(tick.dead)
+        for k, vm in enumerate(self.vms):
+            rid = int(self.ids[k])
+            p = poses[k]
+            pose = None if math.isnan(p[0]) else (p[0], p[1], p[2])
+            ni, nd, na = tick.nbr[k]
+            tin = TickIn(
+                step=tick.t, time=tick.time, pose=pose, nbr_ids=ni, nbr_dist=nd,
+                nbr_azi=na, inbox=tick.inbox[k], dead=dead,
+            )
+            try:
+                out = vm.tick(tin)
+            except Exception:  # a VM bug: report it, command zero, keep the others going
+                errors.append([rid, traceback.format_exc()])
+                continue
+            cmd[k] = out.cmd
+            pkt[k] = out.packet
+            status[k] = out.status
+            events.extend([rid, kind, dict(fields)] for kind, fields in out.events)
+            if out.done is not None:
+                done.append([rid, str(out.done)])
+            if out.error is not None:
+                errors.append([rid, str(out.error)])
+        return ActBatch(tick.t, self.name, self.ids, cmd, pkt, status, events, done, errors)

@@ -1,0 +1,113 @@
+"""The run config (CONTRACTS.md section 5): defaults, host assignment and validation.
+
+``resolve(partial, pack=1, run=None)`` takes the parts a mission or a launcher gives
+("robots", "world", "max_time", "seed", "finish_roles", ...) and returns the full config with
+every default filled in and every field checked. Errors are :class:`ConfigError` with a
+one-line message naming the field and the accepted values.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import secrets
+from typing import Any
+
+from world.physics import MODELS
+
+VERSION = 1
+DT = 0.1  # s, one control step
+WORLD_DEFAULTS: dict[str, Any] = {
+    "model": "khepera", "radius": 0.0704, "vmax": 0.10, "range": 4.0, "loss": 0.0,
+    "range_noise": 0.0, "record_every": 10, "deadline": 10.0,
+}
+DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+
+
+class ConfigError(ValueError):
+    """An invalid run config field (one-line message)."""
+
+
+def _num(where: str, v: Any, lo: float | None = None, hi: float | None = None,
+         lo_open: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ConfigError(f"{where}: expected a finite number, got {v!r}")
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise ConfigError(f"{where}: {v!r} out of range; accepted: {'>' if lo_open else '>='} {lo}"
+                          + (f" and <= {hi}" if hi is not None else ""))
+    if hi is not None and v > hi:
+        raise ConfigError(f"{where}: {v!r} out of range; accepted: <= {hi}")
+    return float(v)
+
+
+def _int(where: str, v: Any, lo: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+        raise ConfigError(f"{where}: expected an integer >= {lo}, got {v!r}")
+    return int(v)
+
+
+def assign_hosts(robot_ids: list[int], pack: int) -> list[dict]:
+    """Split robots (in id order) into hosts of ``pack`` VMs each: h0, h1, ..."""
+    ids = sorted(robot_ids)
+    return [{"name": f"h{k}", "robots": ids[i : i + pack]}
+            for k, i in enumerate(range(0, len(ids), pack))]
+
+
+def resolve(partial: dict, *, pack: int | None = None, run: str | None = None) -> dict:
+    """The full, validated run config built from ``partial``."""
+    cfg = copy.deepcopy(partial)
+    cfg["version"] = VERSION
+    cfg["run"] = run or cfg.get("run") or "r" + secrets.token_hex(3)
+    if not isinstance(cfg["run"], str) or not cfg["run"].isalnum():
+        raise ConfigError(f"run: {cfg['run']!r}; accepted: letters and digits only (a key chunk)")
+    cfg["seed"] = _int("seed", cfg.get("seed", 1), 0)
+    cfg["dt"] = _num("dt", cfg.get("dt", DT), 0.0, lo_open=True)
+    cfg["max_time"] = _num("max_time", cfg.get("max_time", 60.0), 0.0, lo_open=True)
+    world = {**WORLD_DEFAULTS, **(cfg.get("world") or {})}
+    unknown = sorted(set(world) - set(WORLD_DEFAULTS))
+    if unknown:
+        raise ConfigError(f"world.{unknown[0]}: unknown field; accepted: {', '.join(WORLD_DEFAULTS)}")
+    if world["model"] not in MODELS:
+        raise ConfigError(f"world.model: {world['model']!r}; accepted: {', '.join(MODELS)}")
+    for key in ("radius", "vmax", "range", "deadline"):
+        world[key] = _num(f"world.{key}", world[key], 0.0, lo_open=True)
+    world["loss"] = _num("world.loss", world["loss"], 0.0, 1.0)
+    world["range_noise"] = _num("world.range_noise", world["range_noise"], 0.0)
+    world["record_every"] = _int("world.record_every", world["record_every"], 1)
+    cfg["world"] = world
+    robots = cfg.get("robots")
+    if not isinstance(robots, list) or not robots:
+        raise ConfigError("robots: expected a non-empty list of robot entries")
+    seen = set()
+    for i, r in enumerate(robots):
+        where = f"robots[{i}]"
+        if not isinstance(r, dict):
+            raise ConfigError(f"{where}: expected a table")
+        rid = _int(f"{where}.id", r.get("id"), 0)
+        if rid in seen:
+            raise ConfigError(f"{where}.id: duplicate id {rid}")
+        seen.add(rid)
+        r.setdefault("role", "worker")
+        r.setdefault("localization", False)
+        r.setdefault("params", {})
+        r.setdefault("theta", 0.0)
+        if not isinstance(r.get("script"), str) or not r["script"]:
+            raise ConfigError(f"{where}.script: expected 'module:Class' or a .py path")
+        for key in ("x", "y", "theta"):
+            r[key] = _num(f"{where}.{key}", r.get(key), None)
+        if not isinstance(r["params"], dict):
+            raise ConfigError(f"{where}.params: expected a table")
+    cfg["robots"] = sorted(robots, key=lambda r: r["id"])
+    fr = cfg.get("finish_roles", [])
+    if not isinstance(fr, list) or not all(isinstance(x, str) for x in fr):
+        raise ConfigError("finish_roles: expected a list of role names")
+    cfg["finish_roles"] = fr
+    if pack is not None or "hosts" not in cfg:
+        cfg["hosts"] = assign_hosts(sorted(seen), _int("pack", pack or 1, 1))
+    else:
+        placed = [int(x) for h in cfg["hosts"] for x in h.get("robots", [])]
+        if sorted(placed) != sorted(seen):
+            raise ConfigError("hosts: every robot must be on exactly one host")
+    zen = cfg.get("zenoh") or {}
+    cfg["zenoh"] = {"connect": str(zen.get("connect", DEFAULT_CONNECT))}
+    cfg.setdefault("mission", {})
+    return cfg

@@ -1,0 +1,205 @@
+"""The world's lockstep core: physics + radio medium + recording, one step at a time.
+
+:class:`WorldCore` knows nothing of zenoh. Each step ``t`` it hands out one
+:class:`~runtime.wire.TickBatch` per host (poses for robots with localization, neighbour tables
+and inboxes as routed by :class:`runtime.medium.Medium`), then takes every host's
+:class:`~runtime.wire.ActBatch` (or ``None`` for a host that missed the deadline: its robots
+get a zero command and send nothing), records, steps physics by ``dt`` and routes the packets
+of step ``t`` with the poses of step ``t + 1`` (one hop per step).
+
+Everything is ordered by robot id, so the result does not depend on how robots are spread
+over hosts. Lost robots (their host died) stay in the world as obstacles, are neither heard
+nor perceived, and are listed in every later tick's ``dead``.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from runtime.wire import ActBatch, TickBatch
+from world.physics import Physics
+from world.recording import Recorder
+
+
+class WorldCore:
+    """Lockstep world for a validated run config (see :func:`world.config.validate`)."""
+
+    def __init__(self, config: dict, recorder: Recorder | None = None) -> None:
+        from runtime.medium import Medium
+
+        w = config["world"]
+        self.config = config
+        self.dt = float(config["dt"])
+        self.max_steps = int(math.ceil(float(config["max_time"]) / self.dt - 1e-9))
+        self.record_every = int(w["record_every"])
+        robots = sorted(config["robots"], key=lambda r: int(r["id"]))
+        self.robots = robots
+        self.ids = np.array([int(r["id"]) for r in robots], dtype=np.int32)
+        self.n = len(robots)
+        self.index = {int(i): k for k, i in enumerate(self.ids)}
+        self.roles = [str(r["role"]) for r in robots]
+        self.localized = np.array([bool(r.get("localization")) for r in robots])
+        self.hosts: dict[str, np.ndarray] = {
+            h["name"]: np.array(sorted(self.index[int(i)] for i in h["robots"]), dtype=np.int64)
+            for h in config["hosts"]
+        }
+        xy = np.array([[float(r["x"]), float(r["y"])] for r in robots]).reshape(-1, 2)
+        theta = np.array([float(r["theta"]) for r in robots])
+        self.physics = Physics(
+            xy, theta, model=w["model"], radius=float(w["radius"]), vmax=float(w["vmax"]), dt=self.dt
+        )
+        self.medium = Medium(
+            range_m=float(w["range"]), loss=float(w["loss"]),
+            range_noise=float(w["range_noise"]), seed=int(config["seed"]),
+        )
+        self.recorder = recorder
+        self.finish_roles = set(config.get("finish_roles") or [])
+        self.finishers = {int(self.ids[k]) for k in range(self.n) if self.roles[k] in self.finish_roles}
+        self.t = 0
+        self.dead: set[int] = set()
+        self.done: dict[int, str] = {}
+        self.status: list[dict] = [{} for _ in range(self.n)]
+        self.errors = 0
+        self.deadline_misses = 0
+        self._route([None] * self.n)
+
+    # ---- ticks out -------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return self.t * self.dt
+
+    def poses(self) -> np.ndarray:
+        """float32 (n, 3) poses as the robots see them: NaN rows for no localization."""
+        pose = np.column_stack([self.physics.xy, self.physics.theta]).astype(np.float32)
+        pose[~self.localized] = np.nan
+        return pose
+
+    def tick_batches(self, stop: bool = False) -> dict[str, TickBatch]:
+        """The tick of the current step for every host that still has live robots."""
+        pose = self.poses()
+        dead = sorted(self.dead)
+        out = {}
+        for name, idx in self.hosts.items():
+            if all(int(self.ids[k]) in self.dead for k in idx):
+                continue
+            out[name] = TickBatch(
+                t=self.t, time=self.time, ids=self.ids[idx], pose=pose[idx],
+                nbr=[self._delivery[k][:3] for k in idx],
+                inbox=[self._delivery[k][3] for k in idx], dead=dead, stop=stop,
+            )
+        return out
+
+    def live_hosts(self) -> list[str]:
+        return [h for h, idx in self.hosts.items() if any(int(self.ids[k]) not in self.dead for k in idx)]
+
+    # ---- acts in ---------------------------------------------------------------------------
+    def apply(self, acts: dict[str, ActBatch | None]) -> None:
+        """Take the hosts' answers for step ``t``, record, step physics, route; ``t += 1``."""
+        t, time = self.t, self.time
+        cmd = np.zeros((self.n, 2), dtype=np.float64)
+        packets: list[bytes | None] = [None] * self.n
+        rows: list[dict] = []
+        status_changed = False
+        for name in self.live_hosts():
+            act = acts.get(name)
+            idx = self.hosts[name]
+            if act is None:
+                self.deadline_misses += 1
+                rows.append({"step": t, "time": time, "robot": None, "kind": "deadline_missed",
+                             "host": name, "robots": self.ids[idx].tolist()})
+                continue
+            if act.t != t or not np.array_equal(act.ids, self.ids[idx]):
+                raise ValueError(f"act from {name}: step {act.t} / robots do not match step {t}")
+            # float32 on the wire: the physics uses exactly what the host sent.
+            cmd[idx] = np.nan_to_num(act.cmd.astype(np.float64))
+            for j, k in enumerate(idx):
+                packets[k] = act.pkt[j]
+                st = act.status[j]
+                if st:
+                    changed = {key: v for key, v in st.items() if self.status[k].get(key, _MISSING) != v}
+                    if changed:
+                        self.status[k].update(changed)
+                        status_changed = True
+                        rows.append({"step": t, "time": time, "robot": int(self.ids[k]),
+                                     "kind": "status", **changed})
+            for robot, kind, fields in act.events:
+                rows.append({"step": t, "time": time, "robot": robot, "kind": kind, **fields})
+            for robot, reason in act.done:
+                if robot not in self.done:
+                    self.done[int(robot)] = str(reason)
+                    rows.append({"step": t, "time": time, "robot": robot, "kind": "done", "reason": reason})
+            for robot, text in act.errors:
+                self.errors += 1
+                rows.append({"step": t, "time": time, "robot": robot, "kind": "error", "text": text})
+        for k in range(self.n):
+            if int(self.ids[k]) in self.dead:
+                cmd[k] = 0.0
+        if self.recorder is not None:
+            self.recorder.events(rows)
+            if status_changed or t % self.record_every == 0:
+                self.record()
+        self.physics.step(cmd)
+        self.t += 1
+        self._route(packets)
+
+    def mark_lost(self, host: str, why: str) -> list[int]:
+        """Declare every robot of ``host`` lost (its process is gone); returns their ids."""
+        lost = [int(self.ids[k]) for k in self.hosts[host] if int(self.ids[k]) not in self.dead]
+        self.dead.update(lost)
+        if self.recorder is not None:
+            self.recorder.events([{"step": self.t, "time": self.time, "robot": r, "kind": "lost",
+                                   "host": host, "why": why} for r in lost])
+        return lost
+
+    def _route(self, packets: list[bytes | None]) -> None:
+        alive = [k for k in range(self.n) if int(self.ids[k]) not in self.dead]
+        empty = (np.zeros(0, np.int32), np.zeros(0, np.float32), np.zeros(0, np.float32), [])
+        self._delivery: list[Any] = [empty] * self.n
+        if not alive:
+            return
+        sel = np.array(alive)
+        got = self.medium.route(
+            self.ids[sel], self.physics.xy[sel], self.physics.theta[sel], [packets[k] for k in alive]
+        )
+        for k, d in zip(alive, got):
+            ni, nd, na, inbox = d
+            self._delivery[k] = (
+                np.asarray(ni, dtype=np.int32), np.asarray(nd, dtype=np.float32),
+                np.asarray(na, dtype=np.float32), list(inbox),
+            )
+
+    # ---- end of run ------------------------------------------------------------------------
+    def record(self) -> None:
+        if self.recorder is not None:
+            self.recorder.trajectory(self.t, self.time, self.ids, self.physics.xy, self.physics.theta)
+
+    def finished(self) -> tuple[bool, str] | None:
+        """``(completed, reason)`` once the run is over, else ``None``."""
+        if self.finishers:
+            alive = self.finishers - self.dead
+            if not alive:
+                return False, "lost robots"
+            if alive <= set(self.done):
+                return True, "done"
+        elif self.n and set(int(i) for i in self.ids) - self.dead <= set(self.done):
+            return True, "done"
+        if self.t >= self.max_steps:
+            # Nothing to wait for (no finishing role): running to the end is the mission.
+            return (not self.finishers), "max_time" if not self.finishers else "timeout"
+        if self.n and len(self.dead) == self.n:
+            return False, "lost robots"
+        return None
+
+    def states(self) -> dict[str, int]:
+        """How many robots are in each ``status["state"]`` (for progress lines)."""
+        counts: dict[str, int] = {}
+        for st in self.status:
+            s = st.get("state")
+            if s is not None:
+                counts[str(s)] = counts.get(str(s), 0) + 1
+        return counts
+
+
+_MISSING = object()

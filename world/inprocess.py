@@ -1,0 +1,94 @@
+"""Run a whole swarm in this Python process, without zenoh.
+
+``run_inprocess(config, out_dir)`` builds one :class:`runtime.hostcore.HostCore` per host of the
+config and drives them with :class:`world.core.WorldCore`, passing every tick and act through
+the wire codec (``runtime.wire``) exactly as the zenoh world does. So the result, and the
+``trajectory_sha256``, are those of the distributed run with the same seed: use it to develop
+scripts and for fast determinism checks.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import time as _time
+from typing import Callable
+
+from runtime import wire
+from runtime.hostcore import HostCore
+from world.config import resolve
+from world.core import WorldCore
+from world.recording import Recorder
+
+Progress = Callable[[dict], None]
+
+
+def progress_info(core: WorldCore, wall: float) -> dict:
+    """The progress message body (CONTRACTS.md section 4 ``progress``)."""
+    live = core.n - len(core.dead)
+    return {"t": core.t, "time": round(core.time, 6), "robots": live,
+            "rsps": (core.t * core.n) / wall if wall > 0 else 0.0, "states": core.states()}
+
+
+def summary_base(core: WorldCore, completed: bool, reason: str, wall: float) -> dict:
+    """The summary fields the world knows (recording adds digest and metrics)."""
+    return {
+        "completed": bool(completed), "reason": reason, "sim_seconds": round(core.time, 6),
+        "steps": core.t, "wall_seconds": round(wall, 3), "robots": core.n,
+        "robot_steps_per_second": round(core.t * core.n / wall, 1) if wall > 0 else 0.0,
+        "lost": sorted(core.dead), "errors": core.errors, "deadline_misses": core.deadline_misses,
+        "done": {str(k): v for k, v in sorted(core.done.items())},
+    }
+
+
+def run_inprocess(
+    config: dict,
+    out_dir: str | None = None,
+    *,
+    progress: Progress | None = None,
+    progress_every: float = 0.5,
+    should_stop: Callable[[], bool] | None = None,
+) -> dict:
+    """Run ``config`` (a full or partial run config) to the end; returns the summary dict.
+
+    ``out_dir`` None records into a temporary directory that is removed afterwards.
+    ``progress(info)`` is called about every ``progress_every`` wall seconds.
+    """
+    cfg = resolve(config)
+    tmp = None
+    if out_dir is None:
+        tmp = out_dir = tempfile.mkdtemp(prefix="smartswarm-")
+    recorder = Recorder(out_dir, cfg)
+    hosts = {h["name"]: HostCore(h["name"], [r for r in cfg["robots"] if r["id"] in set(h["robots"])],
+                                 seed=cfg["seed"]) for h in cfg["hosts"]}
+    core = WorldCore(cfg, recorder)
+    t0 = _time.perf_counter()
+    last = t0
+    completed, reason = False, "interrupted"
+    try:
+        for h in hosts.values():
+            h.start()
+        while True:
+            end = core.finished()
+            if end is not None:
+                completed, reason = end
+                break
+            if should_stop is not None and should_stop():
+                break
+            acts = {}
+            for name, batch in core.tick_batches().items():
+                tick = wire.decode_tick(wire.encode_tick(batch))
+                acts[name] = wire.decode_act(wire.encode_act(hosts[name].step(tick)))
+            core.apply(acts)
+            now = _time.perf_counter()
+            if progress is not None and now - last >= progress_every:
+                last = now
+                progress(progress_info(core, now - t0))
+    finally:
+        for h in hosts.values():
+            h.stop()
+        core.record()
+        summary = recorder.finish(summary_base(core, completed, reason, _time.perf_counter() - t0))
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return summary
