@@ -1,0 +1,103 @@
+"""The paper's figures as PNG files (matplotlib, headless Agg backend).
+
+Every function takes data already loaded (recordings, tables) and a PNG path, draws one
+figure and returns the path. Lengths are in m, times in s.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: reports are made on servers and in CI
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from world.metrics import GUIDE_STATES, Recording  # noqa: E402
+
+STATE_COLOURS = {"task_allocation": "#4c72b0", "shaping_setup": "#dd8452",
+                 "shaping": "#55a868", "movement": "#c44e52"}
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def trajectories(recordings: dict[str, Recording], path: Path) -> Path:
+    """One panel per label (shape): worker paths in grey, guide paths in colour."""
+    n = max(1, len(recordings))
+    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 4.2), squeeze=False)
+    for ax, (label, rec) in zip(axes[0], recordings.items()):
+        workers, guides = set(rec.ids_with_role("worker")), set(rec.ids_with_role("guide"))
+        for col, rid in enumerate(rec.ids):
+            xy = rec.xy[:, col]
+            if rid in workers:
+                ax.plot(xy[:, 0], xy[:, 1], color="0.6", lw=0.4, alpha=0.6)
+                ax.plot(xy[-1, 0], xy[-1, 1], "o", color="0.3", ms=2)
+            elif rid in guides:
+                line, = ax.plot(xy[:, 0], xy[:, 1], lw=1.0)
+                ax.plot(xy[-1, 0], xy[-1, 1], "^", color=line.get_color(), ms=5)
+        ax.set_title(label)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def state_times(results: pd.DataFrame, labels: Sequence[str], path: Path) -> Path:
+    """Stacked bars: mean seconds per guide state, one bar per configuration."""
+    fig, ax = plt.subplots(figsize=(max(5.0, 0.6 * len(labels) + 2), 4.0))
+    x = np.arange(len(labels))
+    bottom = np.zeros(len(labels))
+    for state in GUIDE_STATES:
+        col = f"time_{state}_mean"
+        vals = results[col].fillna(0.0).to_numpy() if col in results else np.zeros(len(labels))
+        ax.bar(x, vals, bottom=bottom, color=STATE_COLOURS[state], label=state.replace("_", " "))
+        bottom += vals
+    ax.set_xticks(x, labels, rotation=45, ha="right")
+    ax.set_ylabel("time (s, simulated)")
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    return _save(fig, path)
+
+
+def distortion(results: pd.DataFrame, labels: Sequence[str], path: Path) -> Path:
+    """Bars of mean Υ (m) with one std, and the normalized Υ on the right axis."""
+    fig, ax = plt.subplots(figsize=(max(5.0, 0.6 * len(labels) + 2), 4.0))
+    x = np.arange(len(labels))
+    ax.bar(x, results["distortion_mean"].to_numpy(), yerr=results["distortion_std"].fillna(0.0),
+           color="#8172b3", capsize=3)
+    ax.set_xticks(x, labels, rotation=45, ha="right")
+    ax.set_ylabel("distortion Υ (m)")
+    top = np.nanmax(results["distortion_mean"].to_numpy()) if len(results) else 0.0
+    right = ax.twinx()
+    lo, hi = ax.get_ylim()
+    right.set_ylim(lo / top, hi / top) if np.isfinite(top) and top > 0 else right.set_ylim(0, 1)
+    right.set_ylabel("normalized Υ")
+    ax.grid(axis="y", alpha=0.3)
+    return _save(fig, path)
+
+
+def cp_propagation(cp: pd.DataFrame, path: Path) -> Path:
+    """CP propagation time (s) against worker count, one series per guide count (offset)."""
+    fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    stats = cp.groupby(["guides", "workers"])["seconds"].agg(["mean", "std"]).reset_index()
+    guide_counts = sorted(stats["guides"].unique())
+    for k, g in enumerate(guide_counts):
+        s = stats[stats["guides"] == g]
+        # Markers offset a little along x, as in the paper, so series do not hide each other.
+        offset = 1.0 + 0.04 * (k - (len(guide_counts) - 1) / 2)
+        ax.errorbar(s["workers"] * offset, s["mean"], yerr=s["std"].fillna(0.0), marker="o",
+                    capsize=3, label=f"{g} guide{'s' if g > 1 else ''}")
+    ax.set_xscale("log")
+    ax.set_xlabel("workers")
+    ax.set_ylabel("propagation time (s)")
+    ax.legend()
+    ax.grid(alpha=0.3, which="both")
+    return _save(fig, path)

@@ -1,0 +1,79 @@
+"""Report and replay produce files from synthetic recordings."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from PIL import Image
+
+from deploy.cli import main as cli_main
+from deploy.experiments.replay import state_timeline
+from deploy.experiments.runner import run_sweep
+from deploy.experiments.sweepspec import parse_sweep
+from deploy.experiments.table import write_tables
+from synthrec import moving_swarm, write_recording
+from world.metrics import load_recording
+
+
+@pytest.fixture(scope="module")
+def sweep_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("sweep")
+    sweep = parse_sweep({"runner": "synthrec:fake_runner", "seeds": [1, 2],
+                         "fixed": {"mission": "synthetic"},
+                         "grid": [{"shape": ["clover", "circle"], "scale_rate": [0.0, 0.01]}]})
+    import io
+    run_sweep(sweep, out, jobs=2, stream=io.StringIO())
+    write_tables(out)
+    return out
+
+
+def test_report_writes_figures_and_markdown(sweep_dir, tmp_path):
+    cp = pd.DataFrame({"workers": [10, 10, 50, 50], "guides": [1, 4, 1, 4], "seed": 1,
+                       "steps": [8, 4, 15, 7], "seconds": [0.8, 0.4, 1.5, 0.7],
+                       "reached": True})
+    cp.to_csv(sweep_dir / "cpprop.csv", index=False)
+    assert cli_main(["report", str(sweep_dir)]) == 0
+    md = (sweep_dir / "report.md").read_text()
+    for name in ("trajectories", "state_times", "distortion", "cp_propagation"):
+        png = sweep_dir / "figures" / f"{name}.png"
+        assert f"figures/{name}.png" in md
+        with Image.open(png) as im:
+            assert im.format == "PNG" and im.size[0] > 100
+    # Four configurations (shape x scale_rate), each with n = 2.
+    rows = [line for line in md.splitlines() if line.startswith("| shape=")]
+    assert len(rows) == 4 and all(" | 2 | 100% |" in r for r in rows)
+    assert "| 50 | 4 | 7.0 | 0.70 | 1 | yes |" in md
+
+
+def test_report_on_empty_dir_is_a_usage_error(tmp_path, capsys):
+    assert cli_main(["report", str(tmp_path)]) == 2
+    assert "results.csv" in capsys.readouterr().err
+
+
+def test_replay_writes_a_gif(tmp_path):
+    run = write_recording(tmp_path / "r", workers=6, guides=2, steps=300,
+                          timeline=[(0.0, "task_allocation"), (10.0, "shaping"), (20.0, "movement")],
+                          xy=moving_swarm(6, 2, t_move=20.0, speed=0.05))
+    out = tmp_path / "a.gif"
+    assert cli_main(["replay", str(run), "--out", str(out), "--max-frames", "12"]) == 0
+    with Image.open(out) as im:
+        assert im.format == "GIF" and im.n_frames == 12
+
+
+def test_replay_rejects_unknown_format(tmp_path, capsys):
+    run = write_recording(tmp_path / "r", workers=2, guides=1, steps=20,
+                          timeline=[(0.0, "shaping")], xy=moving_swarm(2, 1, t_move=0.0))
+    assert cli_main(["replay", str(run), "--out", str(tmp_path / "a.avi")]) == 2
+    assert ".gif" in capsys.readouterr().err
+
+
+def test_state_timeline_follows_status_events(tmp_path):
+    run = write_recording(tmp_path / "r", workers=2, guides=1, steps=300,
+                          timeline=[(0.0, "task_allocation"), (10.0, "shaping")],
+                          xy=moving_swarm(2, 1, t_move=0.0))
+    rec = load_recording(run)
+    rows = state_timeline(rec, np.array([5.0, 10.0, 25.0]))
+    assert [r[2] for r in rows] == ["task_allocation", "shaping", "shaping"]
+    assert rows[0][0] == ""  # workers report no state
