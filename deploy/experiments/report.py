@@ -87,7 +87,10 @@ def write_report(out: Path, cp_csv: Path | None = None) -> Path:
         raise ReportError(f"report: {out} holds neither results.csv + runs.csv (smartswarm sweep) "
                           "nor cpprop.csv (smartswarm cp-propagation --sweep)")
     if have_sweep:
-        results, runs = pd.read_csv(out / "results.csv"), pd.read_csv(out / "runs.csv")
+        try:
+            results, runs = pd.read_csv(out / "results.csv"), pd.read_csv(out / "runs.csv")
+        except pd.errors.EmptyDataError:
+            results = pd.DataFrame()
         if results.empty:
             raise ReportError(f"report: {out / 'results.csv'} has no finished runs")
         labels = config_labels(results, runs)
