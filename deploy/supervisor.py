@@ -1,0 +1,183 @@
+"""The supervisor: run one swarm as OS processes over zenoh and return its summary.
+
+``run(config, out_dir, ...)`` resolves the run config, opens the embedded zenoh router on
+loopback (or uses an external one), writes ``config.json``, spawns the world
+(``python -m world``) and every robot host (``python -m runtime.host``) with ``subprocess``
+(each in its own session, so a terminal's Ctrl-C reaches only the supervisor, which then stops
+the run in order), relays progress, and on the end, on Ctrl-C or on SIGTERM stops and reaps
+every child. Children's output goes to ``OUT/logs/<name>.log``. Hosts and the world also exit on
+their own if the supervisor dies (they watch their parent).
+
+The sweep runner calls :func:`run` from worker processes; ``smartswarm run`` is a thin CLI on it.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time as _time
+from typing import Callable
+
+from runtime import keys, wire
+from runtime.transport import Transport, free_port
+from world.config import resolve
+from world.recording import write_config
+
+DEFAULT_PORT = 7447
+STOP_GRACE = 10.0  # s the world gets to flush after a stop request
+KILL_GRACE = 3.0  # s between SIGTERM and SIGKILL
+
+Progress = Callable[[dict], None]
+
+
+def router_endpoint(port: int | None = None) -> str:
+    """``tcp/127.0.0.1:<port>``: the default port if free, else any free port."""
+    if port is None:
+        try:
+            import socket
+
+            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+                s.bind(("127.0.0.1", DEFAULT_PORT))
+            port = DEFAULT_PORT
+        except OSError:
+            port = free_port()
+    return f"tcp/127.0.0.1:{port}"
+
+
+class _Children:
+    """The processes of one run; stops and reaps them all, whatever happened."""
+
+    def __init__(self, out_dir: str) -> None:
+        self.logs = os.path.join(out_dir, "logs")
+        os.makedirs(self.logs, exist_ok=True)
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def spawn(self, name: str, argv: list[str]) -> subprocess.Popen:
+        log = open(os.path.join(self.logs, f"{name}.log"), "wb")
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        try:
+            proc = subprocess.Popen(
+                argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
+                start_new_session=True, close_fds=True,
+            )
+        finally:
+            log.close()  # the child holds its own descriptor
+        self.procs[name] = proc
+        return proc
+
+    def alive(self) -> list[str]:
+        return [n for n, p in self.procs.items() if p.poll() is None]
+
+    def stop(self, grace: float) -> None:
+        """Wait ``grace`` s for the children to exit, then SIGTERM, then SIGKILL; reap all."""
+        end = _time.monotonic() + grace
+        while self.alive() and _time.monotonic() < end:
+            _time.sleep(0.05)
+        for sig, wait in ((signal.SIGTERM, KILL_GRACE), (signal.SIGKILL, KILL_GRACE)):
+            left = self.alive()
+            if not left:
+                break
+            for n in left:
+                try:
+                    self.procs[n].send_signal(sig)
+                except ProcessLookupError:
+                    pass
+            end = _time.monotonic() + wait
+            while self.alive() and _time.monotonic() < end:
+                _time.sleep(0.05)
+        for p in self.procs.values():
+            try:
+                p.wait(timeout=KILL_GRACE)
+            except subprocess.TimeoutExpired:
+                pass
+
+
+def _sigterm_as_interrupt() -> Callable[[], None]:
+    """Treat SIGTERM like Ctrl-C while a run is going on; returns the restore function."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def handler(*_: object) -> None:
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, handler)
+    return lambda: signal.signal(signal.SIGTERM, old)
+
+
+def run(
+    config: dict,
+    out_dir: str,
+    *,
+    pack: int | None = None,
+    router: str | None = None,
+    zenoh_config: str | None = None,
+    progress: Progress | None = None,
+    startup_timeout: float = 120.0,
+    python: str | None = None,
+) -> dict:
+    """Run ``config`` (partial or full run config) as processes; returns the summary dict.
+
+    ``pack`` VMs per host (default: the config's hosts, else 1); ``router`` an external router
+    endpoint (default: an embedded router on loopback); ``progress(info)`` gets the world's
+    progress messages (about 2 Hz). The summary's ``reason`` is ``"interrupted"`` after Ctrl-C.
+    """
+    cfg = resolve(config, pack=pack)
+    py = python or sys.executable
+    os.makedirs(out_dir, exist_ok=True)
+    restore = _sigterm_as_interrupt()
+    children = _Children(out_dir)
+    tx = None
+    interrupted = False
+    try:
+        if router:
+            connect = router
+            tx = Transport.client(connect, zenoh_config)
+        else:
+            connect = router_endpoint()
+            tx = Transport.router(connect)
+        cfg["zenoh"] = {"connect": connect}
+        path = os.path.join(os.path.abspath(out_dir), "config.json")
+        write_config(out_dir, cfg)
+        prog = tx.subscribe(keys.progress(cfg["run"]))
+        extra = ["--zenoh-config", zenoh_config] if zenoh_config else []
+        world = children.spawn("world", [py, "-m", "world", "--config", path,
+                                         "--startup-timeout", str(startup_timeout), *extra])
+        for h in cfg["hosts"]:
+            children.spawn(h["name"], [py, "-m", "runtime.host", "--config", path,
+                                       "--host", h["name"], *extra])
+        try:
+            while world.poll() is None:
+                msg = prog.recv(timeout=0.25)
+                if msg is not None and progress is not None:
+                    try:
+                        progress(wire.unpack(msg[1], "progress"))
+                    except wire.WireError:
+                        pass
+        except KeyboardInterrupt:
+            interrupted = True
+            tx.put(keys.control(cfg["run"]), wire.pack({"cmd": "stop"}))
+            deadline = _time.monotonic() + STOP_GRACE
+            while world.poll() is None and _time.monotonic() < deadline:
+                _time.sleep(0.05)
+        children.stop(grace=STOP_GRACE if not interrupted else KILL_GRACE)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        try:
+            children.stop(grace=0.0)
+        finally:
+            if tx is not None:
+                tx.close()
+            restore()
+    summary_path = os.path.join(out_dir, "summary.json")
+    if os.path.exists(summary_path):
+        with open(summary_path) as f:
+            summary = json.load(f)
+    else:
+        code = children.procs["world"].returncode if "world" in children.procs else None
+        summary = {"completed": False, "reason": "interrupted" if interrupted else f"world exited with {code}",
+                   "robots": len(cfg["robots"])}
+    return summary

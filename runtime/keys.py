@@ -1,0 +1,63 @@
+"""Every zenoh key expression of smartswarm (CONTRACTS.md section 4), in one place.
+
+All keys live under ``smartswarm/<run>/``; ``<run>`` is the run id of the config, so several
+runs can share one router. Functions return plain strings.
+"""
+from __future__ import annotations
+
+ROOT = "smartswarm"
+
+
+def prefix(run: str) -> str:
+    """``smartswarm/<run>``: everything of one run."""
+    return f"{ROOT}/{run}"
+
+
+def tick(run: str, host: str) -> str:
+    """World -> host lockstep tick."""
+    return f"{ROOT}/{run}/tick/{host}"
+
+
+def act(run: str, host: str) -> str:
+    """Host -> world lockstep answer."""
+    return f"{ROOT}/{run}/act/{host}"
+
+
+def acts(run: str) -> str:
+    """Every host's answers (the world's one subscriber)."""
+    return f"{ROOT}/{run}/act/*"
+
+
+def robot_state(run: str, robot: int | str) -> str:
+    """Queryable: the VM snapshot of one robot (``*`` for all)."""
+    return f"{ROOT}/{run}/robot/{robot}/state"
+
+
+def alive_host(run: str, host: str) -> str:
+    """Liveliness token of a host process (``*`` for all)."""
+    return f"{ROOT}/{run}/alive/host/{host}"
+
+
+def alive_robot(run: str, robot: int | str) -> str:
+    """Liveliness token of one robot VM."""
+    return f"{ROOT}/{run}/alive/robot/{robot}"
+
+
+def alive_world(run: str) -> str:
+    """Liveliness token of the world process: hosts exit when it goes away."""
+    return f"{ROOT}/{run}/alive/world"
+
+
+def progress(run: str) -> str:
+    """World -> supervisor progress, about 2 Hz."""
+    return f"{ROOT}/{run}/progress"
+
+
+def control(run: str) -> str:
+    """Supervisor -> world control (``{"cmd": "stop"}``)."""
+    return f"{ROOT}/{run}/control"
+
+
+def last_chunk(key: str) -> str:
+    """The last ``/``-separated chunk of a key (a host name, ...)."""
+    return key.rsplit("/", 1)[-1]

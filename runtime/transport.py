@@ -1,0 +1,166 @@
+"""The zenoh transport: the only runtime module (with ``runtime.host``) that imports zenoh.
+
+One :class:`Transport` is one zenoh session. ``Transport.router(listen)`` opens the embedded
+router the supervisor runs on loopback; ``Transport.client(connect)`` the sessions of the world
+and the hosts. Both have multicast scouting and gossip off, ``scouting/delay`` 0 and shared
+memory off, so a session is usable a few milliseconds after it opens and nothing leaks onto the
+LAN. A zenoh JSON5 file can replace the generated config (``config_file``) for external routers.
+
+Every subscriber feeds a Python ``queue.Queue`` (one callback, no per-message Python objects
+beyond the payload bytes), so receivers can wait with a timeout. Every resource is undeclared and
+the session closed by :meth:`Transport.close` (also a context manager): a declared callback left
+open would keep the interpreter from exiting.
+"""
+from __future__ import annotations
+
+import json
+import queue
+import socket
+from typing import Callable
+
+import zenoh
+
+_BASE = {
+    "scouting/multicast/enabled": False,
+    "scouting/gossip/enabled": False,
+    "scouting/delay": 0,
+    "transport/shared_memory/enabled": False,
+}
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port free right now on ``host`` (for the embedded router)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def _config(mode: str, endpoints_key: str, endpoints: list[str], config_file: str | None,
+            extra: dict | None = None) -> zenoh.Config:
+    if config_file:
+        cfg = zenoh.Config.from_file(config_file)
+    else:
+        cfg = zenoh.Config()
+        for key, value in {**_BASE, **(extra or {})}.items():
+            cfg.insert_json5(key, json.dumps(value))
+        cfg.insert_json5("mode", json.dumps(mode))
+    if endpoints:
+        cfg.insert_json5(endpoints_key, json.dumps(endpoints))
+    return cfg
+
+
+class Subscription:
+    """Samples of one key expression, queued as ``(key, payload bytes)``."""
+
+    def __init__(self, q: "queue.Queue[tuple[str, bytes]]", handle: object) -> None:
+        self.queue = q
+        self._handle = handle
+
+    def recv(self, timeout: float | None = None) -> tuple[str, bytes] | None:
+        """The next sample, or ``None`` after ``timeout`` seconds."""
+        try:
+            return self.queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+
+class Transport:
+    """One zenoh session and the resources declared on it."""
+
+    def __init__(self, cfg: zenoh.Config) -> None:
+        self.session = zenoh.open(cfg)
+        self._resources: list[object] = []
+        self._pubs: dict[str, object] = {}
+        self.closed = False
+
+    @classmethod
+    def client(cls, connect: str, config_file: str | None = None) -> "Transport":
+        """A client session of the router at ``connect`` (e.g. ``tcp/127.0.0.1:7447``)."""
+        return cls(_config("client", "connect/endpoints", [connect] if connect else [], config_file))
+
+    @classmethod
+    def router(cls, listen: str, config_file: str | None = None) -> "Transport":
+        """A router session listening on ``listen`` (admin space on)."""
+        return cls(_config("router", "listen/endpoints", [listen], config_file,
+                           {"adminspace/enabled": True}))
+
+    def __enter__(self) -> "Transport":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def put(self, key: str, payload: bytes) -> None:
+        """Publish ``payload`` on ``key`` (reliable, express: the lockstep waits for it)."""
+        pub = self._pubs.get(key)
+        if pub is None:
+            pub = self.session.declare_publisher(
+                key, express=True, congestion_control=zenoh.CongestionControl.BLOCK
+            )
+            self._pubs[key] = pub
+            self._resources.append(pub)
+        pub.put(payload)
+
+    def subscribe(self, key: str) -> Subscription:
+        """Queue every sample of ``key`` (may contain wildcards)."""
+        q: "queue.Queue[tuple[str, bytes]]" = queue.Queue()
+        sub = self.session.declare_subscriber(
+            key, lambda s: q.put((str(s.key_expr), s.payload.to_bytes()))
+        )
+        self._resources.append(sub)
+        return Subscription(q, sub)
+
+    def watch(self, key: str) -> Subscription:
+        """Liveliness of ``key``: queued ``(token key, b"1")`` on appear, ``b"0"`` on loss.
+
+        Tokens alive when the watch starts are reported too (history).
+        """
+        q: "queue.Queue[tuple[str, bytes]]" = queue.Queue()
+        sub = self.session.liveliness().declare_subscriber(
+            key,
+            lambda s: q.put((str(s.key_expr), b"1" if s.kind == zenoh.SampleKind.PUT else b"0")),
+            history=True,
+        )
+        self._resources.append(sub)
+        return Subscription(q, sub)
+
+    def token(self, key: str) -> None:
+        """Declare a liveliness token (gone when the session closes or the process dies)."""
+        self._resources.append(self.session.liveliness().declare_token(key))
+
+    def serve(self, key: str, answer: Callable[[str], bytes | None]) -> None:
+        """Answer queries on ``key`` with ``answer(concrete key)`` (None = no reply)."""
+
+        def on_query(query: zenoh.Query) -> None:
+            k = str(query.key_expr)
+            try:
+                data = answer(k)
+            except Exception as exc:  # a failing answer must not kill zenoh's thread
+                query.reply_err(f"{type(exc).__name__}: {exc}".encode())
+                return
+            if data is not None:
+                query.reply(k, data)
+
+        self._resources.append(self.session.declare_queryable(key, on_query))
+
+    def get(self, selector: str, timeout: float = 2.0) -> list[tuple[str, bytes]]:
+        """Query ``selector``; ``(key, payload)`` of every successful reply."""
+        out = []
+        for reply in self.session.get(selector, timeout=timeout):
+            if reply.ok is not None:
+                out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
+        return out
+
+    def close(self) -> None:
+        """Undeclare everything and close the session (idempotent)."""
+        if self.closed:
+            return
+        self.closed = True
+        for res in reversed(self._resources):
+            try:
+                res.undeclare()  # type: ignore[attr-defined]
+            except Exception:
+                pass  # already gone with a dead router: closing the session still works
+        self._resources.clear()
+        self._pubs.clear()
+        self.session.close()

@@ -1,0 +1,185 @@
+"""The world process: ``python -m world --config OUT/config.json``.
+
+Owns simulated time: a :class:`world.core.WorldCore` (physics, radio medium, recording) driven
+over zenoh (through ``runtime.transport``). It waits until every host's liveliness token is up,
+then per step publishes ``tick/<host>`` to every host and waits for every ``act/<host>`` up to
+``world.deadline`` seconds. A host that misses the deadline is reported (``deadline_missed``)
+and its robots get a zero command; a host whose token disappears, or that misses
+``MISSES_LOST`` deadlines in a row, is declared lost. Progress goes out about twice a second on
+``progress``; ``control`` ``{"cmd": "stop"}``, SIGINT or SIGTERM end the run early. At the end
+every host gets a ``stop`` tick and ``summary.json`` is written (then the process exits).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+import threading
+import time as _time
+
+from runtime import keys, wire
+from world.core import WorldCore
+from world.inprocess import progress_info, summary_base
+from world.recording import Recorder
+
+PROGRESS_EVERY = 0.5  # s wall
+MISSES_LOST = 3  # consecutive missed deadlines after which a host counts as lost
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m world", description=__doc__.split("\n")[0])
+    p.add_argument("--config", required=True, help="the run's config.json (its directory is the out dir)")
+    p.add_argument("--connect", default=None, help="router endpoint (default: the config's zenoh.connect)")
+    p.add_argument("--zenoh-config", default=None, help="a zenoh JSON5 config file to use instead")
+    p.add_argument("--startup-timeout", type=float, default=120.0,
+                   help="seconds to wait for every host to come up (default 120)")
+    return p.parse_args(argv)
+
+
+class WorldProcess:
+    """The lockstep loop over a transport (see the module doc)."""
+
+    def __init__(self, cfg: dict, out_dir: str, transport: object, stopping: threading.Event) -> None:
+        self.cfg = cfg
+        self.run = cfg["run"]
+        self.tx = transport
+        self.stopping = stopping
+        self.deadline = float(cfg["world"]["deadline"])
+        self.core = WorldCore(cfg, Recorder(out_dir, cfg))
+        self.acts = transport.subscribe(keys.acts(self.run))
+        self.hosts_alive = transport.watch(keys.alive_host(self.run, "*"))
+        self.control = transport.subscribe(keys.control(self.run))
+        self.up: set[str] = set()
+        self.misses: dict[str, int] = {}
+        self.malformed = 0
+
+    def _alive(self, ev: tuple[str, bytes]) -> None:
+        host = keys.last_chunk(ev[0])
+        if ev[1] == b"1":
+            self.up.add(host)
+        elif host in self.up:
+            self.up.discard(host)
+            if host in self.core.live_hosts():
+                self.core.mark_lost(host, "liveliness token lost")
+
+    def _events(self) -> None:
+        """Drain liveliness and control messages."""
+        while (ev := self.hosts_alive.recv(timeout=0)) is not None:
+            self._alive(ev)
+        while (msg := self.control.recv(timeout=0)) is not None:
+            try:
+                if wire.unpack(msg[1], "control").get("cmd") == "stop":
+                    self.stopping.set()
+            except wire.WireError:
+                self.malformed += 1
+
+    def wait_hosts(self, timeout: float) -> bool:
+        names = set(self.core.hosts)
+        end = _time.monotonic() + timeout
+        while not self.stopping.is_set() and _time.monotonic() < end:
+            self._events()
+            if names <= self.up:
+                return True
+            ev = self.hosts_alive.recv(timeout=0.05)
+            if ev is not None:
+                self._alive(ev)
+        return False
+
+    def step(self) -> None:
+        core = self.core
+        batches = core.tick_batches()
+        for host, batch in batches.items():
+            self.tx.put(keys.tick(self.run, host), wire.encode_tick(batch))
+        waiting = set(batches)
+        got: dict[str, wire.ActBatch | None] = {}
+        end = _time.monotonic() + self.deadline
+        while waiting:
+            left = end - _time.monotonic()
+            if left <= 0 or self.stopping.is_set():
+                break
+            msg = self.acts.recv(timeout=min(left, 0.2))
+            if msg is None:
+                self._events()
+                waiting &= set(core.live_hosts())
+                continue
+            try:
+                act = wire.decode_act(msg[1])
+            except wire.WireError as exc:
+                self.malformed += 1
+                print(f"world: dropped malformed act ({self.malformed}): {exc}", file=sys.stderr)
+                continue
+            if act.t != core.t or act.host not in waiting:
+                continue  # a late answer to an earlier step
+            got[act.host] = act
+            waiting.discard(act.host)
+        if self.stopping.is_set() and waiting:
+            return  # interrupted mid-step: do not record a half step
+        for host in waiting:
+            self.misses[host] = self.misses.get(host, 0) + 1
+        for host in got:
+            self.misses[host] = 0
+        core.apply(got)
+        for host, n in self.misses.items():
+            if n >= MISSES_LOST and host in core.live_hosts():
+                core.mark_lost(host, f"missed {n} deadlines")
+
+    def loop(self, startup_timeout: float) -> dict:
+        core = self.core
+        t0 = _time.perf_counter()
+        completed, reason = False, "interrupted"
+        try:
+            if not self.wait_hosts(startup_timeout):
+                reason = "interrupted" if self.stopping.is_set() else "hosts did not start"
+            else:
+                t0 = _time.perf_counter()
+                last = t0
+                while not self.stopping.is_set():
+                    self._events()
+                    end = core.finished()
+                    if end is not None:
+                        completed, reason = end
+                        break
+                    self.step()
+                    now = _time.perf_counter()
+                    if now - last >= PROGRESS_EVERY:
+                        last = now
+                        self.tx.put(keys.progress(self.run), wire.pack(progress_info(core, now - t0)))
+        finally:
+            for host, batch in core.tick_batches(stop=True).items():
+                self.tx.put(keys.tick(self.run, host), wire.encode_tick(batch))
+            core.record()
+            wall = _time.perf_counter() - t0
+            base = summary_base(core, completed, reason, wall)
+            base["malformed_acts"] = self.malformed
+            summary = core.recorder.finish(base)
+            self.tx.put(keys.progress(self.run), wire.pack({**progress_info(core, wall), "final": True}))
+        return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        with open(args.config) as f:
+            cfg = json.load(f)
+    except (OSError, ValueError) as exc:
+        print(f"world: error: --config: {exc}", file=sys.stderr)
+        return 2
+    stopping = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stopping.set())
+    signal.signal(signal.SIGTERM, lambda *_: stopping.set())
+    from runtime.transport import Transport
+
+    out_dir = os.path.dirname(os.path.abspath(args.config))
+    tx = Transport.client(args.connect or cfg["zenoh"]["connect"], args.zenoh_config)
+    try:
+        tx.token(keys.alive_world(cfg["run"]))
+        summary = WorldProcess(cfg, out_dir, tx, stopping).loop(args.startup_timeout)
+    finally:
+        tx.close()
+    return 0 if summary.get("completed") else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
