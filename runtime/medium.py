@@ -1,0 +1,82 @@
+"""The radio medium: who hears whom, the only place that decides it.
+
+``Medium.route`` takes every robot's position, heading and outgoing packet for one step and
+returns, for each robot, its range-and-bearing neighbour table and its inbox. A robot
+senses (neighbour table) every robot within ``range_m``; it receives each of their packets
+independently with probability ``1 - loss``. Measured distances carry Gaussian noise of
+standard deviation ``range_noise`` m (clipped at 0). Deterministic for a seed: the random
+draws happen in a fixed order per call. Neighbour search uses ``scipy.spatial.cKDTree``.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple, Sequence
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+class Delivery(NamedTuple):
+    """One robot's view of a step: neighbours (sorted by id) and received packets."""
+
+    nbr_ids: np.ndarray      # int32[k]
+    nbr_dist: np.ndarray     # float32[k], m
+    nbr_azi: np.ndarray      # float32[k], rad in [-pi, pi), receiver frame
+    inbox: list              # packets (bytes), ordered by sender id
+
+
+class Medium:
+    """Range-limited broadcast radio with loss and range noise (see the module docs)."""
+
+    def __init__(self, range_m: float = 4.0, loss: float = 0.0, range_noise: float = 0.0,
+                 seed: int = 0) -> None:
+        if not (isinstance(range_m, (int, float)) and range_m > 0):
+            raise ValueError(f"Medium range_m: expected metres > 0, got {range_m!r}")
+        if not (isinstance(loss, (int, float)) and 0.0 <= loss <= 1.0):
+            raise ValueError(f"Medium loss: expected a probability in [0, 1], got {loss!r}")
+        if not (isinstance(range_noise, (int, float)) and range_noise >= 0):
+            raise ValueError(f"Medium range_noise: expected metres >= 0, got {range_noise!r}")
+        self.range_m = float(range_m)
+        self.loss = float(loss)
+        self.range_noise = float(range_noise)
+        self.rng = np.random.default_rng(seed)
+
+    def route(self, ids: np.ndarray, xy: np.ndarray, theta: np.ndarray,
+              packets: Sequence[bytes | None]) -> list[Delivery]:
+        """Deliveries for robots ``ids`` at ``xy`` (m, float64[n, 2]) heading ``theta``
+        (rad), in input order; ``packets[i]`` is what robot i sent last step (or None)."""
+        ids = np.asarray(ids)
+        xy = np.asarray(xy, dtype=np.float64)
+        theta = np.asarray(theta, dtype=np.float64)
+        n = len(ids)
+        if xy.shape != (n, 2) or theta.shape != (n,) or len(packets) != n:
+            raise ValueError(f"Medium.route: expected ids[n], xy[n, 2], theta[n], packets[n]; "
+                             f"got {ids.shape}, {xy.shape}, {theta.shape}, {len(packets)}")
+        if n == 0:
+            return []
+        pairs = cKDTree(xy).query_pairs(self.range_m, output_type="ndarray")
+        recv = np.concatenate((pairs[:, 0], pairs[:, 1]))
+        send = np.concatenate((pairs[:, 1], pairs[:, 0]))
+        order = np.lexsort((ids[send], recv))
+        recv = recv[order]
+        send = send[order]
+        d = xy[send] - xy[recv]
+        dist = np.hypot(d[:, 0], d[:, 1])
+        if self.range_noise > 0 and len(dist):
+            dist = np.maximum(dist + self.rng.normal(0.0, self.range_noise, len(dist)), 0.0)
+        azi = np.arctan2(d[:, 1], d[:, 0]) - theta[recv]
+        azi = (azi + np.pi) % (2 * np.pi) - np.pi
+        nbr_ids = ids[send].astype(np.int32)
+        dist32 = dist.astype(np.float32)
+        azi32 = azi.astype(np.float32)
+        bounds = np.searchsorted(recv, np.arange(n + 1)).tolist()
+
+        inboxes: list[list] = [[] for _ in range(n)]
+        has = np.fromiter((p is not None for p in packets), dtype=bool, count=n)
+        heard = has[send]
+        if self.loss > 0 and len(heard):
+            heard &= self.rng.random(len(heard)) >= self.loss
+        sel = np.flatnonzero(heard)
+        for ri, si in zip(recv[sel].tolist(), send[sel].tolist()):
+            inboxes[ri].append(packets[si])
+        return [Delivery(nbr_ids[bounds[i]:bounds[i + 1]], dist32[bounds[i]:bounds[i + 1]],
+                         azi32[bounds[i]:bounds[i + 1]], inboxes[i]) for i in range(n)]

@@ -1,0 +1,185 @@
+"""``robot.neighbors``: the robots this one hears, and one-hop messages to them (Buzz's
+``neighbors``).
+
+The table is refreshed every step from the range-and-bearing data of the medium. Each entry
+(``Neighbor``) gives ``id``, ``distance`` (m), ``azimuth`` (rad, robot frame, CCW from the
+robot's x axis), ``x``, ``y`` (m, robot frame) and ``swarms`` (the swarm ids that neighbour
+gossips). Queries (``filter``, ``kin``, ``nonkin``) return a ``NeighborView`` with the same
+query methods; ``arrays()`` gives numpy views for vectorised control laws.
+
+Messages: ``broadcast(topic, value)`` queues ``value`` for every robot in range, delivered
+before their next step; ``listen(topic, fn)`` calls ``fn(topic, value, sender_id)`` for each
+one heard. A second broadcast of a topic in the same step replaces the first (the latest
+value wins, so a robot re-announcing its state every step cannot flood the queue).
+"""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Callable, Hashable, Iterator, NamedTuple
+
+import numpy as np
+
+from runtime.packet import Outbox, pack
+
+if TYPE_CHECKING:
+    from runtime.swarm import SwarmTable
+
+Listener = Callable[[Hashable, Any, int], None]
+
+_EMPTY_I = np.zeros(0, dtype=np.int32)
+_EMPTY_F = np.zeros(0, dtype=np.float32)
+
+
+class Neighbor(NamedTuple):
+    """One neighbour: ``id``, ``distance`` (m), ``azimuth`` (rad), ``x``, ``y`` (m, robot
+    frame), ``swarms`` (frozenset of swarm ids it gossips)."""
+
+    id: int
+    distance: float
+    azimuth: float
+    x: float
+    y: float
+    swarms: frozenset
+
+
+class NeighborView:
+    """A set of neighbours (the whole table or a query result), Buzz's neighbour structure."""
+
+    __slots__ = ("_ids", "_dist", "_azi", "_table", "_index")
+
+    def __init__(self, ids: np.ndarray, dist: np.ndarray, azi: np.ndarray,
+                 table: "SwarmTable") -> None:
+        self._ids = ids
+        self._dist = dist
+        self._azi = azi
+        self._table = table
+        self._index: dict[int, int] | None = None
+
+    def _entry(self, i: int) -> Neighbor:
+        rid = int(self._ids[i])
+        d = float(self._dist[i])
+        a = float(self._azi[i])
+        return Neighbor(rid, d, a, d * np.cos(a), d * np.sin(a), self._table.swarms_of(rid))
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(ids int32[k], distance[k] m, azimuth[k] rad)``, read-only views."""
+        return self._ids, self._dist, self._azi
+
+    def xy(self) -> np.ndarray:
+        """Relative positions, float64[k, 2] in m, robot frame."""
+        d = self._dist.astype(np.float64)
+        a = self._azi.astype(np.float64)
+        return np.column_stack((d * np.cos(a), d * np.sin(a)))
+
+    def count(self) -> int:
+        """Number of neighbours."""
+        return len(self._ids)
+
+    def __len__(self) -> int:
+        return len(self._ids)
+
+    def __iter__(self) -> Iterator[Neighbor]:
+        for i in range(len(self._ids)):
+            yield self._entry(i)
+
+    def __contains__(self, rid: int) -> bool:
+        return self.get(rid) is not None
+
+    def get(self, rid: int) -> Neighbor | None:
+        """The entry of neighbour ``rid``, or ``None`` if it is not heard this step."""
+        if self._index is None:
+            self._index = {int(r): i for i, r in enumerate(self._ids.tolist())}
+        i = self._index.get(rid)
+        return None if i is None else self._entry(i)
+
+    def foreach(self, fn: Callable[[Neighbor], Any]) -> None:
+        """Call ``fn(entry)`` for every neighbour."""
+        for e in self:
+            fn(e)
+
+    def map(self, fn: Callable[[Neighbor], Any]) -> dict[int, Any]:
+        """``{id: fn(entry)}`` over the neighbours."""
+        return {e.id: fn(e) for e in self}
+
+    def reduce(self, fn: Callable[[Neighbor, Any], Any], acc: Any) -> Any:
+        """Fold: ``acc = fn(entry, acc)`` for every neighbour; returns the final ``acc``."""
+        for e in self:
+            acc = fn(e, acc)
+        return acc
+
+    def _subset(self, mask: np.ndarray) -> "NeighborView":
+        return NeighborView(self._ids[mask], self._dist[mask], self._azi[mask], self._table)
+
+    def filter(self, fn: Callable[[Neighbor], bool]) -> "NeighborView":
+        """The neighbours for which ``fn(entry)`` is true."""
+        mask = np.fromiter((bool(fn(e)) for e in self), dtype=bool, count=len(self._ids))
+        return self._subset(mask)
+
+    def within(self, distance: float) -> "NeighborView":
+        """The neighbours closer than ``distance`` m (vectorised filter)."""
+        return self._subset(self._dist < distance)
+
+    def in_swarm(self, sid: int) -> "NeighborView":
+        """The neighbours that gossip membership of swarm ``sid``."""
+        sw = self._table.swarms_of
+        mask = np.fromiter((sid in sw(int(r)) for r in self._ids.tolist()), dtype=bool,
+                           count=len(self._ids))
+        return self._subset(mask)
+
+
+class Neighbors(NeighborView):
+    """``robot.neighbors``: the neighbour table of this step plus broadcast/listen."""
+
+    __slots__ = ("_outbox", "_listeners", "_own_swarms")
+
+    def __init__(self, outbox: Outbox, table: "SwarmTable",
+                 own_swarms: Callable[[], set]) -> None:
+        super().__init__(_EMPTY_I, _EMPTY_F, _EMPTY_F, table)
+        self._outbox = outbox
+        self._listeners: dict[Hashable, Listener] = {}
+        self._own_swarms = own_swarms
+
+    def _update(self, ids: np.ndarray, dist: np.ndarray, azi: np.ndarray) -> None:
+        self._ids = ids
+        self._dist = dist
+        self._azi = azi
+        self._index = None
+
+    def broadcast(self, topic: int | str, value: Any) -> None:
+        """Send ``value`` (msgpack-able) on ``topic`` to every robot in range, once.
+
+        Raises ``PayloadTooLarge`` if it cannot fit in one packet, ``TypeError`` if the value
+        is not msgpack-able.
+        """
+        if not isinstance(topic, (int, str)):
+            raise TypeError(f"broadcast topic must be int or str, not {type(topic).__name__}")
+        self._outbox.push("broadcast", topic, "b", pack([topic, value]),
+                          f"broadcast {topic!r}")
+
+    def listen(self, topic: int | str, fn: Listener) -> None:
+        """Call ``fn(topic, value, sender_id)`` for each broadcast heard on ``topic``."""
+        self._listeners[topic] = fn
+
+    def ignore(self, topic: int | str) -> None:
+        """Stop listening to ``topic``."""
+        self._listeners.pop(topic, None)
+
+    def _deliver(self, topic: Hashable, value: Any, sender: int) -> None:
+        fn = self._listeners.get(topic)
+        if fn is not None:
+            fn(topic, value, sender)
+
+    def kin(self) -> NeighborView:
+        """Neighbours sharing at least one swarm with this robot."""
+        mine = self._own_swarms()
+        sw = self._table.swarms_of
+        mask = np.fromiter((not mine.isdisjoint(sw(int(r))) for r in self._ids.tolist()),
+                           dtype=bool, count=len(self._ids))
+        return self._subset(mask)
+
+    def nonkin(self) -> NeighborView:
+        """Neighbours sharing no swarm with this robot."""
+        mine = self._own_swarms()
+        sw = self._table.swarms_of
+        mask = np.fromiter((mine.isdisjoint(sw(int(r))) for r in self._ids.tolist()),
+                           dtype=bool, count=len(self._ids))
+        return self._subset(mask)

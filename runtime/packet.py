@@ -1,0 +1,233 @@
+"""The radio packet: one msgpack map per robot per control step, and the outbox that fills it.
+
+Wire format (version 1), a msgpack map; every field but ``v`` and ``s`` is optional::
+
+    {"v": 1,                      # format version; any other value is malformed
+     "s": <sender robot id>,
+     "w": [swarm ids],            # swarm membership gossip
+     "b": [[topic, value], ...],  # neighbour broadcasts
+     "g": [[sid, rule, key, stamp, writer, base, dtime, raw], ...]   # stigmergy entries
+     "d": [[sid, rule, count, hash], ...],                            # stigmergy digests
+     "q": [[sid, key], ...]}      # stigmergy queries (answered, never forwarded)
+
+``raw`` is the entry's value as msgpack bytes (so relays forward it without re-encoding);
+``dtime`` is the deletion time (s) of a tombstone, nil for a live value.
+
+The outbox keeps one bounded queue per traffic class (broadcast, stigmergy, swarm, barrier)
+and fills the packet round-robin between the classes, one item at a time, so no class can
+starve the others. Items are encoded once, when queued: the packet is the concatenation of
+pre-encoded items, and an item too large for the packet budget raises ``PayloadTooLarge`` at
+the call that queued it.
+"""
+from __future__ import annotations
+
+from collections import OrderedDict
+from typing import Any, Hashable, Iterator
+
+import msgpack
+
+PACKET_VERSION = 1
+# Bytes reserved for the map header, "v", "s" and the per-field array headers.
+HEADER_RESERVE = 48
+
+# Traffic classes, in the order the round-robin visits them.
+CLASSES = ("swarm", "barrier", "stigmergy", "broadcast")
+FIELDS = ("w", "b", "g", "d", "q")
+
+
+class PayloadTooLarge(ValueError):
+    """A message does not fit in one packet (``VMConfig.packet_budget`` bytes)."""
+
+
+class MalformedPacket(ValueError):
+    """An incoming packet that does not follow the wire format (counted and dropped)."""
+
+
+_packer = msgpack.Packer(use_bin_type=True)
+
+
+def pack(obj: Any) -> bytes:
+    """Encode ``obj`` as msgpack; a ``TypeError`` names the offending type."""
+    try:
+        return _packer.pack(obj)
+    except TypeError as exc:
+        raise TypeError(f"value is not msgpack-able (int, float, str, bytes, bool, None, "
+                        f"list, dict): {exc}") from None
+
+
+def unpack(data: bytes) -> Any:
+    return msgpack.unpackb(data, raw=False, strict_map_key=False, use_list=True)
+
+
+class _Queue:
+    """A bounded, de-duplicating FIFO of pre-encoded items of one traffic class.
+
+    Queuing an item under a key already waiting replaces it in place (the newest version of
+    a stigmergy entry, the latest value of a broadcast topic); when the queue is full the
+    oldest item is dropped and counted.
+    """
+
+    __slots__ = ("items", "cap", "dropped")
+
+    def __init__(self, cap: int) -> None:
+        self.items: OrderedDict[Hashable, tuple[str, bytes]] = OrderedDict()
+        self.cap = cap
+        self.dropped = 0
+
+    def push(self, key: Hashable, field: str, data: bytes) -> None:
+        items = self.items
+        if key in items:
+            items[key] = (field, data)
+            return
+        if len(items) >= self.cap:
+            items.popitem(last=False)
+            self.dropped += 1
+        items[key] = (field, data)
+
+
+class Outbox:
+    """The per-robot outgoing queues and the packet builder."""
+
+    def __init__(self, sender: int, budget: int, caps: dict[str, int]) -> None:
+        self.sender = sender
+        self.budget = budget
+        self.queues: dict[str, _Queue] = {c: _Queue(caps[c]) for c in CLASSES}
+        self._rr = 0  # class the next packet starts with, so leftovers rotate fairly
+        self.sent_bytes = 0
+        self.sent_packets = 0
+
+    @property
+    def max_item(self) -> int:
+        """The largest item (bytes) that fits in a packet on its own."""
+        return self.budget - HEADER_RESERVE
+
+    def push(self, cls: str, key: Hashable, field: str, data: bytes, what: str) -> None:
+        """Queue one pre-encoded item; ``what`` names it in the oversize error."""
+        if len(data) > self.budget - HEADER_RESERVE:
+            raise PayloadTooLarge(
+                f"{what} is {len(data)} bytes encoded; a packet holds at most "
+                f"{self.budget - HEADER_RESERVE} bytes of payload (VMConfig.packet_budget="
+                f"{self.budget})")
+        self.queues[cls].push(key, field, data)
+
+    def pending(self) -> bool:
+        for q in self.queues.values():
+            if q.items:
+                return True
+        return False
+
+    def build(self) -> bytes | None:
+        """Take items round-robin from the classes until the budget is full; ``None`` if idle."""
+        queues = [self.queues[c] for c in CLASSES]
+        active = [q for q in queues if q.items]
+        if not active:
+            return None
+        n = len(CLASSES)
+        order = [queues[(self._rr + i) % n] for i in range(n)]
+        self._rr = (self._rr + 1) % n
+        active = [q for q in order if q.items]
+        room = self.budget - HEADER_RESERVE
+        out: dict[str, list[bytes]] = {}
+        while active:
+            still = []
+            for q in active:
+                key, (field, data) = next(iter(q.items.items()))
+                if len(data) > room:
+                    continue  # this class waits for the next packet
+                del q.items[key]
+                room -= len(data)
+                out.setdefault(field, []).append(data)
+                if q.items:
+                    still.append(q)
+            active = still
+        if not out:
+            return None
+        pkt = assemble(self.sender, out)
+        self.sent_bytes += len(pkt)
+        self.sent_packets += 1
+        return pkt
+
+
+def assemble(sender: int, fields: dict[str, list[bytes]]) -> bytes:
+    """Concatenate pre-encoded items into a version-1 packet."""
+    p = msgpack.Packer(use_bin_type=True)
+    parts = [p.pack_map_header(2 + len(fields)), p.pack("v"), p.pack(PACKET_VERSION),
+             p.pack("s"), p.pack(sender)]
+    for name, items in fields.items():
+        parts.append(p.pack(name))
+        parts.append(p.pack_array_header(len(items)))
+        parts.extend(items)
+    return b"".join(parts)
+
+
+def encode(sender: int, **fields: list) -> bytes:
+    """Encode a whole packet from Python lists (for tests and tools)."""
+    return assemble(sender, {k: [pack(i) for i in v] for k, v in fields.items() if v})
+
+
+# --- decoding ---------------------------------------------------------------------------
+
+_KEY_TYPES = (int, str)
+
+
+def _check(cond: bool, what: str) -> None:
+    if not cond:
+        raise MalformedPacket(what)
+
+
+def decode(data: bytes) -> dict[str, Any]:
+    """Decode and validate a packet; raises ``MalformedPacket`` on any deviation.
+
+    Validation is complete before anything is applied, so a bad packet has no effect.
+    """
+    try:
+        msg = unpack(data)
+    except Exception as exc:  # msgpack raises several types for garbage
+        raise MalformedPacket(f"not msgpack: {type(exc).__name__}") from None
+    _check(isinstance(msg, dict), "packet is not a map")
+    _check(msg.get("v") == PACKET_VERSION, f"packet version {msg.get('v')!r} != {PACKET_VERSION}")
+    s = msg.get("s")
+    _check(type(s) is int and 0 <= s < 2**31, "sender id 's' missing or not an int32")
+    for name in msg:
+        _check(name in ("v", "s") or name in FIELDS, f"unknown field {name!r}")
+    w = msg.get("w")
+    if w is not None:
+        _check(isinstance(w, list) and all(type(x) is int for x in w), "'w' is not a list of ints")
+    b = msg.get("b")
+    if b is not None:
+        _check(isinstance(b, list), "'b' is not a list")
+        for it in b:
+            _check(isinstance(it, list) and len(it) == 2 and isinstance(it[0], _KEY_TYPES),
+                   "'b' item is not [topic, value]")
+    g = msg.get("g")
+    if g is not None:
+        _check(isinstance(g, list), "'g' is not a list")
+        for it in g:
+            _check(isinstance(it, list) and len(it) == 8, "'g' item has not 8 fields")
+            sid, rule, key, stamp, writer, base, dtime, raw = it
+            _check(isinstance(sid, _KEY_TYPES) and isinstance(key, _KEY_TYPES),
+                   "'g' sid/key not int or str")
+            _check(rule is None or isinstance(rule, str), "'g' rule not str or nil")
+            _check(type(stamp) is int and 0 < stamp < 2**64, "'g' stamp not a uint64")
+            _check(type(writer) is int and 0 <= writer < 2**31, "'g' writer not an int32")
+            _check(type(base) is int and 0 <= base < 2**64, "'g' base not a uint64")
+            _check(dtime is None or isinstance(dtime, (int, float)), "'g' dtime not a number")
+            _check(isinstance(raw, bytes), "'g' raw value not bytes")
+    d = msg.get("d")
+    if d is not None:
+        _check(isinstance(d, list), "'d' is not a list")
+        for it in d:
+            _check(isinstance(it, list) and len(it) == 4 and isinstance(it[0], _KEY_TYPES)
+                   and (it[1] is None or isinstance(it[1], str))
+                   and type(it[2]) is int and type(it[3]) is int, "'d' item malformed")
+    q = msg.get("q")
+    if q is not None:
+        _check(isinstance(q, list), "'q' is not a list")
+        for it in q:
+            _check(isinstance(it, list) and len(it) == 2 and isinstance(it[0], _KEY_TYPES)
+                   and isinstance(it[1], _KEY_TYPES), "'q' item malformed")
+    return msg
+
+
+def iter_items(msg: dict[str, Any], field: str) -> Iterator[list]:
+    return iter(msg.get(field) or ())

@@ -1,0 +1,100 @@
+"""``Robot``: the context handed to every script hook; all a script can see and do.
+
+Attributes (read them, do not assign them): ``id`` (int), ``role`` (str), ``params`` (dict,
+mission data from the launcher), ``dt`` (s, one control step), ``step_count`` (int),
+``time`` (s), ``rng`` (``numpy.random.Generator``, one stream per robot derived from the run
+seed and the id), ``pose`` (``Pose(x, y, theta)`` in the world frame, m and rad, or ``None``
+on a robot without localization), ``neighbors`` (``runtime.neighbors.Neighbors``).
+
+Read-write: ``status`` (dict of scalars the world records when it changes).
+
+Actions: ``goto(vx, vy)`` (m/s, robot frame; last call in a step wins, no call stands still),
+``log(kind, **fields)``, ``finish(reason)``, and the primitives ``stigmergy(sid, merge=...)``,
+``swarm(sid)``, ``barrier(name, members=..., timeout=...)``.
+"""
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any, Iterable
+
+import numpy as np
+
+from runtime.barrier import Barrier
+from runtime.script import Pose
+
+if TYPE_CHECKING:
+    from runtime.neighbors import Neighbors
+    from runtime.stigmergy import MergeFn, Stigmergy, StigmergyHub
+    from runtime.swarm import Swarm, SwarmState
+
+
+class Robot:
+    """The per-robot script context (see the module docs)."""
+
+    def __init__(self, robot_id: int, role: str, params: dict, dt: float, seed: int,
+                 neighbors: "Neighbors", hub: "StigmergyHub", swarms: "SwarmState") -> None:
+        self.id = robot_id
+        self.role = role
+        self.params = params
+        self.dt = dt
+        self.step_count = 0
+        self.time = 0.0
+        self.rng: np.random.Generator = np.random.default_rng(
+            np.random.SeedSequence([seed, robot_id]))
+        self.pose: Pose | None = None
+        self.neighbors = neighbors
+        self.status: dict[str, Any] = {}
+        self._hub = hub
+        self._swarms = swarms
+        self._barriers: dict[str, Barrier] = {}
+        self._cmd = (0.0, 0.0)
+        self._events: list[tuple[str, dict]] = []
+        self._done: str | None = None
+
+    def goto(self, vx: float, vy: float) -> None:
+        """Command the velocity vector ``(vx, vy)`` m/s in the robot frame (x forward, y left)."""
+        vx = float(vx)
+        vy = float(vy)
+        if not (math.isfinite(vx) and math.isfinite(vy)):
+            raise ValueError(f"goto: velocity must be finite, got ({vx}, {vy})")
+        self._cmd = (vx, vy)
+
+    def log(self, kind: str, **fields: Any) -> None:
+        """Record an event ``kind`` with msgpack-able ``fields`` in the run's event log."""
+        self._events.append((str(kind), fields))
+
+    def finish(self, reason: str = "done") -> None:
+        """Declare this robot's mission complete (reported once)."""
+        if self._done is None:
+            self._done = str(reason)
+
+    @property
+    def finished(self) -> str | None:
+        """The reason given to ``finish``, or ``None``."""
+        return self._done
+
+    def stigmergy(self, sid: int | str, merge: "str | MergeFn | None" = None) -> "Stigmergy":
+        """The virtual stigmergy ``sid`` (created on first use); see ``runtime.stigmergy``."""
+        return self._hub.open(sid, merge)
+
+    def swarm(self, sid: int) -> "Swarm":
+        """The swarm ``sid`` (created on first use, this robot not a member); see
+        ``runtime.swarm``."""
+        return self._swarms.get(sid)
+
+    def barrier(self, name: str, members: "Iterable[int] | Swarm | int | None" = None, *,
+                timeout: float | None = None, count: int | None = None) -> Barrier:
+        """The barrier ``name`` (created on first use; later calls update members and
+        timeout when given); see ``runtime.barrier``."""
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"barrier name must be a non-empty str, got {name!r}")
+        b = self._barriers.get(name)
+        if b is None:
+            if members is None:
+                raise ValueError(f"barrier {name!r}: members are required when it is created "
+                                 f"(a swarm, a swarm id or an iterable of robot ids)")
+            b = self._barriers[name] = Barrier(self._hub, self._swarms, self.id, name, members,
+                                               timeout, count)
+        else:
+            b.configure(self._swarms, members, timeout, count)
+        return b

@@ -1,0 +1,420 @@
+"""``robot.stigmergy(sid)``: virtual stigmergy, a key-value table every robot replicates.
+
+Buzz's virtual stigmergy, made a convergent replicated data type::
+
+    cps = robot.stigmergy(7)
+    cps.put("density", 0.7)            # -> True if stored (and flooded)
+    cps.get("density")                 # -> 0.7, or None (local read, never blocks)
+    cps.delete("density")              # a tombstone, garbage-collected later
+    cps.size(); cps.foreach(lambda key, value, robot: ...)
+
+    bids = robot.stigmergy(8, merge="min")   # "keep the smaller bid"
+
+Semantics:
+
+- Every entry carries a 64-bit Lamport stamp and its writer's id. A put stamps
+  ``max(stamps seen in this stigmergy) + 1``, so a write made after seeing another wins it.
+- The merge rule decides which of two versions of a key survives. It must be a total order
+  on versions so that replicas converge whatever the order, loss or duplication of messages.
+  Built in: ``"lww"`` (default: the larger ``(stamp, writer)``), ``"min"`` / ``"max"``
+  (smaller / larger value, ties by stamp), ``"min:<field>"`` / ``"max:<field>"`` (compare
+  ``value[field]`` of dict values). Under min/max, a delete beats every earlier value and a
+  put made after seeing the delete beats the delete, so an auction can be re-run. A callable
+  ``fn(key, local, remote) -> Entry`` (returning one of its arguments) is also accepted, but
+  a robot relaying a stigmergy it never opened only knows the built-in rules.
+- A put is merged like a remote update: under "min" a larger bid than the one held is refused
+  (``put`` returns False). A put of the value already held does nothing (no re-flood).
+- Values are stored by copy (as msgpack bytes): mutating a dict after ``put`` or after
+  ``get`` does not change the replica.
+- Every robot relays every stigmergy it hears, whether its script opened it or not.
+- Robots exchange periodic digests (entry count and a hash) with their neighbours; on a
+  mismatch both sides re-send their entries, so late joiners and robots that lost packets
+  still learn every key. Digests are small and sent every ``VMConfig.digest_period`` steps.
+- ``get`` of an unknown key asks the neighbours at most once per ``VMConfig.query_backoff``
+  steps; a query is answered by robots holding the key and never forwarded.
+- Tombstones are kept ``VMConfig.tombstone_ttl`` seconds after the delete, then dropped; a
+  robot partitioned away for longer than that may bring a deleted value back.
+
+``onconflict(fn)`` sets the merge rule (Buzz's conflict handler, as a total order);
+``onconflictlost(fn(key, entry))`` is called when an entry this robot wrote is replaced by
+another robot's.
+"""
+from __future__ import annotations
+
+import zlib
+from typing import Any, Callable, Hashable, Iterator
+
+from runtime.packet import Outbox, pack, unpack
+
+Key = int | str
+_SCALARS = (int, float, str, bool, bytes, type(None))
+_MISSING = object()
+
+
+class Entry:
+    """One version of a key: ``value``, ``robot`` (writer id), ``stamp``, ``deleted``."""
+
+    __slots__ = ("key", "stamp", "writer", "base", "dtime", "raw", "_value", "hash")
+
+    def __init__(self, key: Key, stamp: int, writer: int, base: int, dtime: float | None,
+                 raw: bytes) -> None:
+        self.key = key
+        self.stamp = stamp
+        self.writer = writer
+        self.base = base          # stamp of the tombstone this version was written over
+        self.dtime = dtime        # deletion time (s) for a tombstone, None when live
+        self.raw = raw            # value as msgpack bytes
+        self._value: Any = _MISSING
+        b = pack([key, stamp, writer])
+        self.hash = (zlib.crc32(b) << 32) | zlib.crc32(b, 0x9E3779B9)
+
+    @property
+    def value(self) -> Any:
+        """The stored value (a fresh copy for lists and dicts); ``None`` for a tombstone."""
+        v = self._value
+        if v is _MISSING:
+            v = None if self.dtime is not None else unpack(self.raw)
+            if isinstance(v, _SCALARS):
+                self._value = v
+            return v
+        return v
+
+    @property
+    def robot(self) -> int:
+        return self.writer
+
+    @property
+    def deleted(self) -> bool:
+        return self.dtime is not None
+
+    def wire(self, sid: Key, rule: str | None) -> bytes:
+        return pack([sid, rule, self.key, self.stamp, self.writer, self.base, self.dtime,
+                     self.raw])
+
+    def __repr__(self) -> str:
+        return (f"Entry({self.key!r}, value={self.value!r}, stamp={self.stamp}, "
+                f"robot={self.writer}{', deleted' if self.deleted else ''})")
+
+
+# --- merge rules ------------------------------------------------------------------------
+
+MergeFn = Callable[[Key, Entry, Entry], Entry]
+
+
+def _newer(a: Entry, b: Entry) -> bool:
+    return (a.stamp, a.writer) > (b.stamp, b.writer)
+
+
+class Rule:
+    """A merge rule: ``wins(key, new, cur)`` is True if version ``new`` replaces ``cur``."""
+
+    def __init__(self, name: str | None, fn: MergeFn | None = None) -> None:
+        self.name = name          # sent on the wire (None = "lww", custom rules send None)
+        self.fn = fn
+        self.sign = 0
+        self.field: str | None = None
+        if name is not None:
+            kind, _, field = name.partition(":")
+            if kind not in ("min", "max") or (kind != name and not field):
+                raise ValueError(f"stigmergy merge rule {name!r}: expected 'lww', 'min', "
+                                 f"'max', 'min:<field>', 'max:<field>' or a callable")
+            self.sign = -1 if kind == "min" else 1
+            self.field = field or None
+
+    def _metric(self, e: Entry) -> Any:
+        v = e.value
+        return v.get(self.field) if self.field is not None and isinstance(v, dict) else v
+
+    def wins(self, key: Key, new: Entry, cur: Entry) -> bool:
+        if self.fn is not None:
+            return self.fn(key, cur, new) is new
+        if self.sign == 0:
+            return _newer(new, cur)
+        if new.base != cur.base:
+            return new.base > cur.base
+        nlive, clive = new.dtime is None, cur.dtime is None
+        if nlive != clive:
+            return nlive
+        if nlive:
+            a, b = self._metric(new), self._metric(cur)
+            try:
+                if a != b:
+                    return (a > b) if self.sign > 0 else (a < b)
+            except TypeError:
+                pass  # incomparable values: fall back to the stamp order
+        return _newer(new, cur)
+
+
+LWW = Rule(None)
+
+
+def make_rule(merge: str | MergeFn | None) -> Rule:
+    if merge is None or merge == "lww":
+        return LWW
+    if callable(merge):
+        return Rule(None, merge)
+    if isinstance(merge, str):
+        return Rule(merge)
+    raise TypeError(f"stigmergy merge rule must be a str or a callable, not "
+                    f"{type(merge).__name__}")
+
+
+# --- one replica --------------------------------------------------------------------------
+
+class Stigmergy:
+    """This robot's replica of one virtual stigmergy (see the module docs)."""
+
+    def __init__(self, hub: "StigmergyHub", sid: Key, rule: Rule, cls: str) -> None:
+        self._hub = hub
+        self.id = sid
+        self.rule = rule
+        self.cls = cls             # outbox traffic class: "stigmergy" or "barrier"
+        self.entries: dict[Key, Entry] = {}
+        self.clock = 0             # largest stamp seen
+        self.digest_hash = 0       # xor of the entries' hashes
+        self.live = 0
+        self.opened = False        # opened by the script (else: only relayed)
+        self._lost: Callable[[Key, Entry], Any] | None = None
+        self._last_repair = -(10**9)
+
+    # -- script API --
+
+    def put(self, key: Key, value: Any) -> bool:
+        """Store ``value`` under ``key`` and flood it; False if the merge rule refuses it."""
+        if not isinstance(key, (int, str)):
+            raise TypeError(f"stigmergy key must be int or str, not {type(key).__name__}")
+        raw = pack(value)
+        cur = self.entries.get(key)
+        if cur is not None and cur.dtime is None and cur.raw == raw:
+            return True
+        return self._local(key, raw, None, cur, f"stigmergy {self.id!r} key {key!r}")
+
+    def delete(self, key: Key) -> bool:
+        """Delete ``key`` (a tombstone that floods like a put); False if absent."""
+        cur = self.entries.get(key)
+        if cur is None or cur.dtime is not None:
+            return False
+        return self._local(key, b"\xc0", float(self._hub.time), cur, f"delete {key!r}")
+
+    def get(self, key: Key) -> Any:
+        """The value under ``key`` in this replica, or ``None``."""
+        e = self.entries.get(key)
+        if e is None:
+            self._hub.query(self, key)
+            return None
+        return e.value
+
+    def entry(self, key: Key) -> Entry | None:
+        """The full version held for ``key`` (value, robot, stamp, deleted), or ``None``."""
+        return self.entries.get(key)
+
+    def size(self) -> int:
+        """Number of live keys."""
+        return self.live
+
+    def keys(self) -> list[Key]:
+        return [k for k, e in self.entries.items() if e.dtime is None]
+
+    def foreach(self, fn: Callable[[Key, Any, int], Any]) -> None:
+        """Call ``fn(key, value, robot)`` for each live key."""
+        for k, e in list(self.entries.items()):
+            if e.dtime is None:
+                fn(k, e.value, e.writer)
+
+    def __iter__(self) -> Iterator[Key]:
+        return iter(self.keys())
+
+    def onconflict(self, fn: MergeFn) -> None:
+        """Set the merge rule: ``fn(key, local, remote)`` returns the version to keep."""
+        self.rule = Rule(None, fn)
+
+    def onconflictlost(self, fn: Callable[[Key, Entry], Any]) -> None:
+        """Call ``fn(key, entry)`` when a version this robot wrote is replaced by another's."""
+        self._lost = fn
+
+    # -- machinery --
+
+    def _local(self, key: Key, raw: bytes, dtime: float | None, cur: Entry | None,
+               what: str) -> bool:
+        stamp = self.clock + 1
+        if cur is None:
+            base = 0
+        else:
+            base = cur.stamp if cur.dtime is not None else cur.base
+            if dtime is not None:
+                base = stamp
+        e = Entry(key, stamp, self._hub.robot_id, base, dtime, raw)
+        if cur is not None and not self.rule.wins(key, e, cur):
+            return False
+        wire = e.wire(self.id, self.rule.name)
+        self._hub.outbox.push(self.cls, (self.id, key), "g", wire, what)  # may raise
+        self.clock = stamp
+        self._store(key, e, cur)
+        return True
+
+    def _store(self, key: Key, e: Entry, cur: Entry | None) -> None:
+        if cur is not None:
+            self.digest_hash ^= cur.hash
+            self.live -= cur.dtime is None
+        self.entries[key] = e
+        self.digest_hash ^= e.hash
+        self.live += e.dtime is None
+
+    def merge(self, key: Key, stamp: int, writer: int, base: int, dtime: float | None,
+              raw: bytes) -> bool:
+        """Merge a remote version; True if it changed the replica (and was relayed)."""
+        hub = self._hub
+        cur = self.entries.get(key)
+        if cur is not None and cur.stamp == stamp and cur.writer == writer:
+            hub.stats["duplicates"] += 1
+            return False
+        if stamp > self.clock:
+            self.clock = stamp
+        if dtime is not None and hub.time - dtime > hub.tombstone_ttl:
+            return False  # an expired tombstone: already collected elsewhere
+        e = Entry(key, stamp, writer, base, dtime, raw)
+        if cur is not None and not self.rule.wins(key, e, cur):
+            # The sender is behind: send it (and everyone around) the version we hold.
+            hub.outbox.push(self.cls, (self.id, key), "g", cur.wire(self.id, self.rule.name),
+                            "stigmergy entry")
+            return False
+        hub.stats["merges"] += 1
+        self._store(key, e, cur)
+        hub.outbox.push(self.cls, (self.id, key), "g", e.wire(self.id, self.rule.name),
+                        "stigmergy entry")
+        if cur is not None and cur.writer == hub.robot_id and writer != hub.robot_id \
+                and self._lost is not None:
+            self._lost(key, cur)
+        return True
+
+    def repair(self, step: int, period: int) -> None:
+        """Re-send every entry (digest mismatch), at most once per ``period`` steps."""
+        if step - self._last_repair < period:
+            return
+        self._last_repair = step
+        hub = self._hub
+        for k, e in self.entries.items():
+            hub.outbox.push(self.cls, (self.id, k), "g", e.wire(self.id, self.rule.name),
+                            "stigmergy entry")
+
+    def collect(self, now: float, ttl: float) -> None:
+        """Drop tombstones older than ``ttl`` seconds."""
+        dead = [k for k, e in self.entries.items() if e.dtime is not None and now - e.dtime > ttl]
+        for k in dead:
+            self.digest_hash ^= self.entries.pop(k).hash
+
+    def digest(self) -> bytes:
+        return pack([self.id, self.rule.name, len(self.entries), self.digest_hash])
+
+    def snapshot(self) -> dict:
+        return {"rule": self.rule.name or ("custom" if self.rule.fn else "lww"),
+                "clock": self.clock,
+                "entries": {str(k): {"value": e.value, "robot": e.writer, "stamp": e.stamp,
+                                     "deleted": e.deleted} for k, e in self.entries.items()}}
+
+
+# --- all replicas of one robot ------------------------------------------------------------
+
+class StigmergyHub:
+    """Every stigmergy replica of one robot, and the digest / query / GC machinery."""
+
+    def __init__(self, robot_id: int, outbox: Outbox, *, digest_period: int, digest_max: int,
+                 query_backoff: int, tombstone_ttl: float) -> None:
+        self.robot_id = robot_id
+        self.outbox = outbox
+        self.digest_period = digest_period
+        self.digest_max = digest_max
+        self.query_backoff = query_backoff
+        self.tombstone_ttl = tombstone_ttl
+        self.stigs: dict[Key, Stigmergy] = {}
+        self.step = 0
+        self.time = 0.0
+        self._queried: dict[tuple, int] = {}
+        self._digest_rr = 0
+        self._digest_sent: dict[Key, int] = {}
+        self.stats = {"merges": 0, "duplicates": 0, "digest_mismatch": 0, "queries": 0}
+
+    def open(self, sid: Key, merge: str | MergeFn | None = None, *, cls: str = "stigmergy"
+             ) -> Stigmergy:
+        """The replica ``sid``, created if needed; a ``merge`` given replaces the rule."""
+        if not isinstance(sid, (int, str)):
+            raise TypeError(f"stigmergy id must be int or str, not {type(sid).__name__}")
+        s = self.stigs.get(sid)
+        if s is None:
+            s = self.stigs[sid] = Stigmergy(self, sid, make_rule(merge), cls)
+        elif merge is not None:
+            s.rule = make_rule(merge)
+        s.opened = True
+        return s
+
+    def _replica(self, sid: Key, rule: str | None) -> Stigmergy:
+        s = self.stigs.get(sid)
+        if s is None:
+            cls = "barrier" if isinstance(sid, str) and sid.startswith("!bar:") else "stigmergy"
+            try:
+                r = make_rule(rule)
+            except ValueError:
+                r = LWW
+            s = self.stigs[sid] = Stigmergy(self, sid, r, cls)
+        return s
+
+    def on_entries(self, items: list[list]) -> None:
+        for sid, rule, key, stamp, writer, base, dtime, raw in items:
+            self._replica(sid, rule).merge(key, stamp, writer, base, dtime, raw)
+
+    def on_digests(self, items: list[list]) -> None:
+        for sid, rule, count, h in items:
+            s = self.stigs.get(sid)
+            if s is None:
+                s = self._replica(sid, rule)
+            if len(s.entries) == count and s.digest_hash == h:
+                continue
+            self.stats["digest_mismatch"] += 1
+            s.repair(self.step, self.digest_period)
+            # Tell the other side what we hold, so it re-sends what we lack.
+            if self.step - self._digest_sent.get(sid, -(10**9)) >= self.digest_period:
+                self._digest_sent[sid] = self.step
+                self.outbox.push(s.cls, ("d", sid), "d", s.digest(), "digest")
+
+    def on_queries(self, items: list[list]) -> None:
+        for sid, key in items:
+            s = self.stigs.get(sid)
+            e = s.entries.get(key) if s is not None else None
+            if e is not None:
+                self.outbox.push(s.cls, (sid, key), "g", e.wire(sid, s.rule.name),
+                                 "stigmergy entry")
+
+    def query(self, s: Stigmergy, key: Key) -> None:
+        if self.query_backoff <= 0:
+            return
+        q = (s.id, key)
+        last = self._queried.get(q)
+        if last is not None and self.step - last < self.query_backoff:
+            return
+        if len(self._queried) > 1024:
+            self._queried.clear()
+        self._queried[q] = self.step
+        self.stats["queries"] += 1
+        self.outbox.push(s.cls, ("q", s.id, key), "q", pack([s.id, key]), "query")
+
+    def tick(self, step: int, time: float, due: bool) -> None:
+        """Advance the clock; on ``due`` steps queue digests and collect tombstones."""
+        self.step = step
+        self.time = time
+        if not due or not self.stigs:
+            return
+        sids = [s for s in self.stigs.values() if s.entries]
+        for s in sids:
+            s.collect(time, self.tombstone_ttl)
+        if not sids:
+            return
+        n = min(self.digest_max, len(sids))
+        start = self._digest_rr % len(sids)
+        self._digest_rr += n
+        for i in range(n):
+            s = sids[(start + i) % len(sids)]
+            self._digest_sent[s.id] = step
+            self.outbox.push(s.cls, ("d", s.id), "d", s.digest(), "digest")
+
+    def snapshot(self) -> dict:
+        return {str(sid): s.snapshot() for sid, s in self.stigs.items()}

@@ -1,0 +1,154 @@
+"""``robot.swarm(sid)``: swarms, Buzz's named groups of robots.
+
+A swarm is an int id. Each robot decides for itself whether it is a member (``join``,
+``leave``, ``select``); the set operations create a new swarm that this robot joins or not
+according to its membership of the operands *now* (a snapshot, as in Buzz)::
+
+    workers = robot.swarm(1)
+    workers.select(robot.role == "worker")     # join if true, leave if false
+    if workers.in_(): ...                      # Buzz's swarm.in()
+    workers.exec(lambda: robot.goto(0.1, 0))   # run only on members
+    idle = workers.others(3)                   # swarm 3 = robots not in swarm 1
+
+Membership is gossiped to neighbours: every robot's packet carries its swarm list when it
+changes and every ``VMConfig.swarm_period`` steps; a neighbour's entry ages out after
+``VMConfig.swarm_max_age`` steps without news. ``robot.neighbors.kin()`` and each
+neighbour's ``swarms`` come from this table; ``members()`` lists the robots heard to be in
+the swarm (plus this one).
+"""
+from __future__ import annotations
+
+from typing import Any, Callable
+
+from runtime.packet import Outbox, pack
+
+_NONE: frozenset = frozenset()
+
+
+class SwarmTable:
+    """Swarm lists gossiped by other robots: ``robot id -> (frozenset, step last heard)``."""
+
+    __slots__ = ("_entries", "max_age")
+
+    def __init__(self, max_age: int) -> None:
+        self._entries: dict[int, tuple[frozenset, int]] = {}
+        self.max_age = max_age
+
+    def heard(self, rid: int, swarms: list[int], step: int) -> None:
+        old = self._entries.get(rid)
+        fs = old[0] if old is not None and len(old[0]) == len(swarms) and \
+            old[0].issuperset(swarms) else frozenset(swarms)
+        self._entries[rid] = (fs, step)
+
+    def swarms_of(self, rid: int) -> frozenset:
+        e = self._entries.get(rid)
+        return _NONE if e is None else e[0]
+
+    def age(self, step: int) -> None:
+        """Drop entries not refreshed for more than ``max_age`` steps."""
+        limit = step - self.max_age
+        stale = [r for r, (_, t) in self._entries.items() if t < limit]
+        for r in stale:
+            del self._entries[r]
+
+    def forget(self, rid: int) -> None:
+        self._entries.pop(rid, None)
+
+    def members(self, sid: int) -> set[int]:
+        return {r for r, (fs, _) in self._entries.items() if sid in fs}
+
+    def snapshot(self) -> dict[int, list[int]]:
+        return {r: sorted(fs) for r, (fs, _) in self._entries.items()}
+
+
+class SwarmState:
+    """This robot's own memberships, the gossip table and the swarm objects."""
+
+    def __init__(self, robot_id: int, outbox: Outbox, max_age: int) -> None:
+        self.robot_id = robot_id
+        self.mine: set[int] = set()
+        self.table = SwarmTable(max_age)
+        self._outbox = outbox
+        self._swarms: dict[int, Swarm] = {}
+
+    def get(self, sid: int) -> "Swarm":
+        if type(sid) is not int:
+            raise TypeError(f"swarm id must be an int, not {type(sid).__name__}")
+        s = self._swarms.get(sid)
+        if s is None:
+            s = self._swarms[sid] = Swarm(self, sid)
+        return s
+
+    def set_member(self, sid: int, member: bool) -> None:
+        if member == (sid in self.mine):
+            return
+        if member:
+            self.mine.add(sid)
+        else:
+            self.mine.discard(sid)
+        self.gossip()
+
+    def gossip(self) -> None:
+        """Queue this robot's swarm list (replaces any list still waiting)."""
+        self._outbox.push("swarm", "w", "w", pack(sorted(self.mine)), "swarm list")
+
+    def gossip_packed(self) -> bytes:
+        return pack(sorted(self.mine))
+
+
+class Swarm:
+    """One swarm as seen by this robot (Buzz's swarm object)."""
+
+    __slots__ = ("_state", "id")
+
+    def __init__(self, state: SwarmState, sid: int) -> None:
+        self._state = state
+        self.id = sid
+
+    def join(self) -> None:
+        """Make this robot a member."""
+        self._state.set_member(self.id, True)
+
+    def leave(self) -> None:
+        """Make this robot stop being a member."""
+        self._state.set_member(self.id, False)
+
+    def select(self, condition: bool) -> None:
+        """Join if ``condition`` is true, leave otherwise."""
+        self._state.set_member(self.id, bool(condition))
+
+    def in_(self) -> bool:
+        """True if this robot is a member (Buzz's ``swarm.in()``)."""
+        return self.id in self._state.mine
+
+    def exec(self, fn: Callable[[], Any]) -> Any:
+        """Call ``fn()`` if this robot is a member; returns its result (or ``None``)."""
+        return fn() if self.id in self._state.mine else None
+
+    def members(self) -> set[int]:
+        """Robots known (by gossip, or this one) to be members."""
+        m = self._state.table.members(self.id)
+        if self.id in self._state.mine:
+            m.add(self._state.robot_id)
+        return m
+
+    def _derive(self, sid: int, member: bool) -> "Swarm":
+        s = self._state.get(sid)
+        self._state.set_member(sid, member)
+        return s
+
+    def others(self, sid: int) -> "Swarm":
+        """Create swarm ``sid`` of the robots not in this swarm."""
+        return self._derive(sid, not self.in_())
+
+    def union(self, sid: int, other: "Swarm") -> "Swarm":
+        """Create swarm ``sid`` of the robots in this swarm or in ``other``."""
+        return self._derive(sid, self.in_() or other.in_())
+
+    def intersection(self, sid: int, other: "Swarm") -> "Swarm":
+        """Create swarm ``sid`` of the robots in both this swarm and ``other``."""
+        return self._derive(sid, self.in_() and other.in_())
+
+    def difference(self, sid: int, other: "Swarm") -> "Swarm":
+        """Create swarm ``sid`` of the robots in this swarm but not in ``other``."""
+        return self._derive(sid, self.in_() and not other.in_())

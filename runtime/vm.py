@@ -1,0 +1,267 @@
+"""The VM: runs one robot's script, one control step per ``tick``.
+
+Hosts (one per process, or many packed in one process) and the local simulator drive VMs::
+
+    vm = VM(7, Aggregate(), role="worker", seed=1, params={}, localization=False)
+    vm.start()                           # script.init
+    out = vm.tick(TickIn(step=0, time=0.0, pose=None, nbr_ids=..., nbr_dist=...,
+                         nbr_azi=..., inbox=[], dead=[]))
+    out.cmd, out.packet                  # (vx, vy) m/s robot frame; bytes | None
+    vm.stop()                            # script.destroy
+
+A tick: refresh the neighbour table, forget the dead, decode the inbox (malformed packets
+are counted and dropped) and run the listeners and stigmergy merges, poll the barriers, run
+``step()``, then build at most one outgoing packet of at most ``VMConfig.packet_budget``
+bytes. An exception in a hook is caught: the tick reports it in ``TickOut.error`` (robot id
+and traceback), commands zero velocity, and the VM keeps going.
+"""
+from __future__ import annotations
+
+import traceback
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+from runtime.neighbors import Neighbors
+from runtime.packet import MalformedPacket, Outbox, decode
+from runtime.robot import Robot
+from runtime.script import Pose, Script
+from runtime.stigmergy import StigmergyHub
+from runtime.swarm import SwarmState
+
+
+@dataclass(frozen=True)
+class VMConfig:
+    """Runtime limits and periods. Steps are control steps (``dt`` s each)."""
+
+    dt: float = 0.1                  # s per control step
+    packet_budget: int = 4096        # bytes per outgoing packet (one packet per step)
+    digest_period: int = 10          # steps between stigmergy digests (and swarm gossip)
+    digest_max: int = 8              # stigmergy digests per packet at most
+    swarm_max_age: int = 50          # steps before a silent neighbour's swarm list expires
+    query_backoff: int = 50          # steps between queries of one unknown key; 0 = never
+    tombstone_ttl: float = 60.0      # s a deleted key's tombstone is kept
+    broadcast_queue: int = 64        # pending broadcast topics at most
+    stigmergy_queue: int = 4096      # pending stigmergy items at most
+    barrier_queue: int = 256         # pending barrier items at most
+
+    def __post_init__(self) -> None:
+        limits = {"dt": (1e-4, 10.0), "packet_budget": (256, 1 << 20),
+                  "digest_period": (1, 10**6), "digest_max": (1, 1024),
+                  "swarm_max_age": (1, 10**6), "query_backoff": (0, 10**6),
+                  "tombstone_ttl": (0.0, 1e9), "broadcast_queue": (1, 10**6),
+                  "stigmergy_queue": (1, 10**7), "barrier_queue": (1, 10**6)}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            lo, hi = limits[f.name]
+            kind = float if f.type == "float" else int
+            ok = (isinstance(v, (int, float)) if kind is float else type(v) is int)
+            if not ok or not lo <= v <= hi:
+                raise ValueError(f"VMConfig.{f.name}: expected {kind.__name__} in "
+                                 f"[{lo}, {hi}], got {v!r}")
+
+
+@dataclass(slots=True)
+class TickIn:
+    """What a VM receives each step (see docs/CONTRACTS.md section 2)."""
+
+    step: int
+    time: float                                  # s
+    pose: tuple[float, float, float] | None      # world frame m, rad; None = no localization
+    nbr_ids: np.ndarray                          # int32[k]
+    nbr_dist: np.ndarray                         # float32[k], m
+    nbr_azi: np.ndarray                          # float32[k], rad, robot frame
+    inbox: list[bytes] = field(default_factory=list)   # raw packets, by sender id
+    dead: list[int] = field(default_factory=list)      # robots known lost
+
+
+@dataclass(slots=True)
+class TickOut:
+    """What a VM answers each step."""
+
+    cmd: tuple[float, float]                     # (vx, vy) m/s, robot frame
+    packet: bytes | None                         # at most one per step
+    status: dict | None                          # only when changed
+    events: list                                 # [(kind, fields)]
+    done: str | None                             # reason, reported once
+    error: str | None                            # traceback of a hook that raised
+
+
+_ZERO = (0.0, 0.0)
+
+
+class VM:
+    """One robot's script runtime (see the module docs)."""
+
+    def __init__(self, robot_id: int, script: Script, *, role: str, seed: int, params: dict,
+                 localization: bool, config: VMConfig = VMConfig()) -> None:
+        if type(robot_id) is not int or not 0 <= robot_id < 2**31:
+            raise ValueError(f"VM robot_id: expected an int in [0, 2**31), got {robot_id!r}")
+        if not isinstance(script, Script):
+            raise TypeError(f"VM script: expected a runtime.Script, got {type(script).__name__}")
+        self.id = robot_id
+        self.script = script
+        self.localization = bool(localization)
+        self.config = config
+        c = config
+        self.outbox = Outbox(robot_id, c.packet_budget,
+                             {"broadcast": c.broadcast_queue, "stigmergy": c.stigmergy_queue,
+                              "barrier": c.barrier_queue, "swarm": 4})
+        self.swarms = SwarmState(robot_id, self.outbox, c.swarm_max_age)
+        self.hub = StigmergyHub(robot_id, self.outbox, digest_period=c.digest_period,
+                                digest_max=c.digest_max, query_backoff=c.query_backoff,
+                                tombstone_ttl=c.tombstone_ttl)
+        self.neighbors = Neighbors(self.outbox, self.swarms.table, lambda: self.swarms.mine)
+        self.robot = Robot(robot_id, role, params, c.dt, seed, self.neighbors, self.hub,
+                           self.swarms)
+        self.stats = {"ticks": 0, "packets_in": 0, "malformed": 0, "errors": 0}
+        self._last_status: dict = {}
+        self._done_reported = False
+        self._pending_error: str | None = None
+        self._last_error: str | None = None
+        self._started = False
+
+    # -- lifecycle --
+
+    def start(self) -> None:
+        """Run ``script.init``; an exception is reported in the first ``TickOut``."""
+        self._started = True
+        self._guard(self.script.init)
+
+    def stop(self) -> None:
+        """Run ``script.destroy`` (exceptions are swallowed and counted)."""
+        if self._started:
+            self._started = False
+            self._guard(self.script.destroy)
+
+    def _guard(self, hook: Any) -> bool:
+        try:
+            hook(self.robot)
+            return True
+        except Exception:
+            self._fail()
+            return False
+
+    def _fail(self) -> None:
+        self.stats["errors"] += 1
+        text = f"robot {self.id}: " + traceback.format_exc()
+        if self._pending_error is None:
+            self._pending_error = text
+
+    def forget(self, rid: int) -> None:
+        """Stop waiting for robot ``rid`` in barriers and drop its swarm gossip."""
+        for b in self.robot._barriers.values():
+            b.forget(rid)
+        self.swarms.table.forget(rid)
+
+    # -- one step --
+
+    def tick(self, t: TickIn) -> TickOut:
+        """Listeners, then ``step()``; returns the command and the outgoing packet."""
+        r = self.robot
+        step = t.step
+        r.step_count = step
+        r.time = t.time
+        if self.localization and t.pose is not None:
+            p = t.pose
+            r.pose = Pose(float(p[0]), float(p[1]), float(p[2]))
+        else:
+            r.pose = None
+        self.neighbors._update(t.nbr_ids, t.nbr_dist, t.nbr_azi)
+        for d in t.dead:
+            self.forget(d)
+        due = (step + self.id) % self.config.digest_period == 0
+        self.hub.tick(step, t.time, due)
+        if due:
+            self.swarms.table.age(step)
+            if self.swarms.mine:
+                self.swarms.gossip()
+        r._cmd = _ZERO
+        if t.inbox:
+            self._receive(t.inbox, step)
+        for b in r._barriers.values():
+            if not self._guard(lambda _r, b=b: b.poll(r.log)):
+                break
+        ok = self._guard(self.script.step)
+        self.stats["ticks"] += 1
+        return self._out(ok)
+
+    def _receive(self, inbox: list[bytes], step: int) -> None:
+        stats = self.stats
+        hub = self.hub
+        table = self.swarms.table
+        nbrs = self.neighbors
+        for pkt in inbox:
+            stats["packets_in"] += 1
+            try:
+                msg = decode(pkt)
+            except MalformedPacket:
+                stats["malformed"] += 1
+                continue
+            sender = msg["s"]
+            if sender == self.id:
+                continue
+            try:
+                w = msg.get("w")
+                if w is not None:
+                    table.heard(sender, w, step)
+                g = msg.get("g")
+                if g:
+                    hub.on_entries(g)
+                q = msg.get("q")
+                if q:
+                    hub.on_queries(q)
+                d = msg.get("d")
+                if d:
+                    hub.on_digests(d)
+                b = msg.get("b")
+                if b:
+                    for topic, value in b:
+                        nbrs._deliver(topic, value, sender)
+            except Exception:
+                self._fail()  # a listener or merge rule raised; go on with the next packet
+
+    def _out(self, ok: bool) -> TickOut:
+        r = self.robot
+        cmd = r._cmd if ok else _ZERO
+        status = None
+        if r.status != self._last_status:
+            status = dict(r.status)
+            self._last_status = status
+        events = r._events
+        if events:
+            r._events = []
+        else:
+            events = []
+        done = None
+        if r._done is not None and not self._done_reported:
+            self._done_reported = True
+            done = r._done
+        error = self._pending_error
+        if error is not None:
+            self._pending_error = None
+            # Report a repeating failure once; every occurrence is counted in stats.
+            if error == self._last_error:
+                error = None
+            else:
+                self._last_error = error
+        return TickOut(cmd, self.outbox.build(), status, events, done, error)
+
+    # -- introspection --
+
+    def snapshot(self) -> dict:
+        """The robot's state: status, stigmergy replicas, swarms, barriers and counters."""
+        r = self.robot
+        stats = dict(self.stats)
+        stats.update(self.hub.stats)
+        stats["packets_out"] = self.outbox.sent_packets
+        stats["bytes_out"] = self.outbox.sent_bytes
+        stats["queue_dropped"] = {c: q.dropped for c, q in self.outbox.queues.items()}
+        return {"id": self.id, "role": r.role, "step": r.step_count, "time": r.time,
+                "status": dict(r.status), "done": r._done,
+                "stigmergy": self.hub.snapshot(),
+                "swarms": {"mine": sorted(self.swarms.mine),
+                           "heard": {str(k): v for k, v in self.swarms.table.snapshot().items()}},
+                "barriers": {n: b.snapshot() for n, b in r._barriers.items()},
+                "stats": stats}

@@ -1,0 +1,78 @@
+"""VM basics: hooks, commands, status, events, errors, broadcasts."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from runtime import VM, Script, TickIn, VMConfig
+
+from rt_helpers import FnScript, line, make_swarm
+
+
+def _tick(vm: VM, step: int, inbox=(), ids=(), dist=(), azi=(), dead=()):
+    return vm.tick(TickIn(step, step * 0.1, (1.0, 2.0, 0.5), np.array(ids, np.int32),
+                          np.array(dist, np.float32), np.array(azi, np.float32),
+                          list(inbox), list(dead)))
+
+
+def test_goto_status_events_done():
+    def step(r):
+        r.goto(0.05, -0.01)
+        r.status["state"] = "shaping" if r.step_count >= 1 else "task_allocation"
+        r.log("hello", n=r.step_count)
+        if r.step_count == 2:
+            r.finish("ok")
+    vm = VM(3, FnScript(step=step), role="guide", seed=1, params={"a": 1}, localization=True)
+    vm.start()
+    o0 = _tick(vm, 0)
+    assert o0.cmd == (0.05, -0.01)
+    assert o0.status == {"state": "task_allocation"}
+    assert o0.events == [("hello", {"n": 0})]
+    assert vm.robot.pose == (1.0, 2.0, 0.5)
+    o1 = _tick(vm, 1)
+    assert o1.status == {"state": "shaping"}
+    o2 = _tick(vm, 2)
+    assert o2.status is None and o2.done == "ok"
+    assert _tick(vm, 3).done is None
+
+
+def test_no_localization_hides_pose():
+    seen = []
+    vm = VM(0, FnScript(step=lambda r: seen.append(r.pose)), role="worker", seed=1,
+            params={}, localization=False)
+    vm.start()
+    _tick(vm, 0)
+    assert seen == [None]
+
+
+def test_rng_is_per_robot_and_seeded():
+    a = VM(1, Script(), role="w", seed=5, params={}, localization=False).robot.rng.random()
+    b = VM(1, Script(), role="w", seed=5, params={}, localization=False).robot.rng.random()
+    c = VM(2, Script(), role="w", seed=5, params={}, localization=False).robot.rng.random()
+    assert a == b != c
+
+
+def test_exception_in_one_robot_does_not_stop_others():
+    def step(r):
+        r.goto(0.1, 0.0)
+        if r.id == 1:
+            raise RuntimeError("boom")
+        r.neighbors.broadcast("alive", r.step_count)
+    heard = {}
+    def init(r):
+        r.neighbors.listen("alive", lambda t, v, s: heard.setdefault(r.id, []).append(s))
+    sw = make_swarm(line(3), lambda: FnScript(init=init, step=step), range_m=1.5)
+    sw.run(3)
+    assert [e[1] for e in sw.errors] == [1]        # reported once, by robot 1
+    assert "boom" in sw.errors[0][2] and "robot 1" in sw.errors[0][2]
+    assert sw.cmd[1].tolist() == [0.0, 0.0]         # the failing robot stands still
+    assert sw.cmd[0].tolist() == [0.1, 0.0]
+    assert 2 in heard[1] and 0 in heard[1]          # robot 1's listeners still ran
+    assert sw.vms[1].stats["errors"] == 3
+
+
+def test_config_validation_names_the_field():
+    with pytest.raises(ValueError, match="VMConfig.packet_budget"):
+        VMConfig(packet_budget=10)
+    with pytest.raises(ValueError, match="VMConfig.digest_period"):
+        VMConfig(digest_period=0)
