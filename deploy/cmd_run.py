@@ -1,0 +1,212 @@
+"""`smartswarm run [MISSION] [options]`: spawn a local swarm and run one mission.
+
+Without ``--script``, the mission (a TOML file, a shipped mission name, or the default demo)
+gives the robots and their scripts (``agents.missions``); the options override its fields.
+With ``--script [ROLE=]SPEC`` (repeatable), that script runs on every robot (or on the robots
+of ROLE) instead; with no mission file the robots are then placed as SPEC.md section 6 says,
+``--workers`` workers and ``--guides`` guides. Everything is checked before any process starts:
+bad input is a one-line error and exit code 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time as _time
+
+from deploy.cli import UsageError
+
+SHAPES = ("clover", "dumbbell", "circle")
+ROBOTS = ("khepera", "holonomic")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "run", help="run one mission on a local swarm of robot processes",
+        description="Spawn the zenoh router, the world and one process per robot (or K per "
+        "process with --pack), run the mission, record it in --out, print a summary. "
+        "Units: m, s, rad.")
+    p.add_argument("mission", nargs="?", default=None,
+                   help="mission TOML file or shipped mission name (default: the demo)")
+    p.add_argument("--shape", help=f"shape of every stage: {', '.join(SHAPES)}")
+    p.add_argument("--workers", help="number of workers (integer >= 0)")
+    p.add_argument("--guides", help="number of guides (integer >= 0)")
+    p.add_argument("--seed", help="run seed (integer >= 0, default 1)")
+    p.add_argument("--robot", help=f"robot model: {', '.join(ROBOTS)}")
+    p.add_argument("--loss", help="packet drop probability per receiver, 0..1")
+    p.add_argument("--max-time", help="simulated seconds before the run times out (> 0)")
+    p.add_argument("--pack", help="robot VMs per host process (integer >= 1, default 1)")
+    p.add_argument("--out", help="output directory (default runs/<run id>)")
+    p.add_argument("--script", action="append", default=[], metavar="[ROLE=]SPEC",
+                   help="script 'module:Class' or file.py to run on every robot, or on ROLE's "
+                   "robots (repeatable)")
+    p.add_argument("--router", help="use this external zenoh router endpoint, e.g. tcp/10.0.0.2:7447")
+    p.add_argument("--zenoh-config", help="zenoh JSON5 config file for the world and the hosts")
+    p.add_argument("--inprocess", action="store_true",
+                   help="run every robot inside this process, without zenoh (same results)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=main)
+
+
+def _int(name: str, raw: str | None, lo: int) -> int | None:
+    if raw is None:
+        return None
+    try:
+        v = int(raw)
+    except ValueError:
+        raise UsageError(f"--{name}: {raw!r} is not an integer; accepted: integers >= {lo}") from None
+    if v < lo:
+        raise UsageError(f"--{name}: {v}; accepted: integers >= {lo}")
+    return v
+
+
+def _float(name: str, raw: str | None, lo: float, hi: float | None = None, open_lo: bool = False) -> float | None:
+    if raw is None:
+        return None
+    try:
+        v = float(raw)
+    except ValueError:
+        v = math.nan
+    bad = not math.isfinite(v) or v < lo or (open_lo and v == lo) or (hi is not None and v > hi)
+    if bad:
+        rng = f"{'>' if open_lo else '>='} {lo}" + (f" and <= {hi}" if hi is not None else "")
+        raise UsageError(f"--{name}: {raw!r}; accepted: numbers {rng}")
+    return v
+
+
+def _choice(name: str, raw: str | None, accepted: tuple[str, ...]) -> str | None:
+    if raw is not None and raw not in accepted:
+        raise UsageError(f"--{name}: {raw!r}; accepted: {', '.join(accepted)}")
+    return raw
+
+
+def _scripts(specs: list[str]) -> dict[str, str]:
+    """``{"*" or role: spec}`` from ``--script [ROLE=]SPEC`` options, each checked to load."""
+    from runtime.hostcore import ScriptError, load_script
+
+    out: dict[str, str] = {}
+    for raw in specs:
+        role, eq, spec = raw.partition("=")
+        if not eq:
+            role, spec = "*", raw
+        if not role or not spec:
+            raise UsageError(f"--script: {raw!r}; accepted: SPEC or ROLE=SPEC")
+        if spec.endswith(".py") or ".py:" in spec:
+            spec = os.path.abspath(spec.split(":")[0]) + (":" + spec.split(":", 1)[1] if ".py:" in spec else "")
+        try:
+            load_script(spec)
+        except ScriptError as exc:
+            raise UsageError(f"--{exc}") from None
+        out[role] = spec
+    return out
+
+
+def _placed_config(workers: int, guides: int, seed: int, script_roles: dict[str, str]) -> dict:
+    """Robots placed as SPEC.md section 6 says, no mission: for ``--script`` runs."""
+    from agents.placement import place
+
+    wpose, gpose = place(workers, guides, seed)
+    robots = []
+    for role, poses, loc in (("worker", wpose, False), ("guide", gpose, True)):
+        for x, y, th in poses:
+            robots.append({"id": len(robots), "role": role, "localization": loc, "x": float(x),
+                           "y": float(y), "theta": float(th), "params": {}, "script": ""})
+    return {"seed": seed, "robots": robots, "finish_roles": [], "mission": {"name": "script"}}
+
+
+def build_config(args: argparse.Namespace) -> tuple[dict, int]:
+    """The (partial) run config and the pack size from the command line; raises UsageError."""
+    from agents.missions import MissionError, load_mission
+    from world.config import ConfigError, resolve
+
+    shape = _choice("shape", args.shape, SHAPES)
+    robot = _choice("robot", args.robot, ROBOTS)
+    workers = _int("workers", args.workers, 0)
+    guides = _int("guides", args.guides, 0)
+    seed = _int("seed", args.seed, 0)
+    pack = _int("pack", args.pack, 1) or 1
+    loss = _float("loss", args.loss, 0.0, 1.0)
+    max_time = _float("max-time", args.max_time, 0.0, open_lo=True)
+    scripts = _scripts(args.script)
+    seed = 1 if seed is None else seed
+    if scripts and args.mission is None:
+        w = 12 if workers is None else workers
+        g = 0 if guides is None else guides
+        if w + g == 0:
+            raise UsageError("--workers/--guides: no robots; accepted: at least one robot")
+        cfg = _placed_config(w, g, seed, scripts)
+        cfg["max_time"] = 60.0 if max_time is None else max_time
+        cfg["world"] = {k: v for k, v in (("model", robot), ("loss", loss)) if v is not None}
+    else:
+        try:
+            mission = load_mission(args.mission, shape=shape, workers=workers, guides=guides,
+                                   robot=robot, loss=loss, max_time=max_time)
+            cfg = mission.run_config(seed)
+        except MissionError as exc:
+            raise UsageError(str(exc)) from None
+    if scripts:
+        for r in cfg["robots"]:
+            spec = scripts.get(r["role"], scripts.get("*"))
+            if spec is not None:
+                r["script"] = spec
+            elif not r.get("script"):
+                raise UsageError(f"--script: no script for role {r['role']!r}; accepted: SPEC or "
+                                 f"{r['role']}=SPEC")
+    try:
+        resolve(cfg, pack=pack)  # full validation now, before any process starts
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    return cfg, pack
+
+
+def progress_line(info: dict) -> str:
+    states = ", ".join(f"{k} {v}" for k, v in sorted((info.get("states") or {}).items())) or "-"
+    return (f"t = {info.get('time', 0.0):8.1f} s   robots {info.get('robots', 0):5d}   "
+            f"{info.get('rsps', 0.0):9.0f} robot-steps/s   state: {states}")
+
+
+def print_summary(summary: dict, out_dir: str) -> None:
+    keys = ("completed", "reason", "sim_seconds", "steps", "wall_seconds", "robots",
+            "robot_steps_per_second", "trajectory_sha256", "states", "distortion")
+    print("summary:")
+    for k in keys:
+        if k in summary:
+            print(f"  {k}: {summary[k]}")
+    print(f"  recording: {out_dir}")
+
+
+def main(args: argparse.Namespace) -> int:
+    cfg, pack = build_config(args)
+    from world.config import resolve
+
+    resolved = resolve(cfg, pack=pack)
+    out_dir = args.out or os.path.join("runs", f"{_time.strftime('%Y%m%d-%H%M%S')}-{resolved['run']}")
+    tty = sys.stdout.isatty()
+
+    def show(info: dict) -> None:
+        if not args.quiet:
+            print(progress_line(info), end="\r" if tty else "\n", flush=True)
+
+    print(f"run {resolved['run']}: {len(resolved['robots'])} robots on {len(resolved['hosts'])} "
+          f"host process(es), out {out_dir}", flush=True)
+    if args.inprocess:
+        from world.inprocess import run_inprocess
+
+        try:
+            summary = run_inprocess(resolved, out_dir, progress=show)
+        except KeyboardInterrupt:  # the driver has flushed the recording and summary.json
+            with open(os.path.join(out_dir, "summary.json")) as f:
+                summary = json.load(f)
+    else:
+        from deploy.supervisor import run
+
+        summary = run(resolved, out_dir, router=args.router, zenoh_config=args.zenoh_config,
+                      progress=show)
+    if tty and not args.quiet:
+        print()
+    print_summary(summary, out_dir)
+    if summary.get("reason") == "interrupted":
+        return 130
+    return 0 if summary.get("completed") else 1
