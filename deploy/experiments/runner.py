@@ -36,19 +36,32 @@ def resolve(target: str) -> Callable[..., Any]:
     return getattr(importlib.import_module(module), func)
 
 
-def run_mission(params: dict[str, Any], out_dir: Path) -> dict[str, Any]:
-    """The default runner: one ``smartswarm run`` worth of work, in this process.
-
-    ``params["mission"]`` names the mission, ``params["seed"]`` is the run seed, every other
-    field overrides the mission's. Returns the run's summary.
-    """
-    from agents.missions import load_mission  # late: the sweep parent never needs them
-    from deploy import supervisor
+def _mission_config(params: dict[str, Any]) -> dict[str, Any]:
+    from agents.missions import load_mission  # late: the sweep parent never needs agents
 
     overrides = {k: v for k, v in params.items() if k not in ("mission", "seed")}
-    mission = load_mission(params["mission"], **overrides)
-    config = mission.run_config(int(params["seed"]))
-    return supervisor.run(config, out_dir)
+    return load_mission(params["mission"], **overrides).run_config(int(params["seed"]))
+
+
+def run_mission(params: dict[str, Any], out_dir: Path) -> dict[str, Any]:
+    """The default runner: one run in this process with ``world.inprocess`` (no zenoh).
+
+    ``params["mission"]`` names the mission, ``params["seed"]`` is the run seed, every other
+    field overrides the mission's. The in-process driver passes every tick through the wire
+    codec, so the recording is that of ``smartswarm run`` with the same seed. Returns the
+    run's summary.
+    """
+    from world.inprocess import run_inprocess
+
+    return run_inprocess(_mission_config(params), str(out_dir))
+
+
+def run_mission_zenoh(params: dict[str, Any], out_dir: Path) -> dict[str, Any]:
+    """Like :func:`run_mission`, but a full ``smartswarm run``: router, world and robot hosts
+    as processes over zenoh (select it with ``runner = "deploy.experiments.runner:run_mission_zenoh"``)."""
+    from deploy import supervisor
+
+    return supervisor.run(_mission_config(params), str(out_dir))
 
 
 def is_finished(run_dir: Path, spec: RunSpec) -> bool:

@@ -35,6 +35,7 @@ def collect_runs(out: Path) -> pd.DataFrame:
         params = json.loads((run_dir / RUN_FILE).read_text())["params"]
         row = {f: _cell(v) for f, v in params.items()}
         row["run"] = run_dir.name
+        row.setdefault("shape", _mission_shape(run_dir))
         for key, value in metrics.run_metrics(run_dir).items():
             row.setdefault(key, value)  # a field named like a metric (workers) keeps its value
         rows.append(row)
@@ -42,6 +43,15 @@ def collect_runs(out: Path) -> pd.DataFrame:
     if not df.empty:
         df["distortion_norm"] = metrics.normalize(df["distortion"].tolist())
     return df
+
+
+def _mission_shape(run_dir: Path) -> str:
+    """The shape(s) of the recorded mission ("clover", or "clover/circle" for two stages)."""
+    try:
+        mission = json.loads((run_dir / "config.json").read_text()).get("mission") or {}
+        return "/".join(str(st["shape"]) for st in mission.get("stage", [])) or ""
+    except (ValueError, TypeError, KeyError, AttributeError):
+        return ""
 
 
 def _cell(v: Any) -> Any:
