@@ -189,8 +189,14 @@ def main(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(progress_line(info), end="\r" if tty else "\n", flush=True)
 
-    print(f"run {resolved['run']}: {len(resolved['robots'])} robots on {len(resolved['hosts'])} "
-          f"host process(es), out {out_dir}", flush=True)
+    where = "in this process" if args.inprocess else f"on {len(resolved['hosts'])} host process(es)"
+    listen = None
+    if not args.inprocess:
+        from deploy.supervisor import router_endpoint
+
+        listen = None if args.router else router_endpoint()
+        where += f", router {args.router or listen}"
+    print(f"run {resolved['run']}: {len(resolved['robots'])} robots {where}, out {out_dir}", flush=True)
     if args.inprocess:
         from world.inprocess import run_inprocess
 
@@ -202,7 +208,7 @@ def main(args: argparse.Namespace) -> int:
     else:
         from deploy.supervisor import run
 
-        summary = run(resolved, out_dir, router=args.router, zenoh_config=args.zenoh_config,
+        summary = run(resolved, out_dir, router=args.router, listen=listen, zenoh_config=args.zenoh_config,
                       progress=show)
     if tty and not args.quiet:
         print()

@@ -113,6 +113,7 @@ def run(
     *,
     pack: int | None = None,
     router: str | None = None,
+    listen: str | None = None,
     zenoh_config: str | None = None,
     progress: Progress | None = None,
     startup_timeout: float = 120.0,
@@ -121,7 +122,8 @@ def run(
     """Run ``config`` (partial or full run config) as processes; returns the summary dict.
 
     ``pack`` VMs per host (default: the config's hosts, else 1); ``router`` an external router
-    endpoint (default: an embedded router on loopback); ``progress(info)`` gets the world's
+    endpoint (default: an embedded router on loopback at ``listen``, by default port 7447 if
+    free, else any free port); ``progress(info)`` gets the world's
     progress messages (about 2 Hz). The summary's ``reason`` is ``"interrupted"`` after Ctrl-C.
     """
     cfg = resolve(config, pack=pack)
@@ -136,7 +138,7 @@ def run(
             connect = router
             tx = Transport.client(connect, zenoh_config)
         else:
-            connect = router_endpoint()
+            connect = listen or router_endpoint()
             tx = Transport.router(connect)
         cfg["zenoh"] = {"connect": connect}
         path = os.path.join(os.path.abspath(out_dir), "config.json")

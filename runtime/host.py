@@ -59,14 +59,13 @@ def main(argv: list[str] | None = None) -> int:
         ticks = transport.subscribe(keys.tick(run, args.host))
         world = transport.watch(keys.alive_world(run))
 
-        def snapshot(key: str) -> bytes | None:
-            rid = int(key.split("/")[-2])
+        def snapshot(rid: int) -> bytes | None:
             with lock:
                 snap = core.snapshot(rid)
             return None if snap is None else wire.pack({"robot": rid, "state": snap})
 
         for rid in core.ids.tolist():
-            transport.serve(keys.robot_state(run, rid), snapshot)
+            transport.serve(keys.robot_state(run, rid), lambda rid=rid: snapshot(rid))
             transport.token(keys.alive_robot(run, rid))
         core.start()
         transport.token(keys.alive_host(run, args.host))  # last: the world starts on it

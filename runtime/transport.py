@@ -128,18 +128,20 @@ class Transport:
         """Declare a liveliness token (gone when the session closes or the process dies)."""
         self._resources.append(self.session.liveliness().declare_token(key))
 
-    def serve(self, key: str, answer: Callable[[str], bytes | None]) -> None:
-        """Answer queries on ``key`` with ``answer(concrete key)`` (None = no reply)."""
+    def serve(self, key: str, answer: Callable[[], bytes | None]) -> None:
+        """Answer queries matching the concrete ``key`` with ``answer()`` (None = no reply).
+
+        The reply is always on ``key`` itself, also for wildcard queries (``robot/*/state``).
+        """
 
         def on_query(query: zenoh.Query) -> None:
-            k = str(query.key_expr)
             try:
-                data = answer(k)
+                data = answer()
             except Exception as exc:  # a failing answer must not kill zenoh's thread
                 query.reply_err(f"{type(exc).__name__}: {exc}".encode())
                 return
             if data is not None:
-                query.reply(k, data)
+                query.reply(key, data)
 
         self._resources.append(self.session.declare_queryable(key, on_query))
 
