@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, Callable, Hashable, Iterator, NamedTuple
 
 import numpy as np
 
-from runtime.packet import Outbox, pack
+from runtime.packet import Outbox, pack, unpack
 
 if TYPE_CHECKING:
     from runtime.swarm import SwarmTable
@@ -166,6 +166,8 @@ class Neighbors(NeighborView):
     def _deliver(self, topic: Hashable, value: Any, sender: int) -> None:
         fn = self._listeners.get(topic)
         if fn is not None:
+            if isinstance(value, (list, dict)):
+                value = unpack(pack(value))  # decoded packets are shared between receivers
             fn(topic, value, sender)
 
     def kin(self) -> NeighborView:

@@ -22,7 +22,7 @@ the call that queued it.
 from __future__ import annotations
 
 from collections import OrderedDict
-from typing import Any, Hashable, Iterator
+from typing import Any, Hashable
 
 import msgpack
 
@@ -92,6 +92,7 @@ class Outbox:
         self.sender = sender
         self.budget = budget
         self.queues: dict[str, _Queue] = {c: _Queue(caps[c]) for c in CLASSES}
+        self._order = [self.queues[c] for c in CLASSES]
         self._rr = 0  # class the next packet starts with, so leftovers rotate fairly
         self.sent_bytes = 0
         self.sent_packets = 0
@@ -118,14 +119,16 @@ class Outbox:
 
     def build(self) -> bytes | None:
         """Take items round-robin from the classes until the budget is full; ``None`` if idle."""
-        queues = [self.queues[c] for c in CLASSES]
-        active = [q for q in queues if q.items]
-        if not active:
-            return None
-        n = len(CLASSES)
-        order = [queues[(self._rr + i) % n] for i in range(n)]
-        self._rr = (self._rr + 1) % n
-        active = [q for q in order if q.items]
+        queues = self._order
+        for q in queues:
+            if q.items:
+                break
+        else:
+            return None  # the idle step: nothing queued, no packet
+        n = len(queues)
+        start = self._rr
+        self._rr = (start + 1) % n
+        active = [queues[(start + i) % n] for i in range(n) if queues[(start + i) % n].items]
         room = self.budget - HEADER_RESERVE
         out: dict[str, list[bytes]] = {}
         while active:
@@ -229,5 +232,23 @@ def decode(data: bytes) -> dict[str, Any]:
     return msg
 
 
-def iter_items(msg: dict[str, Any], field: str) -> Iterator[list]:
-    return iter(msg.get(field) or ())
+# One broadcast packet reaches every neighbour: in a process that runs many VMs (a packed
+# host, LocalSwarm) the same bytes are decoded once and the read-only result shared.
+_CACHE: dict[bytes, Any] = {}
+_CACHE_MAX = 16384
+
+
+def decode_shared(data: bytes) -> dict[str, Any]:
+    """``decode`` with a per-process cache; the result must be treated as read-only."""
+    msg = _CACHE.get(data)
+    if msg is None:
+        try:
+            msg = decode(data)
+        except MalformedPacket as exc:
+            msg = exc
+        if len(_CACHE) >= _CACHE_MAX:
+            _CACHE.clear()
+        _CACHE[data] = msg
+    if isinstance(msg, MalformedPacket):
+        raise msg
+    return msg

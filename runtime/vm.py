@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from runtime.neighbors import Neighbors
-from runtime.packet import MalformedPacket, Outbox, decode
+from runtime.packet import MalformedPacket, Outbox, decode_shared
 from runtime.robot import Robot
 from runtime.script import Pose, Script
 from runtime.stigmergy import StigmergyHub
@@ -195,7 +195,7 @@ class VM:
         for pkt in inbox:
             stats["packets_in"] += 1
             try:
-                msg = decode(pkt)
+                msg = decode_shared(pkt)
             except MalformedPacket:
                 stats["malformed"] += 1
                 continue

@@ -1,0 +1,178 @@
+"""Virtual stigmergy: API, Lamport stamps, copies, no re-flood, relays, digests, tombstones,
+bounded queries, conflicts."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from runtime import VM, Script, TickIn, VMConfig
+from runtime.packet import decode, pack
+
+from rt_helpers import FnScript, line, make_swarm
+
+_E_I = np.zeros(0, np.int32)
+_E_F = np.zeros(0, np.float32)
+
+
+def _vm(rid=0, config=VMConfig()) -> VM:
+    vm = VM(rid, Script(), role="worker", seed=0, params={}, localization=False, config=config)
+    vm.start()
+    return vm
+
+
+def _tick(vm, step, inbox=()):
+    return vm.tick(TickIn(step, step * 0.1, None, _E_I, _E_F, _E_F, list(inbox), []))
+
+
+def test_put_get_size_foreach_delete():
+    vm = _vm()
+    s = vm.robot.stigmergy(5)
+    assert s.get("x") is None and s.size() == 0
+    assert s.put("x", 1.5) and s.put(3, "three")
+    assert s.get("x") == 1.5 and s.get(3) == "three" and s.size() == 2
+    seen = []
+    s.foreach(lambda k, v, r: seen.append((k, v, r)))
+    assert sorted(seen, key=str) == sorted([("x", 1.5, 0), (3, "three", 0)], key=str)
+    assert s.delete("x") and s.get("x") is None and s.size() == 1
+    assert s.entry("x").deleted and not s.delete("x")
+    with pytest.raises(TypeError, match="stigmergy key"):
+        s.put(1.5, 0)
+    with pytest.raises(TypeError, match="msgpack"):
+        s.put("o", object())
+
+
+def test_values_are_stored_by_copy():
+    vm = _vm()
+    s = vm.robot.stigmergy(1)
+    v = {"a": [1, 2]}
+    s.put("k", v)
+    v["a"].append(3)
+    got = s.get("k")
+    assert got == {"a": [1, 2]}
+    got["a"].append(4)
+    assert s.get("k") == {"a": [1, 2]}
+
+
+def test_unchanged_put_does_not_reflood():
+    vm = _vm()
+    s = vm.robot.stigmergy(1)
+    s.put("k", 0.7)
+    assert _tick(vm, 1).packet is not None
+    s.put("k", 0.7)
+    assert _tick(vm, 2).packet is None
+    assert s.entry("k").stamp == 1
+
+
+def test_put_stamps_max_seen_plus_one():
+    vm = _vm(1)
+    s = vm.robot.stigmergy(1)
+    pkt = pack({"v": 1, "s": 9, "g": [[1, None, "other", 41, 9, 0, None, pack(1)]]})
+    _tick(vm, 0, [pkt])
+    s.put("mine", 2)
+    assert s.entry("mine").stamp == 42
+    assert s.entry("other").robot == 9
+
+
+def test_concurrent_writes_larger_robot_id_wins_and_loser_is_told():
+    lost = []
+
+    def init(r):
+        s = r.stigmergy(1)
+        s.onconflictlost(lambda k, e: lost.append((r.id, k, e.value)))
+        s.put("leader", r.id)   # both write stamp 1 at the same step
+    sw = make_swarm(line(2), lambda: FnScript(init=init), range_m=1.5)
+    sw.run(3)
+    assert [v.robot.stigmergy(1).get("leader") for v in sw.vms] == [1, 1]
+    assert lost == [(0, "leader", 0)]
+
+
+def test_robots_relay_stigmergies_they_never_opened():
+    def step(r):
+        if r.id == 0 and r.step_count == 0:
+            r.stigmergy(1).put("k", "v")
+    sw = make_swarm(line(3), lambda: FnScript(step=step), range_m=1.5)
+    sw.run(3)
+    assert sw.vms[2].hub.stigs[1].entries["k"].value == "v"
+    assert not sw.vms[1].hub.stigs[1].opened
+
+
+def test_late_joiner_learns_every_key_from_digests():
+    cfg = VMConfig(digest_period=10)
+
+    def init(r):
+        if r.id == 0:
+            for k in range(30):
+                r.stigmergy(1).put(f"k{k}", k)
+    xy = line(4)
+    xy[3] = (100.0, 0.0)                         # robot 3 far away, out of range
+    sw = make_swarm(xy, lambda: FnScript(init=init), range_m=1.5, config=cfg)
+    sw.run(20)
+    assert sw.vms[3].hub.stigs == {}
+    quiet = sw.vms[2].outbox.sent_packets
+    sw.run(30)                                   # converged: only periodic digests
+    assert sw.vms[2].outbox.sent_packets - quiet <= 3
+    sw.xy[3] = (3.0, 0.0)                        # it joins, next to robot 2
+    taken = sw.run(40, until=lambda s: s.vms[3].hub.stigs.get(1) is not None
+                   and s.vms[3].hub.stigs[1].size() == 30)
+    assert sw.vms[3].hub.stigs[1].size() == 30
+    assert taken <= 2 * cfg.digest_period + 2
+
+
+def test_tombstones_are_collected_and_replicas_still_agree():
+    cfg = VMConfig(tombstone_ttl=2.0, digest_period=5)
+
+    def step(r):
+        s = r.stigmergy(1)
+        if r.id == 0 and r.step_count == 0:
+            s.put("gone", 1)
+            s.put("kept", 2)
+        if r.id == 0 and r.step_count == 10:
+            s.delete("gone")
+    sw = make_swarm(line(5), lambda: FnScript(step=step), range_m=1.5, config=cfg)
+    sw.run(20)
+    assert all(v.hub.stigs[1].entries["gone"].deleted for v in sw.vms)
+    sw.run(30)                                   # 2 s after the delete: collected
+    assert all(set(v.hub.stigs[1].entries) == {"kept"} for v in sw.vms)
+    before = sum(v.hub.stats["digest_mismatch"] for v in sw.vms)
+    sw.run(20)
+    assert sum(v.hub.stats["digest_mismatch"] for v in sw.vms) == before
+
+
+def test_queries_for_unknown_keys_are_bounded():
+    cfg = VMConfig(query_backoff=20, digest_period=1000)
+
+    def step(r):
+        if r.id == 0:
+            assert r.stigmergy(1).get("nobody-has-it") is None
+    sw = make_swarm(line(3), lambda: FnScript(step=step), range_m=1.5, config=cfg)
+    sw.run(100)
+    assert not sw.errors
+    assert sw.vms[0].hub.stats["queries"] == 5            # once per 20 steps
+    assert sw.vms[1].outbox.sent_packets == 0             # never answered nor forwarded
+    assert sw.vms[2].outbox.sent_packets == 0
+
+
+def test_query_is_answered_by_a_holder():
+    cfg = VMConfig(query_backoff=5, digest_period=1000)
+    sw = make_swarm(line(2), lambda: FnScript(), range_m=1.5, config=cfg)
+    sw.vms[1].robot.stigmergy(1).put("k", 7)
+    sw.vms[1].outbox.queues["stigmergy"].items.clear()   # as if the flood was lost
+    assert sw.vms[0].robot.stigmergy(1).get("k") is None   # queues a query
+    sw.run(3)
+    assert sw.vms[0].robot.stigmergy(1).get("k") == 7
+
+
+def test_merge_rule_names_are_validated():
+    vm = _vm()
+    with pytest.raises(ValueError, match="merge rule 'smallest'"):
+        vm.robot.stigmergy(1, merge="smallest")
+
+
+def test_digest_traffic_is_bounded():
+    cfg = VMConfig(digest_max=4, digest_period=10)
+    vm = _vm(0, cfg)
+    for sid in range(20):
+        vm.robot.stigmergy(sid).put("k", sid)
+    _tick(vm, 1)                                           # flush the puts
+    out = _tick(vm, 10)                                    # a digest step for robot 0
+    assert len(decode(out.packet).get("d", [])) == 4
