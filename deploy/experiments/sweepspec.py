@@ -94,17 +94,17 @@ def parse_sweep(data: dict[str, Any], default_name: str = "sweep") -> Sweep:
         raise SweepError("sweep field 'grid': expected [[grid]] tables of axes")
     runs: list[RunSpec] = []
     seen: set[str] = set()
-    for bi, block in enumerate(blocks):
-        for combo in _cross(block, f"grid[{bi}]"):
-            varying = dict(combo)
-            for seed in seeds:
-                params = {**fixed, **varying, "seed": seed}
-                if "mission" not in params:
-                    raise SweepError(f"sweep grid[{bi}]: no 'mission' field (in [fixed] or an axis)")
-                spec = RunSpec(params=params, name=run_name({**varying, "seed": seed}, params))
-                if spec.name not in seen:  # identical runs from overlapping blocks run once
-                    seen.add(spec.name)
-                    runs.append(spec)
+    combos = [(bi, dict(c)) for bi, block in enumerate(blocks) for c in _cross(block, f"grid[{bi}]")]
+    # Seeds outermost: a sweep stopped half-way has every configuration at the first seeds.
+    for seed in seeds:
+        for bi, varying in combos:
+            params = {**fixed, **varying, "seed": seed}
+            if "mission" not in params:
+                raise SweepError(f"sweep grid[{bi}]: no 'mission' field (in [fixed] or an axis)")
+            spec = RunSpec(params=params, name=run_name({**varying, "seed": seed}, params))
+            if spec.name not in seen:  # identical runs from overlapping blocks run once
+                seen.add(spec.name)
+                runs.append(spec)
     if not runs:
         raise SweepError("sweep: no runs (every axis needs at least one value)")
     return Sweep(name=name, runner=runner, runs=runs)
