@@ -1,0 +1,64 @@
+"""The lockstep wire codec: round trips and validation of malformed messages."""
+import msgpack
+import numpy as np
+import pytest
+
+from runtime import wire
+
+
+def tick(n=3):
+    return wire.TickBatch(
+        t=5, time=0.5, ids=np.arange(n, dtype=np.int32),
+        pose=np.array([[1, 2, 0.5]] + [[np.nan] * 3] * (n - 1), dtype=np.float32),
+        nbr=[(np.array([1], np.int32), np.array([0.7], np.float32), np.array([-1.0], np.float32))] * n,
+        inbox=[[b"a", b"bc"]] * n, dead=[9], stop=False,
+    )
+
+
+def act(n=2):
+    return wire.ActBatch(t=5, host="h0", ids=np.arange(n, dtype=np.int32),
+                         cmd=np.full((n, 2), 0.1, np.float32), pkt=[b"x", None],
+                         status=[{"state": "shaping"}, None], events=[[0, "log", {"a": 1}]],
+                         done=[[1, "done"]], errors=[])
+
+
+def test_tick_round_trip():
+    b = wire.decode_tick(wire.encode_tick(tick()))
+    assert b.t == 5 and b.time == 0.5 and b.ids.tolist() == [0, 1, 2]
+    assert b.pose[0].tolist() == [1.0, 2.0, 0.5] and np.isnan(b.pose[1:]).all()
+    assert b.nbr[2][1].dtype == np.float32 and b.nbr[2][1].tolist() == [np.float32(0.7)]
+    assert b.inbox[1] == [b"a", b"bc"] and b.dead == [9] and b.stop is False
+
+
+def test_act_round_trip():
+    a = wire.decode_act(wire.encode_act(act()))
+    assert a.host == "h0" and a.cmd.shape == (2, 2) and a.pkt == [b"x", None]
+    assert a.status[0] == {"state": "shaping"} and a.done == [[1, "done"]]
+
+
+@pytest.mark.parametrize("mutate,match", [
+    (lambda m: m.update(v=2), r"tick\.v"),
+    (lambda m: m.update(pose=b"\x00" * 5), r"tick\.pose"),
+    (lambda m: m.update(nbr=[]), r"tick\.nbr"),
+    (lambda m: m.update(inbox=[[1]] * 3), r"tick\.inbox"),
+    (lambda m: m.update(stop="yes"), r"tick\.stop"),
+    (lambda m: m.pop("t"), r"tick\.t"),
+])
+def test_malformed_tick_is_rejected_with_the_field(mutate, match):
+    msg = msgpack.unpackb(wire.encode_tick(tick()))
+    mutate(msg)
+    with pytest.raises(wire.WireError, match=match):
+        wire.decode_tick(msgpack.packb(msg, use_bin_type=True))
+
+
+@pytest.mark.parametrize("data", [b"", b"\xc1", msgpack.packb([1, 2])])
+def test_garbage_is_rejected(data):
+    with pytest.raises(wire.WireError):
+        wire.decode_act(data)
+
+
+def test_malformed_act_fields():
+    msg = msgpack.unpackb(wire.encode_act(act()))
+    msg["cmd"] = b"\x00" * 12
+    with pytest.raises(wire.WireError, match=r"act\.cmd"):
+        wire.decode_act(msgpack.packb(msg, use_bin_type=True))

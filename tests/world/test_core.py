@@ -1,0 +1,112 @@
+"""WorldCore and the in-process driver: determinism, recording, lost hosts, finishing."""
+import json
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from runtime import wire
+from runtime.hostcore import HostCore
+from world.config import ConfigError, resolve
+from world.core import WorldCore
+from world.inprocess import run_inprocess
+from world.recording import Recorder, trajectory_sha256
+
+FINISHER = os.path.join(os.path.dirname(__file__), "finisher.py")
+
+
+def test_same_seed_same_trajectory_and_packing_does_not_matter(config, make_config, tmp_path):
+    a = run_inprocess(config, str(tmp_path / "a"))
+    b = run_inprocess(config, str(tmp_path / "b"))
+    packed = run_inprocess(resolve(config, pack=5), str(tmp_path / "c"))
+    assert a["trajectory_sha256"] == b["trajectory_sha256"] == packed["trajectory_sha256"]
+    other = run_inprocess(make_config(seed=2), str(tmp_path / "d"))
+    assert other["trajectory_sha256"] != a["trajectory_sha256"]
+
+
+def test_recording_files(config, tmp_path):
+    s = run_inprocess(config, str(tmp_path))
+    assert s["completed"] and s["reason"] == "max_time" and s["steps"] == 100
+    traj = pd.read_csv(tmp_path / "trajectory.csv")
+    assert list(traj.columns) == ["step", "time", "id", "x", "y", "theta"]
+    assert sorted(traj.step.unique()) == list(range(101))  # record_every 1, plus the final pose
+    robots = pd.read_csv(tmp_path / "robots.csv")
+    assert robots.id.tolist() == list(range(12)) and set(robots.host) == {f"h{i}" for i in range(12)}
+    events = [json.loads(line) for line in open(tmp_path / "events.jsonl")]
+    assert {"step": 0, "time": 0.0, "robot": 0, "kind": "status", "state": "aggregating"} in events
+    assert json.load(open(tmp_path / "summary.json"))["trajectory_sha256"] == trajectory_sha256(str(tmp_path))
+    assert json.load(open(tmp_path / "config.json"))["robots"][3]["id"] == 3
+    # The aggregation pulls robots together: the spread shrinks.
+    first, last = traj[traj.step == 0], traj[traj.step == 100]
+    assert np.std(last.x) + np.std(last.y) < np.std(first.x) + np.std(first.y)
+
+
+def test_localization_only_for_robots_that_have_it(config):
+    core = WorldCore(resolve(config))
+    batches = core.tick_batches()
+    assert not np.isnan(batches["h0"].pose).any()  # robot 0 has localization
+    assert np.isnan(batches["h1"].pose).all()
+
+
+def test_missed_deadline_zero_command_and_lost_host(config, tmp_path):
+    cfg = resolve(config, pack=6)
+    rec = Recorder(str(tmp_path), cfg)
+    core = WorldCore(cfg, rec)
+    hosts = {h["name"]: HostCore(h["name"], [r for r in cfg["robots"] if r["id"] in h["robots"]],
+                                 seed=1) for h in cfg["hosts"]}
+    for h in hosts.values():
+        h.start()
+    for _ in range(5):
+        core.apply({n: hosts[n].step(b) for n, b in core.tick_batches().items()})
+    before = core.physics.xy.copy()
+    core.apply({"h0": hosts["h0"].step(core.tick_batches()["h0"]), "h1": None})
+    # h1's robots (6..11) got a zero command: only contacts could move them, and they do not touch.
+    assert np.allclose(core.physics.xy[6:], before[6:], atol=1e-9)
+    lost = core.mark_lost("h1", "test")
+    assert lost == list(range(6, 12))
+    assert list(core.tick_batches()) == ["h0"]
+    assert core.tick_batches()["h0"].dead == lost
+    core.apply({"h0": hosts["h0"].step(core.tick_batches()["h0"])})
+    nbrs = np.concatenate([n[0] for n in core.tick_batches()["h0"].nbr])
+    assert not set(nbrs.tolist()) & set(lost)  # lost robots are not perceived
+    rec.close()
+    kinds = [json.loads(line)["kind"] for line in open(tmp_path / "events.jsonl")]
+    assert "deadline_missed" in kinds and kinds.count("lost") == 6
+
+
+def test_finish_roles_end_the_run(make_config, tmp_path):
+    cfg = make_config(n=4, max_time=100.0)
+    for r in cfg["robots"]:
+        r["script"] = FINISHER
+        r["role"] = "guide" if r["id"] == 3 else "worker"
+    cfg["finish_roles"] = ["guide"]
+    s = run_inprocess(cfg, str(tmp_path))
+    assert s["completed"] and s["reason"] == "done" and s["steps"] == 4  # finishes in step 3
+    cfg["finish_roles"] = ["none"]  # no robot has that role: only the clock ends the run
+    for r in cfg["robots"]:
+        r["script"] = "agents.examples.aggregate:Aggregate"
+    s = run_inprocess({**cfg, "max_time": 1.0}, str(tmp_path / "b"))
+    assert s["completed"] and s["reason"] == "max_time" and s["steps"] == 10
+
+
+def test_wire_round_trip_gives_identical_values(config):
+    core = WorldCore(resolve(config, pack=12))
+    b = core.tick_batches()["h0"]
+    t = wire.decode_tick(wire.encode_tick(b))
+    assert np.array_equal(t.ids, b.ids)
+    assert np.array_equal(np.isnan(t.pose), np.isnan(b.pose))
+    for (i1, d1, a1), (i2, d2, a2) in zip(t.nbr, b.nbr):
+        assert np.array_equal(i1, i2) and np.array_equal(d1, d2) and np.array_equal(a1, a2)
+
+
+@pytest.mark.parametrize("field,value,match", [
+    ("world", {"model": "tank"}, "world.model"),
+    ("world", {"loss": 1.5}, "world.loss"),
+    ("world", {"speed": 1}, "world.speed"),
+    ("max_time", -1, "max_time"),
+    ("robots", [], "robots"),
+])
+def test_bad_config_fields_are_named(config, field, value, match):
+    with pytest.raises(ConfigError, match=match):
+        resolve({**config, field: value})
