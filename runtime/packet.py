@@ -33,6 +33,7 @@ HEADER_RESERVE = 48
 # Traffic classes, in the order the round-robin visits them.
 CLASSES = ("swarm", "barrier", "stigmergy", "broadcast")
 FIELDS = ("w", "b", "g", "d", "q")
+WHOLE = ("w",)   # fields queued as one pre-encoded value, not as a list of items
 
 
 class PayloadTooLarge(ValueError):
@@ -158,6 +159,9 @@ def assemble(sender: int, fields: dict[str, list[bytes]]) -> bytes:
              p.pack("s"), p.pack(sender)]
     for name, items in fields.items():
         parts.append(p.pack(name))
+        if name in WHOLE:
+            parts.append(items[-1])
+            continue
         parts.append(p.pack_array_header(len(items)))
         parts.extend(items)
     return b"".join(parts)
@@ -165,7 +169,8 @@ def assemble(sender: int, fields: dict[str, list[bytes]]) -> bytes:
 
 def encode(sender: int, **fields: list) -> bytes:
     """Encode a whole packet from Python lists (for tests and tools)."""
-    return assemble(sender, {k: [pack(i) for i in v] for k, v in fields.items() if v})
+    return assemble(sender, {k: [pack(v)] if k in WHOLE else [pack(i) for i in v]
+                             for k, v in fields.items() if v is not None})
 
 
 # --- decoding ---------------------------------------------------------------------------
