@@ -1,0 +1,87 @@
+"""End to end: embedded zenoh router, the world process and 12 robot host processes."""
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from deploy.supervisor import run
+from world.inprocess import run_inprocess
+
+from conftest import PROBE, cmdline, probe_config, processes_mentioning, wait_for
+
+pytestmark = pytest.mark.integration
+
+
+def _after(args: list[str], flag: str) -> str | None:
+    return args[args.index(flag) + 1] if flag in args[:-1] else None
+
+
+def test_range_determinism_and_packing(tmp_path):
+    cfg = probe_config()
+    a = run(cfg, str(tmp_path / "a"))
+    assert a["completed"] and a["steps"] == 300 and a["lost"] == [] and a["deadline_misses"] == 0
+    assert processes_mentioning(str(tmp_path)) == []
+
+    # Range: every neighbour a robot perceived at step t was within range at step t.
+    traj = pd.read_csv(tmp_path / "a" / "trajectory.csv").set_index(["step", "id"])
+    heard = 0
+    for line in open(tmp_path / "a" / "events.jsonl"):
+        ev = json.loads(line)
+        if ev["kind"] != "nbr":
+            continue
+        me = traj.loc[(ev["step"], ev["robot"])]
+        for j, d in zip(ev["ids"], ev["dist"]):
+            other = traj.loc[(ev["step"], j)]
+            true = float(np.hypot(me.x - other.x, me.y - other.y))
+            assert true <= 1.0 + 1e-5, f"robot {ev['robot']} heard {j} at {true} m"
+            assert abs(true - d) < 1e-4  # no range noise: measured = true (float32, 6 decimals)
+            heard += 1
+    assert heard > 1000  # robots did hear each other
+
+    b = run(cfg, str(tmp_path / "b"))
+    packed = run(cfg, str(tmp_path / "c"), pack=4)
+    local = run_inprocess(cfg, str(tmp_path / "d"))
+    assert a["trajectory_sha256"] == b["trajectory_sha256"]
+    assert packed["trajectory_sha256"] == a["trajectory_sha256"]
+    assert local["trajectory_sha256"] == a["trajectory_sha256"]
+    assert processes_mentioning(str(tmp_path)) == []
+
+
+def test_sigkill_one_robot_then_sigint_supervisor(tmp_path):
+    out = tmp_path / "run"
+    sup = subprocess.Popen(
+        [sys.executable, "-m", "deploy", "run", "--script", PROBE, "--workers", "12",
+         "--max-time", "100000", "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        traj = out / "trajectory.csv"
+        wait_for(lambda: traj.exists() and traj.stat().st_size > 10_000, 90, "the run to step")
+
+        def host3():
+            return [p for p in processes_mentioning(str(out))
+                    if _after(cmdline(p), "--host") == "h3"]
+        (victim,) = wait_for(host3, 10, "host h3's process")
+        os.kill(victim, signal.SIGKILL)
+        events = out / "events.jsonl"
+        wait_for(lambda: '"kind":"lost"' in events.read_text(), 30, "the world to declare robot 3 lost")
+        size = traj.stat().st_size
+        wait_for(lambda: traj.stat().st_size > size + 5000, 30, "the run to go on without robot 3")
+
+        sup.send_signal(signal.SIGINT)
+        _, err = sup.communicate(timeout=60)
+    finally:
+        if sup.poll() is None:
+            sup.kill()
+            sup.communicate()
+    assert sup.returncode == 130, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["reason"] == "interrupted" and summary["lost"] == [3]
+    # The recording was flushed: the last recorded step is the run's final step.
+    assert int(pd.read_csv(traj).step.max()) == summary["steps"]
+    wait_for(lambda: processes_mentioning(str(out)) == [], 10, "every child to exit")
