@@ -12,8 +12,10 @@ completed, so the barrier floods, relays, repairs and converges exactly like any
         state = "shaping"
     b.wait(lambda: robot.log("all_reached"))   # or: a callback, once per epoch
 
-Epochs: after a barrier has passed, the next ``ready()`` opens the next epoch, so the same
-name can be reused for each transition. ``epoch`` is the epoch this robot is in.
+Epochs: ``ready()`` is idempotent (call it every step while the condition holds). Once the
+barrier has passed, ``next()`` opens the next epoch, so the same name can be reused for each
+transition; members ahead by an epoch count as ready for the epochs behind them. ``epoch`` is
+the epoch this robot is in.
 
 Membership: an explicit iterable of robot ids, or a swarm (``robot.swarm(2)`` or its int
 id): then the members are the robots registered in the barrier (every member registers when
@@ -113,12 +115,19 @@ class Barrier:
         return v if type(v) is int else -1
 
     def ready(self) -> None:
-        """Declare this robot ready for the current epoch (opens the next one if passed)."""
-        if self._passed_epoch == self.epoch:
-            self.epoch += 1
+        """Declare this robot ready for the current epoch (idempotent)."""
         if self._since is None or self._reached(self._robot_id) < self.epoch + 1:
             self._since = self._hub.time
         self._stig.put(self._robot_id, self.epoch + 1)
+
+    def next(self) -> int:
+        """Open the next epoch (after this one passed); returns the new epoch number."""
+        if self._passed_epoch != self.epoch and not self.passed():
+            raise RuntimeError(f"barrier {self.name!r}: next() before epoch {self.epoch} "
+                               f"passed (missing {self.missing()})")
+        self.epoch += 1
+        self._since = None
+        return self.epoch
 
     def is_ready(self) -> bool:
         """True if this robot declared itself ready for the current epoch."""
@@ -130,8 +139,8 @@ class Barrier:
         return sorted(m for m in self.members() if self._reached(m) < need)
 
     def passed(self) -> bool:
-        """True once every member is ready for the current epoch (stays true until the next
-        ``ready()``)."""
+        """True once every member is ready for the current epoch (stays true until
+        ``next()``)."""
         if self._passed_epoch == self.epoch:
             return True
         m = self.members()

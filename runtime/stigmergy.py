@@ -41,7 +41,7 @@ another robot's.
 """
 from __future__ import annotations
 
-import zlib
+import hashlib
 from typing import Any, Callable, Hashable, Iterator
 
 from runtime.packet import Outbox, pack, unpack
@@ -65,8 +65,7 @@ class Entry:
         self.dtime = dtime        # deletion time (s) for a tombstone, None when live
         self.raw = raw            # value as msgpack bytes
         self._value: Any = _MISSING
-        b = pack([key, stamp, writer])
-        self.hash = (zlib.crc32(b) << 32) | zlib.crc32(b, 0x9E3779B9)
+        self.hash = 0             # set when stored (see _version_hash)
 
     @property
     def value(self) -> Any:
@@ -94,6 +93,13 @@ class Entry:
     def __repr__(self) -> str:
         return (f"Entry({self.key!r}, value={self.value!r}, stamp={self.stamp}, "
                 f"robot={self.writer}{', deleted' if self.deleted else ''})")
+
+
+def _version_hash(e: Entry) -> int:
+    """64-bit hash of a version's identity. Digests xor these, so the hash must not be
+    linear over GF(2) (a CRC is: sets of versions would cancel out and collide)."""
+    b = pack([e.key, e.stamp, e.writer])
+    return int.from_bytes(hashlib.blake2b(b, digest_size=8).digest(), "little")
 
 
 # --- merge rules ------------------------------------------------------------------------
@@ -257,6 +263,7 @@ class Stigmergy:
             self.digest_hash ^= cur.hash
             self.live -= cur.dtime is None
         self.entries[key] = e
+        e.hash = _version_hash(e)
         self.digest_hash ^= e.hash
         self.live += e.dtime is None
 

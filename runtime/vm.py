@@ -17,6 +17,7 @@ and traceback), commands zero velocity, and the VM keeps going.
 """
 from __future__ import annotations
 
+import sys
 import traceback
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -119,7 +120,7 @@ class VM:
         self._last_status: dict = {}
         self._done_reported = False
         self._pending_error: str | None = None
-        self._last_error: str | None = None
+        self._last_error: tuple | None = None
         self._started = False
 
     # -- lifecycle --
@@ -145,9 +146,16 @@ class VM:
 
     def _fail(self) -> None:
         self.stats["errors"] += 1
-        text = f"robot {self.id}: " + traceback.format_exc()
-        if self._pending_error is None:
-            self._pending_error = text
+        exc = sys.exc_info()[1]
+        tb = exc.__traceback__
+        while tb is not None and tb.tb_next is not None:
+            tb = tb.tb_next
+        # A script failing every step is reported once: skip formatting repeats (it is slow).
+        sig = (type(exc), str(exc), tb.tb_frame.f_code if tb else None, tb.tb_lineno if tb else 0)
+        if sig == self._last_error or self._pending_error is not None:
+            return
+        self._last_error = sig
+        self._pending_error = f"robot {self.id}: " + traceback.format_exc()
 
     def forget(self, rid: int) -> None:
         """Stop waiting for robot ``rid`` in barriers and drop its swarm gossip."""
@@ -239,13 +247,7 @@ class VM:
             self._done_reported = True
             done = r._done
         error = self._pending_error
-        if error is not None:
-            self._pending_error = None
-            # Report a repeating failure once; every occurrence is counted in stats.
-            if error == self._last_error:
-                error = None
-            else:
-                self._last_error = error
+        self._pending_error = None
         return TickOut(cmd, self.outbox.build(), status, events, done, error)
 
     # -- introspection --

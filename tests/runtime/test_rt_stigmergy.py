@@ -176,3 +176,15 @@ def test_digest_traffic_is_bounded():
     _tick(vm, 1)                                           # flush the puts
     out = _tick(vm, 10)                                    # a digest step for robot 0
     assert len(decode(out.packet).get("d", [])) == 4
+
+
+def test_digests_tell_apart_replicas_with_different_versions():
+    """Same keys, different stamps: an xor of linear hashes (CRC) would cancel out here."""
+    from runtime.stigmergy import Entry
+    a, b = _vm(0).hub, _vm(1).hub
+    items_a = [[1, None, k, 2 if k < 4 else 1, k, 0, None, pack(0)] for k in range(8)]
+    items_b = [[1, None, k, 2 if k < 4 else 3, k, 0, None, pack(1)] for k in range(8)]
+    a.on_entries(items_a)
+    b.on_entries(items_b)
+    assert a.stigs[1].digest_hash != b.stigs[1].digest_hash
+    assert isinstance(next(iter(a.stigs[1].entries.values())), Entry)
