@@ -12,13 +12,15 @@ Hosts (one per process, or many packed in one process) and the local simulator d
 A tick: refresh the neighbour table, forget the dead, decode the inbox (malformed packets
 are counted and dropped) and run the listeners and stigmergy merges, poll the barriers, run
 ``step()``, then build at most one outgoing packet of at most ``VMConfig.packet_budget``
-bytes. An exception in a hook is caught: the tick reports it in ``TickOut.error`` (robot id
+bytes. A tick taking more than ``VMConfig.step_budget`` s is counted and logged
+(``overrun`` event, at most once per 100 steps). An exception in a hook is caught: the tick reports it in ``TickOut.error`` (robot id
 and traceback), commands zero velocity, and the VM keeps going.
 """
 from __future__ import annotations
 
 import sys
 import traceback
+from time import perf_counter
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -46,13 +48,15 @@ class VMConfig:
     broadcast_queue: int = 64        # pending broadcast topics at most
     stigmergy_queue: int = 4096      # pending stigmergy items at most
     barrier_queue: int = 256         # pending barrier items at most
+    step_budget: float = 0.05        # s of CPU a tick (listeners + step) may take
 
     def __post_init__(self) -> None:
         limits = {"dt": (1e-4, 10.0), "packet_budget": (256, 1 << 20),
                   "digest_period": (1, 10**6), "digest_max": (1, 1024),
                   "swarm_max_age": (1, 10**6), "query_backoff": (0, 10**6),
                   "tombstone_ttl": (0.0, 1e9), "broadcast_queue": (1, 10**6),
-                  "stigmergy_queue": (1, 10**7), "barrier_queue": (1, 10**6)}
+                  "stigmergy_queue": (1, 10**7), "barrier_queue": (1, 10**6),
+                  "step_budget": (1e-6, 1e3)}
         for f in fields(self):
             v = getattr(self, f.name)
             lo, hi = limits[f.name]
@@ -116,7 +120,8 @@ class VM:
         self.neighbors = Neighbors(self.outbox, self.swarms.table, lambda: self.swarms.mine)
         self.robot = Robot(robot_id, role, params, c.dt, seed, self.neighbors, self.hub,
                            self.swarms)
-        self.stats = {"ticks": 0, "packets_in": 0, "malformed": 0, "errors": 0}
+        self.stats = {"ticks": 0, "packets_in": 0, "malformed": 0, "errors": 0, "overruns": 0}
+        self._overrun_logged = -(10**9)
         self._last_status: dict = {}
         self._done_reported = False
         self._pending_error: str | None = None
@@ -186,6 +191,7 @@ class VM:
             if self.swarms.mine:
                 self.swarms.gossip()
         r._cmd = _ZERO
+        t0 = perf_counter()
         if t.inbox:
             self._receive(t.inbox, step)
         for b in r._barriers.values():
@@ -193,7 +199,19 @@ class VM:
                 break
         ok = self._guard(self.script.step)
         self.stats["ticks"] += 1
+        took = perf_counter() - t0
+        if took > self.config.step_budget:
+            self._overrun(step, took)
         return self._out(ok)
+
+    def _overrun(self, step: int, took: float) -> None:
+        # Counted every time, logged at most once per 100 steps so a slow host is not
+        # buried in its own reports.
+        self.stats["overruns"] += 1
+        if step - self._overrun_logged >= 100:
+            self._overrun_logged = step
+            self.robot.log("overrun", seconds=round(took, 6),
+                           budget=self.config.step_budget, count=self.stats["overruns"])
 
     def _receive(self, inbox: list[bytes], step: int) -> None:
         stats = self.stats

@@ -188,3 +188,18 @@ def test_digests_tell_apart_replicas_with_different_versions():
     b.on_entries(items_b)
     assert a.stigs[1].digest_hash != b.stigs[1].digest_hash
     assert isinstance(next(iter(a.stigs[1].entries.values())), Entry)
+
+
+def test_onconflict_sets_a_custom_rule():
+    def longest(key, local, remote):
+        a, b = (len(local.value or ""), local.stamp, local.robot), \
+            (len(remote.value or ""), remote.stamp, remote.robot)
+        return remote if b > a else local
+
+    def init(r):
+        s = r.stigmergy(1)
+        s.onconflict(longest)
+        s.put("name", "x" * (5 if r.id == 0 else 2) + str(r.id))
+    sw = make_swarm(line(3), lambda: FnScript(init=init), range_m=1.5)
+    sw.run(6)
+    assert [v.robot.stigmergy(1).get("name") for v in sw.vms] == ["xxxxx0"] * 3

@@ -76,3 +76,46 @@ def test_config_validation_names_the_field():
         VMConfig(packet_budget=10)
     with pytest.raises(ValueError, match="VMConfig.digest_period"):
         VMConfig(digest_period=0)
+
+
+def test_overrun_is_counted_and_logged_once_per_100_steps():
+    import time
+
+    def step(r):
+        t = time.perf_counter()
+        while time.perf_counter() - t < 0.003:
+            pass
+    vm = VM(0, FnScript(step=step), role="w", seed=0, params={}, localization=False,
+            config=VMConfig(step_budget=0.001))
+    vm.start()
+    events = [e for k in range(5) for e in _tick(vm, k).events]
+    assert vm.stats["overruns"] == 5
+    assert [k for k, _ in events] == ["overrun"] and events[0][1]["seconds"] >= 0.003
+
+
+def test_snapshot_is_msgpack_able_and_shows_state():
+    import msgpack
+
+    def init(r):
+        r.stigmergy(1).put("density", 0.7)
+        r.swarm(2).join()
+        r.barrier("b", members=[0, 1]).ready()
+        r.status["state"] = "shaping"
+    vm = VM(0, FnScript(init=init), role="guide", seed=0, params={}, localization=True)
+    vm.start()
+    _tick(vm, 0, inbox=[b"junk"])
+    snap = msgpack.unpackb(msgpack.packb(vm.snapshot()), strict_map_key=False)
+    assert snap["stigmergy"]["1"]["entries"]["density"]["value"] == 0.7
+    assert snap["swarms"]["mine"] == [2] and snap["status"] == {"state": "shaping"}
+    assert snap["barriers"]["b"]["missing"] == [1] and snap["stats"]["malformed"] == 1
+
+
+def test_dead_robots_are_forgotten():
+    def step(r):
+        b = r.barrier("b", members=[0, 5])
+        b.ready()
+        r.status["p"] = b.passed()
+    vm = VM(0, FnScript(step=step), role="w", seed=0, params={}, localization=False)
+    vm.start()
+    assert _tick(vm, 0).status == {"p": False}
+    assert _tick(vm, 1, dead=[5]).status == {"p": True}
