@@ -90,16 +90,16 @@ def bench_merges(seconds: float) -> float:
     return _rate(run, seconds)
 
 
-def _worker_vm(rid: int = 0) -> VM:
-    vm = VM(rid, BenchWorker(), role="worker", seed=1, params={}, localization=False)
+def _worker_vm(rid: int = 0, script: Script | None = None) -> VM:
+    vm = VM(rid, script or BenchWorker(), role="worker", seed=1, params={}, localization=False)
     vm.start()
     for k, val in zip(CPS, (0.7, 0.9, "loose", 0.8)):
         vm.robot.stigmergy(CP_SID).put(k, val)
     return vm
 
 
-def bench_vm_steps(seconds: float, inbox_packets: int) -> float:
-    vm = _worker_vm()
+def bench_vm_steps(seconds: float, inbox_packets: int, script: Script | None = None) -> float:
+    vm = _worker_vm(script=script)
     rng = np.random.default_rng(0)
     ids = np.arange(1, 21, dtype=np.int32)
     dist = rng.uniform(0.3, 1.2, 20).astype(np.float32)
@@ -142,10 +142,13 @@ def main(argv: list[str] | None = None) -> int:
     sec = 0.3 if args.quick else 1.5
     puts = bench_puts(sec)
     merges = bench_merges(sec)
+    empty = bench_vm_steps(sec, 0, Script())
     idle = bench_vm_steps(sec, 0)
     busy = bench_vm_steps(sec, 20)
     print(f"stigmergy puts/s          {puts:12,.0f}")
     print(f"stigmergy merges/s        {merges:12,.0f}")
+    print(f"VM steps/s, empty script  {empty:12,.0f}   x{empty / NEED_STEPS:.1f} of need "
+          f"(the runtime's own cost per step)")
     print(f"VM steps/s, 20 nbrs idle  {idle:12,.0f}   x{idle / NEED_STEPS:.1f} of need "
           f"({NEED_STEPS:,.0f}/s per core)")
     print(f"VM steps/s, 20 nbrs, 20 packets in {busy:10,.0f}   x{busy / NEED_STEPS:.1f} of need")

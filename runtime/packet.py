@@ -240,20 +240,25 @@ def decode(data: bytes) -> dict[str, Any]:
 # One broadcast packet reaches every neighbour: in a process that runs many VMs (a packed
 # host, LocalSwarm) the same bytes are decoded once and the read-only result shared.
 _CACHE: dict[bytes, Any] = {}
-_CACHE_MAX = 16384
+_CACHE_MAX = 16384          # entries
+_CACHE_BYTES = 8 << 20      # bytes of packets held at most
+_cached_bytes = 0
 
 
 def decode_shared(data: bytes) -> dict[str, Any]:
     """``decode`` with a per-process cache; the result must be treated as read-only."""
+    global _cached_bytes
     msg = _CACHE.get(data)
     if msg is None:
         try:
             msg = decode(data)
         except MalformedPacket as exc:
             msg = exc
-        if len(_CACHE) >= _CACHE_MAX:
+        if len(_CACHE) >= _CACHE_MAX or _cached_bytes > _CACHE_BYTES:
             _CACHE.clear()
+            _cached_bytes = 0
         _CACHE[data] = msg
+        _cached_bytes += len(data)
     if isinstance(msg, MalformedPacket):
         raise msg
     return msg
