@@ -5,7 +5,7 @@ from typing import Callable
 
 import numpy as np
 
-from runtime import VM, LocalSwarm, Medium, Script, VMConfig
+from runtime import VM, LocalSwarm, Medium, Script, TickIn, VMConfig
 
 
 class FnScript(Script):
@@ -42,3 +42,19 @@ def line(n: int, spacing: float = 1.0) -> np.ndarray:
     return np.column_stack((np.arange(n) * spacing, np.zeros(n)))
 
 
+
+
+def lone_vm(rid: int = 0, config: VMConfig = VMConfig(), script: Script | None = None) -> VM:
+    """A started VM with no neighbours, for driving by hand with ``tick``."""
+    vm = VM(rid, script or Script(), role="worker", seed=0, params={}, localization=False,
+            config=config)
+    vm.start()
+    return vm
+
+
+def tick(vm: VM, step: int, inbox=(), dead=()):
+    """One step of ``vm`` alone (no neighbour table), at time step * dt."""
+    e_i = np.zeros(0, np.int32)
+    e_f = np.zeros(0, np.float32)
+    return vm.tick(TickIn(step, step * vm.config.dt, None, e_i, e_f, e_f, list(inbox),
+                          list(dead)))

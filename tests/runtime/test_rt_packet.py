@@ -3,38 +3,25 @@ malformed packets counted and dropped."""
 from __future__ import annotations
 
 import msgpack
-import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from runtime import VM, PayloadTooLarge, Script, TickIn, VMConfig
+from runtime import PayloadTooLarge, Script, VMConfig
 from runtime.packet import PACKET_VERSION, MalformedPacket, Outbox, decode, encode, pack
 
-_E_I = np.zeros(0, np.int32)
-_E_F = np.zeros(0, np.float32)
-
-
-def _vm(rid=0, config=VMConfig(), script=None) -> VM:
-    vm = VM(rid, script or Script(), role="worker", seed=0, params={}, localization=False,
-            config=config)
-    vm.start()
-    return vm
-
-
-def _tick(vm, step, inbox=()):
-    return vm.tick(TickIn(step, step * 0.1, None, _E_I, _E_F, _E_F, list(inbox), []))
+from rt_helpers import lone_vm, tick
 
 
 def test_packet_has_version_and_sender():
-    vm = _vm(4)
+    vm = lone_vm(4)
     vm.robot.neighbors.broadcast("t", 1)
-    msg = decode(_tick(vm, 0).packet)
+    msg = decode(tick(vm, 0).packet)
     assert msg["v"] == PACKET_VERSION == 1 and msg["s"] == 4 and msg["b"] == [["t", 1]]
 
 
 def test_oversize_payload_raises_at_the_call_site():
-    vm = _vm(config=VMConfig(packet_budget=1024))
+    vm = lone_vm(config=VMConfig(packet_budget=1024))
     big = "x" * 2000
     with pytest.raises(PayloadTooLarge, match="broadcast 'blob'.*packet_budget=1024"):
         vm.robot.neighbors.broadcast("blob", big)
@@ -42,15 +29,15 @@ def test_oversize_payload_raises_at_the_call_site():
         vm.robot.stigmergy(1).put("blob", big)
     assert vm.robot.stigmergy(1).get("blob") is None       # nothing stored
     vm.robot.neighbors.broadcast("small", "x" * 900)        # fits
-    assert len(_tick(vm, 0).packet) <= 1024
+    assert len(tick(vm, 0).packet) <= 1024
 
 
 def test_oversize_in_step_is_reported_as_that_robots_error():
     class Big(Script):
         def step(self, robot):
             robot.neighbors.broadcast("blob", b"\0" * 10000)
-    vm = _vm(script=Big())
-    out = _tick(vm, 0)
+    vm = lone_vm(script=Big())
+    out = tick(vm, 0)
     assert "PayloadTooLarge" in out.error and "robot 0" in out.error
 
 
@@ -73,9 +60,9 @@ def test_malformed_packets_are_counted_and_dropped(pkt):
     class L(Script):
         def init(self, robot):
             robot.neighbors.listen("t", lambda t, v, s: got.append(v))
-    vm = _vm(script=L())
+    vm = lone_vm(script=L())
     good = encode(1, b=[["t", 1]])
-    out = _tick(vm, 0, [pkt, good])
+    out = tick(vm, 0, [pkt, good])
     assert out.error is None
     assert vm.stats["malformed"] == 1 and got == [1]
     with pytest.raises(MalformedPacket):
@@ -83,17 +70,17 @@ def test_malformed_packets_are_counted_and_dropped(pkt):
 
 
 def test_a_bad_packet_has_no_partial_effect():
-    vm = _vm()
+    vm = lone_vm()
     bad = pack({"v": 1, "s": 1, "g": [[1, None, "k", 1, 1, 0, None, pack(1)],
                                       [1, None, "k2", -1, 1, 0, None, pack(1)]]})
-    _tick(vm, 0, [bad])
+    tick(vm, 0, [bad])
     assert vm.hub.stigs == {} and vm.stats["malformed"] == 1
 
 
 def test_classes_share_the_packet_fairly():
     """A robot broadcasting many topics every step does not starve the stigmergy."""
     cfg = VMConfig(packet_budget=512)
-    vm = _vm(config=cfg)
+    vm = lone_vm(config=cfg)
     s = vm.robot.stigmergy(1)
     for k in range(40):
         s.put(f"k{k}", "v" * 20)
@@ -101,7 +88,7 @@ def test_classes_share_the_packet_fairly():
     for step in range(10):
         for topic in range(40):
             vm.robot.neighbors.broadcast(topic, "b" * 20)
-        pkt = _tick(vm, step).packet
+        pkt = tick(vm, step).packet
         assert len(pkt) <= 512
         msg = decode(pkt)
         if sent_g < 40:
@@ -111,7 +98,7 @@ def test_classes_share_the_packet_fairly():
 
 
 def test_broadcast_queue_is_bounded_and_coalesces_topics():
-    vm = _vm(config=VMConfig(broadcast_queue=4))
+    vm = lone_vm(config=VMConfig(broadcast_queue=4))
     nb = vm.robot.neighbors
     nb.broadcast("state", 1)
     nb.broadcast("state", 2)                    # replaces the pending value
@@ -119,7 +106,7 @@ def test_broadcast_queue_is_bounded_and_coalesces_topics():
         nb.broadcast(t, t)
     q = vm.outbox.queues["broadcast"]
     assert len(q.items) == 4 and q.dropped == 7
-    assert decode(_tick(vm, 0).packet)["b"] == [[6, 6], [7, 7], [8, 8], [9, 9]]
+    assert decode(tick(vm, 0).packet)["b"] == [[6, 6], [7, 7], [8, 8], [9, 9]]
 
 
 @settings(max_examples=40, deadline=None)

@@ -2,30 +2,16 @@
 bounded queries, conflicts."""
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
-from runtime import VM, Script, TickIn, VMConfig
+from runtime import VMConfig
 from runtime.packet import decode, pack
 
-from rt_helpers import FnScript, line, make_swarm
-
-_E_I = np.zeros(0, np.int32)
-_E_F = np.zeros(0, np.float32)
-
-
-def _vm(rid=0, config=VMConfig()) -> VM:
-    vm = VM(rid, Script(), role="worker", seed=0, params={}, localization=False, config=config)
-    vm.start()
-    return vm
-
-
-def _tick(vm, step, inbox=()):
-    return vm.tick(TickIn(step, step * 0.1, None, _E_I, _E_F, _E_F, list(inbox), []))
+from rt_helpers import FnScript, line, lone_vm, make_swarm, tick
 
 
 def test_put_get_size_foreach_delete():
-    vm = _vm()
+    vm = lone_vm()
     s = vm.robot.stigmergy(5)
     assert s.get("x") is None and s.size() == 0
     assert s.put("x", 1.5) and s.put(3, "three")
@@ -42,7 +28,7 @@ def test_put_get_size_foreach_delete():
 
 
 def test_values_are_stored_by_copy():
-    vm = _vm()
+    vm = lone_vm()
     s = vm.robot.stigmergy(1)
     v = {"a": [1, 2]}
     s.put("k", v)
@@ -54,20 +40,20 @@ def test_values_are_stored_by_copy():
 
 
 def test_unchanged_put_does_not_reflood():
-    vm = _vm()
+    vm = lone_vm()
     s = vm.robot.stigmergy(1)
     s.put("k", 0.7)
-    assert _tick(vm, 1).packet is not None
+    assert tick(vm, 1).packet is not None
     s.put("k", 0.7)
-    assert _tick(vm, 2).packet is None
+    assert tick(vm, 2).packet is None
     assert s.entry("k").stamp == 1
 
 
 def test_put_stamps_max_seen_plus_one():
-    vm = _vm(1)
+    vm = lone_vm(1)
     s = vm.robot.stigmergy(1)
     pkt = pack({"v": 1, "s": 9, "g": [[1, None, "other", 41, 9, 0, None, pack(1)]]})
-    _tick(vm, 0, [pkt])
+    tick(vm, 0, [pkt])
     s.put("mine", 2)
     assert s.entry("mine").stamp == 42
     assert s.entry("other").robot == 9
@@ -163,25 +149,25 @@ def test_query_is_answered_by_a_holder():
 
 
 def test_merge_rule_names_are_validated():
-    vm = _vm()
+    vm = lone_vm()
     with pytest.raises(ValueError, match="merge rule 'smallest'"):
         vm.robot.stigmergy(1, merge="smallest")
 
 
 def test_digest_traffic_is_bounded():
     cfg = VMConfig(digest_max=4, digest_period=10)
-    vm = _vm(0, cfg)
+    vm = lone_vm(0, cfg)
     for sid in range(20):
         vm.robot.stigmergy(sid).put("k", sid)
-    _tick(vm, 1)                                           # flush the puts
-    out = _tick(vm, 10)                                    # a digest step for robot 0
+    tick(vm, 1)                                           # flush the puts
+    out = tick(vm, 10)                                    # a digest step for robot 0
     assert len(decode(out.packet).get("d", [])) == 4
 
 
 def test_digests_tell_apart_replicas_with_different_versions():
     """Same keys, different stamps: an xor of linear hashes (CRC) would cancel out here."""
     from runtime.stigmergy import Entry
-    a, b = _vm(0).hub, _vm(1).hub
+    a, b = lone_vm(0).hub, lone_vm(1).hub
     items_a = [[1, None, k, 2 if k < 4 else 1, k, 0, None, pack(0)] for k in range(8)]
     items_b = [[1, None, k, 2 if k < 4 else 3, k, 0, None, pack(1)] for k in range(8)]
     a.on_entries(items_a)

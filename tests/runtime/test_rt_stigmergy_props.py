@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from runtime import VM, Script, TickIn, VMConfig
 from runtime.packet import Outbox
-from runtime.stigmergy import Entry, StigmergyHub
+from runtime.stigmergy import StigmergyHub
 
 RULES = ["lww", "min", "max:cost"]
 _E_I = np.zeros(0, np.int32)
