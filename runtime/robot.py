@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any, Iterable
 import numpy as np
 
 from runtime.barrier import Barrier
+from runtime.packet import pack
 from runtime.script import Pose
 
 if TYPE_CHECKING:
@@ -61,6 +62,7 @@ class Robot:
 
     def log(self, kind: str, **fields: Any) -> None:
         """Record an event ``kind`` with msgpack-able ``fields`` in the run's event log."""
+        pack(fields)  # a field the event log cannot hold fails here, not in the host
         self._events.append((str(kind), fields))
 
     def finish(self, reason: str = "done") -> None:

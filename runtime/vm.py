@@ -94,6 +94,7 @@ class TickOut:
 
 
 _ZERO = (0.0, 0.0)
+_STATUS_TYPES = (int, float, str, bool, type(None))
 
 
 class VM:
@@ -253,8 +254,17 @@ class VM:
         cmd = r._cmd if ok else _ZERO
         status = None
         if r.status != self._last_status:
-            status = dict(r.status)
-            self._last_status = status
+            status = {k: (v.item() if isinstance(v, np.generic) else v)
+                      for k, v in r.status.items()}
+            self._last_status = dict(r.status)
+            bad = [k for k, v in status.items()
+                   if not isinstance(k, str) or not isinstance(v, _STATUS_TYPES)]
+            if bad:
+                k = bad[0]
+                self._pending_error = self._pending_error or (
+                    f"robot {self.id}: status[{k!r}] = {status[k]!r}: expected str keys and "
+                    f"scalar values (int, float, str, bool, None)")
+                status = {k: v for k, v in status.items() if k not in bad}
         events = r._events
         if events:
             r._events = []

@@ -119,3 +119,16 @@ def test_dead_robots_are_forgotten():
     vm.start()
     assert _tick(vm, 0).status == {"p": False}
     assert _tick(vm, 1, dead=[5]).status == {"p": True}
+
+
+def test_bad_status_and_log_fields_are_reported():
+    def step(r):
+        r.status["ok"] = 1
+        r.status["np"] = np.int64(3)
+        r.status["bad"] = [1, 2]
+    vm = VM(0, FnScript(step=step), role="w", seed=0, params={}, localization=False)
+    vm.start()
+    out = _tick(vm, 0)
+    assert out.status == {"ok": 1, "np": 3} and type(out.status["np"]) is int and "status['bad']" in out.error
+    with pytest.raises(TypeError, match="msgpack"):
+        vm.robot.log("x", thing=object())
