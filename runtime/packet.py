@@ -97,6 +97,7 @@ class Outbox:
         self._rr = 0  # class the next packet starts with, so leftovers rotate fairly
         self.sent_bytes = 0
         self.sent_packets = 0
+        self.oversize_dropped = 0
 
     @property
     def max_item(self) -> int:
@@ -110,6 +111,14 @@ class Outbox:
                 f"{what} is {len(data)} bytes encoded; a packet holds at most "
                 f"{self.budget - HEADER_RESERVE} bytes of payload (VMConfig.packet_budget="
                 f"{self.budget})")
+        self.queues[cls].push(key, field, data)
+
+    def relay(self, cls: str, key: Hashable, field: str, data: bytes) -> None:
+        """Queue an item this robot forwards for others: one too large for our budget (a
+        sender with a larger one) is dropped and counted, not raised."""
+        if len(data) > self.budget - HEADER_RESERVE:
+            self.oversize_dropped += 1
+            return
         self.queues[cls].push(key, field, data)
 
     def pending(self) -> bool:
@@ -216,9 +225,9 @@ def decode(data: bytes) -> dict[str, Any]:
             _check(isinstance(sid, _KEY_TYPES) and isinstance(key, _KEY_TYPES),
                    "'g' sid/key not int or str")
             _check(rule is None or isinstance(rule, str), "'g' rule not str or nil")
-            _check(type(stamp) is int and 0 < stamp < 2**64, "'g' stamp not a uint64")
+            _check(type(stamp) is int and 0 < stamp < 2**63, "'g' stamp not in [1, 2**63)")
             _check(type(writer) is int and 0 <= writer < 2**31, "'g' writer not an int32")
-            _check(type(base) is int and 0 <= base < 2**64, "'g' base not a uint64")
+            _check(type(base) is int and 0 <= base < 2**63, "'g' base not in [0, 2**63)")
             _check(dtime is None or isinstance(dtime, (int, float)), "'g' dtime not a number")
             _check(isinstance(raw, bytes), "'g' raw value not bytes")
     d = msg.get("d")

@@ -282,13 +282,11 @@ class Stigmergy:
         e = Entry(key, stamp, writer, base, dtime, raw)
         if cur is not None and not self.rule.wins(key, e, cur):
             # The sender is behind: send it (and everyone around) the version we hold.
-            hub.outbox.push(self.cls, (self.id, key), "g", cur.wire(self.id, self.rule.name),
-                            "stigmergy entry")
+            hub.outbox.relay(self.cls, (self.id, key), "g", cur.wire(self.id, self.rule.name))
             return False
         hub.stats["merges"] += 1
         self._store(key, e, cur)
-        hub.outbox.push(self.cls, (self.id, key), "g", e.wire(self.id, self.rule.name),
-                        "stigmergy entry")
+        hub.outbox.relay(self.cls, (self.id, key), "g", e.wire(self.id, self.rule.name))
         if cur is not None and cur.writer == hub.robot_id and writer != hub.robot_id \
                 and self._lost is not None:
             self._lost(key, cur)
@@ -301,8 +299,7 @@ class Stigmergy:
         self._last_repair = step
         hub = self._hub
         for k, e in self.entries.items():
-            hub.outbox.push(self.cls, (self.id, k), "g", e.wire(self.id, self.rule.name),
-                            "stigmergy entry")
+            hub.outbox.relay(self.cls, (self.id, k), "g", e.wire(self.id, self.rule.name))
 
     def collect(self, now: float, ttl: float) -> None:
         """Drop tombstones older than ``ttl`` seconds."""
@@ -381,15 +378,14 @@ class StigmergyHub:
             # Tell the other side what we hold, so it re-sends what we lack.
             if self.step - self._digest_sent.get(sid, -(10**9)) >= self.digest_period:
                 self._digest_sent[sid] = self.step
-                self.outbox.push(s.cls, ("d", sid), "d", s.digest(), "digest")
+                self.outbox.relay(s.cls, ("d", sid), "d", s.digest())
 
     def on_queries(self, items: list[list]) -> None:
         for sid, key in items:
             s = self.stigs.get(sid)
             e = s.entries.get(key) if s is not None else None
             if e is not None:
-                self.outbox.push(s.cls, (sid, key), "g", e.wire(sid, s.rule.name),
-                                 "stigmergy entry")
+                self.outbox.relay(s.cls, (sid, key), "g", e.wire(sid, s.rule.name))
 
     def query(self, s: Stigmergy, key: Key) -> None:
         if self.query_backoff <= 0:
@@ -421,7 +417,7 @@ class StigmergyHub:
         for i in range(n):
             s = sids[(start + i) % len(sids)]
             self._digest_sent[s.id] = step
-            self.outbox.push(s.cls, ("d", s.id), "d", s.digest(), "digest")
+            self.outbox.relay(s.cls, ("d", s.id), "d", s.digest())
 
     def snapshot(self) -> dict:
         return {str(sid): s.snapshot() for sid, s in self.stigs.items()}

@@ -287,6 +287,7 @@ class VM:
         stats.update(self.hub.stats)
         stats["packets_out"] = self.outbox.sent_packets
         stats["bytes_out"] = self.outbox.sent_bytes
+        stats["relay_oversize_dropped"] = self.outbox.oversize_dropped
         stats["queue_dropped"] = {c: q.dropped for c, q in self.outbox.queues.items()}
         return {"id": self.id, "role": r.role, "step": r.step_count, "time": r.time,
                 "status": dict(r.status), "done": r._done,

@@ -125,3 +125,12 @@ def test_built_packets_respect_the_budget_and_lose_nothing(sizes, budget):
         assert len(pkt) <= budget
         got += len(msgpack.unpackb(pkt)["b"])
     assert got == queued
+
+
+def test_relaying_an_entry_larger_than_our_budget_drops_it_quietly():
+    big = lone_vm(1, config=VMConfig(packet_budget=8192))
+    small = lone_vm(2, config=VMConfig(packet_budget=1024))
+    big.robot.stigmergy(1).put("k", "x" * 3000)
+    out = tick(small, 0, [tick(big, 0).packet])
+    assert out.error is None and small.robot.stigmergy(1).get("k") == "x" * 3000
+    assert small.snapshot()["stats"]["relay_oversize_dropped"] == 1
