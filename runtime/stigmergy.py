@@ -253,7 +253,7 @@ class Stigmergy:
         if cur is not None and not self.rule.wins(key, e, cur):
             return False
         wire = e.wire(self.id, self.rule.name)
-        self._hub.outbox.push(self.cls, (self.id, key), "g", wire, what)  # may raise
+        self._hub.outbox.push(self.cls, ("g", self.id, key), "g", wire, what)  # may raise
         self.clock = stamp
         self._store(key, e, cur)
         return True
@@ -282,11 +282,12 @@ class Stigmergy:
         e = Entry(key, stamp, writer, base, dtime, raw)
         if cur is not None and not self.rule.wins(key, e, cur):
             # The sender is behind: send it (and everyone around) the version we hold.
-            hub.outbox.relay(self.cls, (self.id, key), "g", cur.wire(self.id, self.rule.name))
+            hub.outbox.relay(self.cls, ("g", self.id, key), "g",
+                             cur.wire(self.id, self.rule.name))
             return False
         hub.stats["merges"] += 1
         self._store(key, e, cur)
-        hub.outbox.relay(self.cls, (self.id, key), "g", e.wire(self.id, self.rule.name))
+        hub.outbox.relay(self.cls, ("g", self.id, key), "g", e.wire(self.id, self.rule.name))
         if cur is not None and cur.writer == hub.robot_id and writer != hub.robot_id \
                 and self._lost is not None:
             self._lost(key, cur)
@@ -299,7 +300,7 @@ class Stigmergy:
         self._last_repair = step
         hub = self._hub
         for k, e in self.entries.items():
-            hub.outbox.relay(self.cls, (self.id, k), "g", e.wire(self.id, self.rule.name))
+            hub.outbox.relay(self.cls, ("g", self.id, k), "g", e.wire(self.id, self.rule.name))
 
     def collect(self, now: float, ttl: float) -> None:
         """Drop tombstones older than ``ttl`` seconds."""
@@ -385,7 +386,7 @@ class StigmergyHub:
             s = self.stigs.get(sid)
             e = s.entries.get(key) if s is not None else None
             if e is not None:
-                self.outbox.relay(s.cls, (sid, key), "g", e.wire(sid, s.rule.name))
+                self.outbox.relay(s.cls, ("g", sid, key), "g", e.wire(sid, s.rule.name))
 
     def query(self, s: Stigmergy, key: Key) -> None:
         if self.query_backoff <= 0:
