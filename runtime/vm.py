@@ -13,8 +13,10 @@ A tick: refresh the neighbour table, forget the dead, decode the inbox (malforme
 are counted and dropped) and run the listeners and stigmergy merges, poll the barriers, run
 ``step()``, then build at most one outgoing packet of at most ``VMConfig.packet_budget``
 bytes. A tick taking more than ``VMConfig.step_budget`` s is counted and logged
-(``overrun`` event, at most once per 100 steps). An exception in a hook is caught: the tick reports it in ``TickOut.error`` (robot id
-and traceback), commands zero velocity, and the VM keeps going.
+(``overrun`` event, at most once per 100 steps). An exception in a hook is caught: the tick
+reports it in ``TickOut.error`` (robot id and traceback; a failure repeating at the same
+place is reported once and counted in ``stats["errors"]``), commands zero velocity, and the
+VM keeps going.
 """
 from __future__ import annotations
 

@@ -129,6 +129,7 @@ def test_bad_status_and_log_fields_are_reported():
     vm = VM(0, FnScript(step=step), role="w", seed=0, params={}, localization=False)
     vm.start()
     out = _tick(vm, 0)
-    assert out.status == {"ok": 1, "np": 3} and type(out.status["np"]) is int and "status['bad']" in out.error
+    assert out.status == {"ok": 1, "np": 3} and type(out.status["np"]) is int
+    assert "status['bad']" in out.error
     with pytest.raises(TypeError, match="msgpack"):
         vm.robot.log("x", thing=object())
