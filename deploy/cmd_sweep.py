@@ -23,6 +23,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("sweep", help="sweep file (TOML), or the name of one shipped in agents/sweeps")
     p.add_argument("--jobs", "-j", type=int, default=1, help="parallel runs (default 1)")
     p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--only", action="append", default=[], metavar="FIELD=V1,V2",
+                   help="run only the runs whose FIELD is one of the values (repeatable)")
     p.add_argument("--dry-run", action="store_true", help="list the runs and exit")
     p.set_defaults(func=main)
 
@@ -41,6 +43,23 @@ def shipped_sweep(name: str) -> Path:
     raise UsageError(f"sweep: {name!r} is neither a file nor a shipped sweep; shipped: {', '.join(names)}")
 
 
+def select(sweep: sweepspec.Sweep, only: list[str]) -> sweepspec.Sweep:
+    """The runs of ``sweep`` matching every ``FIELD=V1,V2`` filter (values compared as text)."""
+    runs = sweep.runs
+    for spec in only:
+        field, sep, values = spec.partition("=")
+        if not sep or not field or not values:
+            raise UsageError(f"--only: expected FIELD=V1,V2,..., got {spec!r}")
+        fields = sorted({k for r in sweep.runs for k in r.params})
+        if field not in fields:
+            raise UsageError(f"--only: unknown field {field!r}; fields of this sweep: {', '.join(fields)}")
+        wanted = set(values.split(","))
+        runs = [r for r in runs if str(r.params.get(field)) in wanted]
+    if not runs:
+        raise UsageError("--only: no run of the sweep matches")
+    return sweepspec.Sweep(sweep.name, sweep.runner, runs)
+
+
 def main(args: argparse.Namespace) -> int:
     if args.jobs < 1 or args.jobs > 4 * (os.cpu_count() or 1):
         raise UsageError(f"--jobs: expected 1..{4 * (os.cpu_count() or 1)}, got {args.jobs}")
@@ -49,6 +68,7 @@ def main(args: argparse.Namespace) -> int:
         sweep = sweepspec.load_sweep(path)
     except sweepspec.SweepError as exc:
         raise UsageError(str(exc)) from None
+    sweep = select(sweep, args.only)
     out = Path(args.out)
     if args.dry_run:
         for spec in sweep.runs:

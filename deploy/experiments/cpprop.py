@@ -141,5 +141,5 @@ def run_cp(workers: int, guides: int, seed: int = 1, loss: float = 0.0,
         steps, reached = run_until_all(NEW)
     finally:
         swarm.stop()
-    return CPResult(workers, guides, int(seed), float(loss), side, steps, steps * DT, reached,
+    return CPResult(workers, guides, int(seed), float(loss), side, steps, round(steps * DT, 6), reached,
                     setup, time.perf_counter() - started)

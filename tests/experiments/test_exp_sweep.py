@@ -114,3 +114,18 @@ def test_cli_rejects_bad_jobs(tmp_path, capsys):
     path.write_text('[fixed]\nmission = "m"\n')
     assert cli_main(["sweep", str(path), "--jobs", "0", "--out", str(tmp_path / "o")]) == 2
     assert "--jobs" in capsys.readouterr().err
+
+
+def test_only_selects_runs_and_names_bad_fields(tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text(textwrap.dedent("""
+        seeds = [1, 2]
+        [[grid]]
+        mission = ["a", "b", "c"]
+    """))
+    assert cli_main(["sweep", str(path), "--out", str(tmp_path / "o"), "--dry-run",
+                     "--only", "mission=a,c", "--only", "seed=2"]) == 0
+    names = capsys.readouterr().out.split()
+    assert len(names) == 2 and all("seed-2" in n for n in names)
+    assert cli_main(["sweep", str(path), "--out", str(tmp_path / "o"), "--only", "shape=x"]) == 2
+    assert "fields of this sweep: mission, seed" in capsys.readouterr().err
