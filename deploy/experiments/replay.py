@@ -48,8 +48,10 @@ def state_timeline(rec: Recording, frame_times: np.ndarray) -> list[list[str]]:
 
 
 def _colour_map(labels: set[str]) -> dict[str, str]:
+    """Guide states in mission order with their report colours, then any other label."""
     extra = iter(OTHER_COLOURS * 4)
-    return {s: STATE_COLOURS.get(s) or next(extra) for s in sorted(labels)}
+    ordered = [s for s in STATE_COLOURS if s in labels] + sorted(labels - set(STATE_COLOURS))
+    return {s: STATE_COLOURS.get(s) or next(extra) for s in ordered}
 
 
 def render(run_dir: str | Path, out_path: str | Path, *, fps: int = 10,
