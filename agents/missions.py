@@ -80,7 +80,7 @@ SECTIONS: dict[str, dict[str, tuple]] = {
         "target_tolerance": ("num", 0.1, _POS), "loose_seconds": ("num", 5.0, _NONNEG),
         "recent_size": ("int", 10, _COUNT), "recent_forget": ("num", 60.0, _POS),
         "yield_distance": ("num", 0.70, _POS), "yield_angle": ("num", math.pi / 4, _ANGLE),
-        "yield_timeout": ("num", 20.0, _POS),
+        "yield_timeout": ("num", 20.0, _POS), "auction_eps": ("num", 0.2, _POS),
     },
     "timeouts": {
         "barrier": ("num", 900.0, _POS), "allocation_quiet": ("num", 3.0, _POS),
@@ -193,7 +193,7 @@ class Mission:
         guide_params = {
             "guide_ids": guide_ids, "workers": n, "centroid_mode": m["centroid"],
             "centroid": centroid, "cp": dict(m["cp"]), "guide": dict(m["guide"]),
-            "timeouts": dict(m["timeouts"]), "vmax": m["vmax"],
+            "timeouts": dict(m["timeouts"]), "vmax": m["vmax"], "k": m["worker"]["k"],
             "stages": [{"shape": s["shape"], "targets": s["shape_targets"], "goals": s["targets"]}
                        for s in m["stage"]],
         }

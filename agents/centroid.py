@@ -1,0 +1,64 @@
+"""What a guide knows of the worker centroid (SPEC.md section 4, "centroid knowledge").
+
+``given``: the mission tells the guides where the workers' centroid is at the start (and,
+for later shapes, it is where the last goal put it). ``estimated``: every guide shares, in a
+stigmergy, the sum and count of the world positions of the workers it hears (its own pose
+plus their range and bearing); the estimate is Σ sums / Σ counts over the guides, falling
+back to the mission's hint while no guide hears a worker. Workers heard by several guides
+count several times: the estimate leans toward the best-observed side, which edge
+following around the cluster evens out.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Sequence
+
+import numpy as np
+
+CENTROID_STIGMERGY = 4
+SHARE_PERIOD = 10  # steps between two puts of a guide's observation
+
+
+def heard_workers_world(pose: Sequence[float], wxy: np.ndarray) -> np.ndarray:
+    """World positions (m) of workers at robot-frame positions ``wxy`` seen from ``pose``."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    rot = np.array([[c, -s], [s, c]])
+    return wxy @ rot.T + np.asarray(pose[:2])
+
+
+class CentroidKnowledge:
+    """The centroid a guide uses for setup and shaping, in the world frame (m)."""
+
+    def __init__(self, mode: str, hint: Sequence[float], me: int, guides: Sequence[int],
+                 stig: Any | None) -> None:
+        self.mode = mode
+        self.hint = np.asarray(hint, dtype=float)
+        self.me = me
+        self.guides = list(guides)
+        self.stig = stig
+
+    def reset(self, hint: Sequence[float]) -> None:
+        """A new stage: the centroid is expected at ``hint``."""
+        self.hint = np.asarray(hint, dtype=float)
+
+    def observe(self, step: int, pose: Sequence[float], wxy: np.ndarray) -> None:
+        """Share this guide's observation (estimated mode only)."""
+        if self.mode != "estimated" or self.stig is None or step % SHARE_PERIOD:
+            return
+        if len(wxy) == 0:
+            value = [0.0, 0.0, 0]
+        else:
+            w = heard_workers_world(pose, wxy)
+            value = [round(float(w[:, 0].sum()), 3), round(float(w[:, 1].sum()), 3), len(w)]
+        self.stig.put(f"c{self.me}", value)
+
+    def get(self) -> np.ndarray:
+        """The centroid estimate (m, world frame)."""
+        if self.mode != "estimated" or self.stig is None:
+            return self.hint
+        sx = sy = n = 0.0
+        for g in self.guides:
+            v = self.stig.get(f"c{g}")
+            if isinstance(v, list) and len(v) == 3 and v[2]:
+                sx, sy, n = sx + v[0], sy + v[1], n + v[2]
+        return np.array([sx / n, sy / n]) if n else self.hint

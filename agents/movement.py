@@ -1,0 +1,55 @@
+"""The guides' formation-movement law (SPEC.md section 4.4), in the world frame.
+
+u = α_g·v·ĝ + β_g·phi(|c| − |c0|)·ĉ + γ_g·phi(|c0|·e)·a, where ĝ is the unit vector to
+the guide's current waypoint, c the vector from the guide to the centroid of the workers it
+hears (|c0| its length when movement began), e the change (rad) of the angle between
+(centroid → guide) and the goal direction since the start, and a the unit tangent around
+the centroid that reduces e (the paper's p(θ) picks its sign). ``v`` is the movement speed
+(m/s, about 0.01); the harmonic terms are already speeds. The orientation term is harmonic
+in the arc-length error |c0|·e rather than the reference's constant 0.01·γ_g (far too weak
+to stop side guides from drifting ahead of a slow cluster). The two formation terms together
+are clamped to α_g·v, so a guide at worst waits for the cluster and never runs back into it:
+unclamped, a front guide pulled toward a lagging centroid pushes the front workers back,
+which moves the centroid back further, and the whole formation drifts away from the goal. A guide's waypoint for goal x_t is its own position at
+the start of movement plus (x_t − centroid): the formation is translated as a whole.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from agents.potential import phi
+
+
+def wrap(a: float) -> float:
+    """Angle wrapped to [−π, π)."""
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def bearing_error(guide_from_centroid: np.ndarray, goal_dir: float, angle0: float) -> float:
+    """Signed change (rad) of the angle between (centroid → guide) and the goal direction."""
+    ang = math.atan2(guide_from_centroid[1], guide_from_centroid[0]) - goal_dir
+    return wrap(ang - angle0)
+
+
+def movement_command(to_waypoint: np.ndarray, to_centroid: np.ndarray, dist0: float,
+                     goal_dir: float, angle0: float, *, speed: float, k: float,
+                     alpha_g: float, beta_g: float, gamma_g: float) -> np.ndarray:
+    """Velocity (m/s, world frame) of a guide moving the formation toward its waypoint."""
+    u = np.zeros(2)
+    gn = float(np.hypot(*to_waypoint))
+    if gn > 1e-9:
+        u += speed * alpha_g * to_waypoint / gn
+    cn = float(np.hypot(*to_centroid))
+    if cn > 1e-9:
+        c_hat = to_centroid / cn
+        f = beta_g * float(phi(cn - dist0, k)) * c_hat
+        err = bearing_error(-to_centroid, goal_dir, angle0)
+        # rot90(−ĉ) increases the angle of (centroid → guide): move against the error
+        tang = np.array([c_hat[1], -c_hat[0]])
+        f = f - gamma_g * float(phi(dist0 * err, k)) * tang
+        fn = float(np.hypot(*f))
+        cap = speed * alpha_g
+        u += f * (cap / fn) if fn > cap else f
+    return u

@@ -1,0 +1,44 @@
+"""Telling guides from workers: every guide broadcasts its phase each step on :data:`TOPIC`.
+
+This is how a worker knows which neighbours are guides (the reference's "DG" beacon) and how
+guides see each other's phase (edge following, yielding, reached, ...). A sender unheard
+for more than ``max_age`` steps is no longer counted.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+TOPIC = "gp"
+MAX_AGE = 10  # steps
+
+
+class GuideTracker:
+    """The guides a robot hears, with their last announced phase."""
+
+    def __init__(self, robot: Any, max_age: int = MAX_AGE) -> None:
+        self.robot = robot
+        self.max_age = max_age
+        self.heard: dict[int, tuple[str, int]] = {}   # id -> (phase, step heard)
+        robot.neighbors.listen(TOPIC, self._on)
+
+    def _on(self, _topic: object, value: Any, sender: int) -> None:
+        if isinstance(value, str):
+            self.heard[int(sender)] = (value, self.robot.step_count)
+
+    def announce(self, phase: str) -> None:
+        """Broadcast this guide's phase (call once per step)."""
+        self.robot.neighbors.broadcast(TOPIC, phase)
+
+    def phase(self, rid: int) -> str | None:
+        """The phase guide ``rid`` last announced, or None if not heard lately."""
+        e = self.heard.get(rid)
+        return e[0] if e is not None and self.robot.step_count - e[1] <= self.max_age else None
+
+    def mask(self, ids: np.ndarray) -> np.ndarray:
+        """Boolean mask of ``ids`` that are guides heard lately."""
+        now, age = self.robot.step_count, self.max_age
+        h = self.heard
+        return np.fromiter(((e := h.get(i)) is not None and now - e[1] <= age
+                            for i in ids.tolist()), bool, len(ids))

@@ -1,0 +1,91 @@
+"""The worker script: a smart particle (SPEC.md sections 2-3).
+
+A worker senses only its neighbours (range and bearing, swarm gossip) and the control
+parameters (CP) the guides put in the virtual stigmergy. It stands still until it holds every
+CP. Each step it computes u = α·w + β·g (or w with no guide within rfov), overridden by the
+safety repulsion when anything is closer than ``safety`` m. Guides are the neighbours
+heard on the guides' beacon (agents.roles):
+
+- ``loose``: bonds with every worker neighbour closer than fov + margin, rest = density;
+- ``shape``: on entering, stores {j: d_ij} of the worker neighbours within fov + margin and
+  afterwards bonds only with stored neighbours still within it, rest = density; with
+  ``shape_table = "grow"`` (the paper's text) new neighbours within reach join the table,
+  with ``"fixed"`` (the reference code) they do not;
+- ``rigid``: the table is frozen on entering; bonds with every stored neighbour heard,
+  rest = its stored distance, no fov check, output × ``rigid_gain``.
+
+Params (``robot.params["worker"]``, from the mission): k, alpha, beta, safety, rigid_gain,
+fov_margin, shape_table.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from agents import WORKERS
+from agents.cp import CP_STIGMERGY, read_cp
+from agents.potential import worker_command
+from agents.roles import GuideTracker
+from runtime import Robot, Script
+
+DEFAULTS = {"k": 2.0, "alpha": 0.1, "beta": 0.9, "safety": 0.30, "rigid_gain": 5.0,
+            "fov_margin": 0.20, "shape_table": "grow"}
+
+
+class Worker(Script):
+    """Worker robot: shaped-harmonic bonds with its worker neighbours, flees nearby guides."""
+
+    def init(self, robot: Robot) -> None:
+        self.p = {**DEFAULTS, **robot.params.get("worker", {})}
+        self.cp_stig = robot.stigmergy(CP_STIGMERGY)
+        self.guides = GuideTracker(robot)
+        self.swarm = robot.swarm(WORKERS)  # joined once the runtime's swarm gossip is usable
+        self.mode: str | None = None
+        self.table_ids = np.zeros(0, dtype=np.int64)   # stored neighbours (shape, rigid)
+        self.table_dist = np.zeros(0)                  # their distances when stored (m)
+
+    def _store(self, ids: np.ndarray, dist: np.ndarray, reach: float) -> None:
+        keep = dist < reach
+        self.table_ids = ids[keep].astype(np.int64)
+        self.table_dist = dist[keep].astype(float)
+
+    def step(self, robot: Robot) -> None:
+        cp = read_cp(self.cp_stig)
+        if cp is None:
+            return  # no CP yet: stand still
+        p = self.p
+        nb = robot.neighbors
+        ids, dist, _ = nb.arrays()
+        xy = nb.xy()
+        dist = dist.astype(float)
+        is_w = ~self.guides.mask(ids)
+        wid, wd, wxy = ids[is_w], dist[is_w], xy[is_w]
+        reach = float(cp["fov"]) + p["fov_margin"]
+        mode = cp["mode"]
+        if mode != self.mode:
+            if mode in ("shape", "rigid"):
+                self._store(wid, wd, reach)
+            self.mode = mode
+        gain = 1.0
+        if mode == "loose":
+            sel = wd < reach
+            rest = np.full(int(sel.sum()), float(cp["density"]))
+        else:
+            known = np.isin(wid, self.table_ids)
+            if mode == "shape":
+                if p["shape_table"] == "grow":
+                    new = ~known & (wd < reach)
+                    if new.any():
+                        self.table_ids = np.concatenate([self.table_ids, wid[new]])
+                        self.table_dist = np.concatenate([self.table_dist, wd[new]])
+                        known = known | new
+                sel = known & (wd < reach)
+                rest = np.full(int(sel.sum()), float(cp["density"]))
+            else:  # rigid: every stored neighbour heard, at its stored distance
+                sel = known
+                order = {int(j): d for j, d in zip(self.table_ids.tolist(), self.table_dist.tolist())}
+                rest = np.array([order[int(j)] for j in wid[sel].tolist()], dtype=float)
+                gain = p["rigid_gain"]
+        u = worker_command(wxy[sel], rest, xy[~is_w], xy, k=p["k"], alpha=p["alpha"],
+                           beta=p["beta"], rfov=float(cp["rfov"]), density=float(cp["density"]),
+                           safety=p["safety"], gain=gain)
+        robot.goto(float(u[0]), float(u[1]))
