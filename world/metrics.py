@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 import numpy as np
+import pandas as pd
 from scipy.spatial.distance import pdist
 
 # The guide states of SPEC.md section 4, in mission order; "done" is the terminal state.
@@ -116,15 +117,18 @@ def _read_trajectory(path: Path):
     """Read trajectory.csv into dense frame arrays (one frame per recorded step)."""
     if not path.exists():
         raise RecordingError(f"trajectory.csv: missing in {path.parent}")
-    try:
-        raw = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=np.float64)
+    try:  # pandas' C parser: a 1000-robot run has millions of rows
+        frame_df = pd.read_csv(path, dtype=np.float64)
+    except pd.errors.EmptyDataError:
+        frame_df = pd.DataFrame()
     except ValueError as exc:
         raise RecordingError(f"trajectory.csv: malformed row ({exc})") from None
+    if list(frame_df.columns) not in ([], ["step", "time", "id", "x", "y", "theta"]):
+        raise RecordingError("trajectory.csv: expected columns step,time,id,x,y,theta")
+    raw = frame_df.to_numpy()
     if raw.size == 0:
         empty = np.zeros(0)
         return empty.astype(np.int64), empty, empty.astype(np.int64), np.zeros((0, 0, 2)), np.zeros((0, 0))
-    if raw.shape[1] != 6:
-        raise RecordingError("trajectory.csv: expected columns step,time,id,x,y,theta")
     step_col = raw[:, 0].astype(np.int64)
     steps, frame = np.unique(step_col, return_inverse=True)
     ids, col = np.unique(raw[:, 2].astype(np.int64), return_inverse=True)

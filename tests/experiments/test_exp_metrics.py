@@ -119,3 +119,12 @@ def test_malformed_events_line_is_a_one_line_error(tmp_path):
 def test_normalize_by_largest():
     assert metrics.normalize([1.0, 4.0, float("nan"), 2.0])[:2] == [0.25, 1.0]
     assert metrics.normalize([0.0, 0.0]) == [0.0, 0.0]
+
+
+def test_malformed_trajectory_is_a_one_line_error(tmp_path):
+    out = write_recording(tmp_path / "r", workers=2, guides=1, steps=10, timeline=TIMELINE[:1],
+                          xy=moving_swarm(2, 1, t_move=1e9))
+    with open(out / "trajectory.csv", "a") as fh:
+        fh.write("10,1.0,zz,0,0,0\n")
+    with pytest.raises(metrics.RecordingError, match="trajectory.csv"):
+        metrics.load_recording(out)
