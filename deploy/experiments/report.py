@@ -15,6 +15,7 @@ import pandas as pd
 from world.metrics import GUIDE_STATES, load_recording
 
 from . import figures
+from .runner import FAILED_FILE
 from .table import config_columns
 
 TABLE_METRICS = [(f"time_{s}", s.replace("_", " ") + " (s)") for s in GUIDE_STATES] + [
@@ -76,6 +77,11 @@ def representative_runs(runs: pd.DataFrame, out: Path) -> dict[str, Path]:
     return picked
 
 
+def _last_line(path: Path) -> str:
+    lines = [line for line in path.read_text(errors="replace").splitlines() if line.strip()]
+    return lines[-1].strip() if lines else "(no traceback)"
+
+
 def write_report(out: Path, cp_csv: Path | None = None) -> Path:
     """Make the figures and ``report.md`` under ``out``; returns the report's path."""
     out = Path(out)
@@ -114,6 +120,10 @@ def write_report(out: Path, cp_csv: Path | None = None) -> Path:
             sections += ["## Runs that did not complete", ""]
             sections += [f"- {lab}: {r}" for lab, r in zip(
                 [labels[i] for i in reasons.index], reasons["reasons"])] + [""]
+    failed = sorted((out / "runs").glob(f"*/{FAILED_FILE}")) if (out / "runs").is_dir() else []
+    if failed:
+        sections += ["## Runs that failed (rerun them with the same sweep command)", ""]
+        sections += [f"- {p.parent.name}: {_last_line(p)}" for p in failed] + [""]
     if cp_csv.exists():
         cp = pd.read_csv(cp_csv)
         figures.cp_propagation(cp, fig_dir / "cp_propagation.png")

@@ -107,6 +107,8 @@ def test_failed_run_is_reported_and_rerun(tmp_path):
     failed = [p for p in (out / "runs").iterdir() if (p / "failed.txt").exists()]
     assert len(failed) == 1 and "synthetic failure" in (failed[0] / "failed.txt").read_text()
     assert len(pd.read_csv(out / "runs.csv")) == 1
+    assert cli_main(["report", str(out)]) == 0
+    assert "RuntimeError: synthetic failure" in (out / "report.md").read_text()
 
 
 def test_cli_rejects_bad_jobs(tmp_path, capsys):
