@@ -54,20 +54,31 @@ class Medium:
         if n == 0:
             return []
         pairs = cKDTree(xy).query_pairs(self.range_m, output_type="ndarray")
-        recv = np.concatenate((pairs[:, 0], pairs[:, 1]))
-        send = np.concatenate((pairs[:, 1], pairs[:, 0]))
-        order = np.lexsort((ids[send], recv))
+        a, b = pairs[:, 0], pairs[:, 1]
+        # Geometry once per unordered pair, in float32 (the tables are float32): b seen from
+        # a; a seen from b is the same distance and the opposite direction.
+        dx = (xy[b, 0] - xy[a, 0]).astype(np.float32)
+        dy = (xy[b, 1] - xy[a, 1]).astype(np.float32)
+        dist_h = np.sqrt(dx * dx + dy * dy)
+        ang_h = np.arctan2(dy, dx)
+        recv = np.concatenate((a, b))
+        send = np.concatenate((b, a))
+        dist = np.concatenate((dist_h, dist_h))
+        ang = np.concatenate((ang_h, ang_h + np.float32(np.pi)))
+        # one argsort of a unique int64 key: by receiver, then by sender id
+        key = recv.astype(np.int64) * (int(ids.max()) + 1 if n else 1) + ids[send]
+        order = np.argsort(key)
         recv = recv[order]
         send = send[order]
-        d = xy[send] - xy[recv]
-        dist = np.hypot(d[:, 0], d[:, 1])
+        dist = dist[order]
         if self.range_noise > 0 and len(dist):
-            dist = np.maximum(dist + self.rng.normal(0.0, self.range_noise, len(dist)), 0.0)
-        azi = np.arctan2(d[:, 1], d[:, 0]) - theta[recv]
-        azi = (azi + np.pi) % (2 * np.pi) - np.pi
+            noise = self.rng.normal(0.0, self.range_noise, len(dist)).astype(np.float32)
+            dist = np.maximum(dist + noise, np.float32(0.0))
+        two_pi = np.float32(2 * np.pi)
+        azi32 = (ang[order] - theta[recv].astype(np.float32) + np.float32(np.pi)) % two_pi \
+            - np.float32(np.pi)
         nbr_ids = ids[send].astype(np.int32)
-        dist32 = dist.astype(np.float32)
-        azi32 = azi.astype(np.float32)
+        dist32 = dist
         bounds = np.searchsorted(recv, np.arange(n + 1)).tolist()
 
         inboxes: list[list] = [[] for _ in range(n)]

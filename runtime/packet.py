@@ -7,6 +7,7 @@ Wire format (version 1), a msgpack map; every field but ``v`` and ``s`` is optio
      "w": [swarm ids],            # swarm membership gossip
      "b": [[topic, value], ...],  # neighbour broadcasts
      "g": [[sid, rule, key, stamp, writer, base, dtime, raw], ...]   # stigmergy entries
+     "z": [count, hash],          # summary of all stigmergy replicas (anti-entropy)
      "d": [[sid, rule, count, hash], ...],                            # stigmergy digests
      "q": [[sid, key], ...]}      # stigmergy queries (answered, never forwarded)
 
@@ -32,8 +33,8 @@ HEADER_RESERVE = 48
 
 # Traffic classes, in the order the round-robin visits them.
 CLASSES = ("swarm", "barrier", "stigmergy", "broadcast")
-FIELDS = ("w", "b", "g", "d", "q")
-WHOLE = ("w",)   # fields queued as one pre-encoded value, not as a list of items
+FIELDS = ("w", "b", "g", "z", "d", "q")
+WHOLE = ("w", "z")   # fields queued as one pre-encoded value, not as a list of items
 
 
 class PayloadTooLarge(ValueError):
@@ -207,6 +208,10 @@ def decode(data: bytes) -> dict[str, Any]:
     _check(type(s) is int and 0 <= s < 2**31, "sender id 's' missing or not an int32")
     for name in msg:
         _check(name in ("v", "s") or name in FIELDS, f"unknown field {name!r}")
+    z = msg.get("z")
+    if z is not None:
+        _check(isinstance(z, list) and len(z) == 2 and type(z[0]) is int and type(z[1]) is int,
+               "'z' is not [count, hash]")
     w = msg.get("w")
     if w is not None:
         _check(isinstance(w, list) and all(type(x) is int for x in w), "'w' is not a list of ints")

@@ -165,6 +165,42 @@ def make_rule(merge: str | MergeFn | None) -> Rule:
                     f"{type(merge).__name__}")
 
 
+# --- digest timing ------------------------------------------------------------------------
+
+class Trickle:
+    """When to send one stigmergy's digest: the Trickle algorithm (RFC 6206).
+
+    An interval starts at ``imin`` steps and doubles up to ``imax`` while the neighbourhood
+    is consistent; the digest goes out at a point in the second half of the interval unless
+    ``k`` matching digests were already heard in it (so a dense, quiet swarm sends a few
+    digests per neighbourhood per ``imax``, not one per robot per period). An inconsistency,
+    a change of the replica or a new neighbour restarts it at ``imin``.
+    """
+
+    __slots__ = ("imin", "imax", "k", "interval", "end", "send", "heard", "_seed")
+
+    def __init__(self, imin: int, imax: int, k: int, seed: int) -> None:
+        self.imin, self.imax, self.k = imin, imax, k
+        self._seed = seed
+        self.interval = imin
+        self.end = self.send = 0
+        self.heard = 0
+
+    def start(self, step: int, interval: int) -> None:
+        self.interval = interval
+        self.end = step + interval
+        half = interval // 2
+        # a deterministic per-robot offset in [half, interval): neighbours do not collide
+        mix = ((self._seed * 2654435761) ^ (step * 40503)) & 0xFFFFFFFF
+        self.send = step + half + (mix % max(1, interval - half))
+        self.heard = 0
+
+    def reset(self, step: int) -> None:
+        """Restart at ``imin`` (no-op if already there, so resets cannot starve sending)."""
+        if self.interval > self.imin or self.end <= step:
+            self.start(step, self.imin)
+
+
 # --- one replica --------------------------------------------------------------------------
 
 class Stigmergy:
@@ -182,6 +218,7 @@ class Stigmergy:
         self.opened = False        # opened by the script (else: only relayed)
         self._lost: Callable[[Key, Entry], Any] | None = None
         self._last_repair = -(10**9)
+        self._part: int | None = None   # this replica's share of the summary hash
 
     # -- script API --
 
@@ -259,6 +296,7 @@ class Stigmergy:
         return True
 
     def _store(self, key: Key, e: Entry, cur: Entry | None) -> None:
+        self._hub.changed(self)
         if cur is not None:
             self.digest_hash ^= cur.hash
             self.live -= cur.dtime is None
@@ -307,6 +345,15 @@ class Stigmergy:
         dead = [k for k, e in self.entries.items() if e.dtime is not None and now - e.dtime > ttl]
         for k in dead:
             self.digest_hash ^= self.entries.pop(k).hash
+        if dead:
+            self._hub.changed(self, news=False)
+
+    def part(self) -> int:
+        """Hash of (sid, count, digest): the summary xors these over the replicas."""
+        if self._part is None:
+            b = pack([self.id, len(self.entries), self.digest_hash])
+            self._part = int.from_bytes(hashlib.blake2b(b, digest_size=8).digest(), "little")
+        return self._part
 
     def digest(self) -> bytes:
         return pack([self.id, self.rule.name, len(self.entries), self.digest_hash])
@@ -321,23 +368,41 @@ class Stigmergy:
 # --- all replicas of one robot ------------------------------------------------------------
 
 class StigmergyHub:
-    """Every stigmergy replica of one robot, and the digest / query / GC machinery."""
+    """Every stigmergy replica of one robot, and the digest / query / GC machinery.
+
+    Anti-entropy: one Trickle timer per robot for a *summary* of all its replicas (number
+    of non-empty replicas and a hash over their digests). When the timer fires the robot
+    sends the summary and the digests of up to ``digest_max`` replicas (rotating). A
+    neighbour whose summary differs restarts its timer and answers with its own digests; a
+    per-replica digest that differs makes both sides re-send that replica's entries. A robot
+    holding nothing takes part too (its summary is empty), so a late joiner is noticed even
+    where its neighbours' timers are suppressed by their other neighbours.
+    """
 
     def __init__(self, robot_id: int, outbox: Outbox, *, digest_period: int, digest_max: int,
-                 query_backoff: int, tombstone_ttl: float) -> None:
+                 query_backoff: int, tombstone_ttl: float, digest_period_max: int | None = None,
+                 digest_redundancy: int = 2) -> None:
         self.robot_id = robot_id
         self.outbox = outbox
         self.digest_period = digest_period
         self.digest_max = digest_max
         self.query_backoff = query_backoff
         self.tombstone_ttl = tombstone_ttl
+        self.trickle = Trickle(digest_period,
+                               max(digest_period, digest_period_max or 8 * digest_period),
+                               digest_redundancy, robot_id + 1)
         self.stigs: dict[Key, Stigmergy] = {}
         self.step = 0
         self.time = 0.0
+        self._summary: tuple[int, int] | None = None
         self._queried: dict[tuple, int] = {}
-        self._digest_rr = 0
         self._digest_sent: dict[Key, int] = {}
-        self.stats = {"merges": 0, "duplicates": 0, "digest_mismatch": 0, "queries": 0}
+        self._digest_rr = 0
+        self._nbrs: set[int] = set()
+        self.stats = {"merges": 0, "duplicates": 0, "digest_mismatch": 0,
+                      "summary_mismatch": 0, "queries": 0}
+
+    # -- replicas --
 
     def open(self, sid: Key, merge: str | MergeFn | None = None, *, cls: str = "stigmergy"
              ) -> Stigmergy:
@@ -363,9 +428,41 @@ class StigmergyHub:
             s = self.stigs[sid] = Stigmergy(self, sid, r, cls)
         return s
 
+    def changed(self, s: Stigmergy, news: bool = True) -> None:
+        """Replica ``s`` changed; with ``news``, neighbours will want to compare soon."""
+        s._part = None
+        self._summary = None
+        if news:
+            self.trickle.reset(self.step)
+
+    def summary(self) -> tuple[int, int]:
+        """(number of non-empty replicas, xor of their ``part()``)."""
+        if self._summary is None:
+            n = h = 0
+            for s in self.stigs.values():
+                if s.entries:
+                    n += 1
+                    h ^= s.part()
+            self._summary = (n, h)
+        return self._summary
+
+    # -- incoming --
+
     def on_entries(self, items: list[list]) -> None:
         for sid, rule, key, stamp, writer, base, dtime, raw in items:
             self._replica(sid, rule).merge(key, stamp, writer, base, dtime, raw)
+
+    def on_summary(self, z: list[int]) -> None:
+        n, h = z
+        mine = self.summary()
+        if mine[0] == n and mine[1] == h:
+            self.trickle.heard += 1
+            return
+        self.stats["summary_mismatch"] += 1
+        self.trickle.reset(self.step)
+        for s in self.stigs.values():
+            if s.entries:
+                self._send_digest(s)
 
     def on_digests(self, items: list[list]) -> None:
         for sid, rule, count, h in items:
@@ -376,10 +473,13 @@ class StigmergyHub:
                 continue
             self.stats["digest_mismatch"] += 1
             s.repair(self.step, self.digest_period)
-            # Tell the other side what we hold, so it re-sends what we lack.
-            if self.step - self._digest_sent.get(sid, -(10**9)) >= self.digest_period:
-                self._digest_sent[sid] = self.step
-                self.outbox.relay(s.cls, ("d", sid), "d", s.digest())
+            self._send_digest(s)  # so the other side re-sends what we lack
+
+    def _send_digest(self, s: Stigmergy) -> None:
+        """Queue ``s``'s digest, at most once per ``digest_period`` steps."""
+        if self.step - self._digest_sent.get(s.id, -(10**9)) >= self.digest_period:
+            self._digest_sent[s.id] = self.step
+            self.outbox.relay(s.cls, ("d", s.id), "d", s.digest())
 
     def on_queries(self, items: list[list]) -> None:
         for sid, key in items:
@@ -401,24 +501,41 @@ class StigmergyHub:
         self.stats["queries"] += 1
         self.outbox.push(s.cls, ("q", s.id, key), "q", pack([s.id, key]), "query")
 
-    def tick(self, step: int, time: float, due: bool) -> None:
-        """Advance the clock; on ``due`` steps queue digests and collect tombstones."""
+    # -- each step --
+
+    def tick(self, step: int, time: float, due: bool, nbr_ids: Any = None) -> None:
+        """Advance the clock; on ``due`` steps collect tombstones and restart the timer if a
+        new neighbour appeared; send the summary and digests when the timer fires."""
         self.step = step
         self.time = time
-        if not due or not self.stigs:
+        t = self.trickle
+        if due:
+            for s in self.stigs.values():
+                if s.entries:
+                    s.collect(time, self.tombstone_ttl)
+            if nbr_ids is not None and len(nbr_ids):
+                ids = set(nbr_ids.tolist())
+                if not ids <= self._nbrs:
+                    t.reset(step)
+                self._nbrs = ids
+        if step >= t.end:
+            t.start(step, min(2 * t.interval, t.imax) if t.end else t.imin)
+        if t.send > step:
             return
-        sids = [s for s in self.stigs.values() if s.entries]
-        for s in sids:
-            s.collect(time, self.tombstone_ttl)
-        if not sids:
+        send_now = t.heard < t.k
+        t.send = t.end  # one chance per interval
+        if not send_now:
             return
-        n = min(self.digest_max, len(sids))
-        start = self._digest_rr % len(sids)
-        self._digest_rr += n
-        for i in range(n):
-            s = sids[(start + i) % len(sids)]
-            self._digest_sent[s.id] = step
-            self.outbox.relay(s.cls, ("d", s.id), "d", s.digest())
+        self.outbox.relay("stigmergy", "z", "z", pack(list(self.summary())))
+        live = [s for s in self.stigs.values() if s.entries]
+        if live:
+            n = min(self.digest_max, len(live))
+            first = self._digest_rr % len(live)
+            self._digest_rr += n
+            for i in range(n):
+                s = live[(first + i) % len(live)]
+                self._digest_sent[s.id] = step
+                self.outbox.relay(s.cls, ("d", s.id), "d", s.digest())
 
     def snapshot(self) -> dict:
         return {str(sid): s.snapshot() for sid, s in self.stigs.items()}

@@ -42,9 +42,12 @@ class VMConfig:
 
     dt: float = 0.1                  # s per control step
     packet_budget: int = 4096        # bytes per outgoing packet (one packet per step)
-    digest_period: int = 10          # steps between stigmergy digests (and swarm gossip)
+    digest_period: int = 10          # steps: shortest digest interval (Trickle's Imin)
+    digest_period_max: int = 80      # steps: longest digest interval (Trickle's Imax)
+    digest_redundancy: int = 2       # matching digests heard that suppress our own
     digest_max: int = 8              # stigmergy digests per packet at most
-    swarm_max_age: int = 50          # steps before a silent neighbour's swarm list expires
+    swarm_period: int = 20           # steps between swarm membership gossips
+    swarm_max_age: int = 60          # steps before a silent neighbour's swarm list expires
     query_backoff: int = 50          # steps between queries of one unknown key; 0 = never
     tombstone_ttl: float = 60.0      # s a deleted key's tombstone is kept
     broadcast_queue: int = 64        # pending broadcast topics at most
@@ -54,7 +57,9 @@ class VMConfig:
 
     def __post_init__(self) -> None:
         limits = {"dt": (1e-4, 10.0), "packet_budget": (256, 1 << 20),
-                  "digest_period": (1, 10**6), "digest_max": (1, 1024),
+                  "digest_period": (1, 10**6), "digest_period_max": (1, 10**7),
+                  "digest_redundancy": (1, 1000), "digest_max": (1, 1024),
+                  "swarm_period": (1, 10**6),
                   "swarm_max_age": (1, 10**6), "query_backoff": (0, 10**6),
                   "tombstone_ttl": (0.0, 1e9), "broadcast_queue": (1, 10**6),
                   "stigmergy_queue": (1, 10**7), "barrier_queue": (1, 10**6),
@@ -119,7 +124,9 @@ class VM:
         self.swarms = SwarmState(robot_id, self.outbox, c.swarm_max_age)
         self.hub = StigmergyHub(robot_id, self.outbox, digest_period=c.digest_period,
                                 digest_max=c.digest_max, query_backoff=c.query_backoff,
-                                tombstone_ttl=c.tombstone_ttl)
+                                tombstone_ttl=c.tombstone_ttl,
+                                digest_period_max=c.digest_period_max,
+                                digest_redundancy=c.digest_redundancy)
         self.neighbors = Neighbors(self.outbox, self.swarms.table, lambda: self.swarms.mine)
         self.robot = Robot(robot_id, role, params, c.dt, seed, self.neighbors, self.hub,
                            self.swarms)
@@ -187,9 +194,9 @@ class VM:
         self.neighbors._update(t.nbr_ids, t.nbr_dist, t.nbr_azi)
         for d in t.dead:
             self.forget(d)
-        due = (step + self.id) % self.config.digest_period == 0
-        self.hub.tick(step, t.time, due)
-        if due:
+        c = self.config
+        self.hub.tick(step, t.time, (step + self.id) % c.digest_period == 0, t.nbr_ids)
+        if (step + self.id) % c.swarm_period == 0:
             self.swarms.table.age(step)
             if self.swarms.mine:
                 self.swarms.gossip()
@@ -241,6 +248,9 @@ class VM:
                 q = msg.get("q")
                 if q:
                     hub.on_queries(q)
+                z = msg.get("z")
+                if z is not None:
+                    hub.on_summary(z)
                 d = msg.get("d")
                 if d:
                     hub.on_digests(d)

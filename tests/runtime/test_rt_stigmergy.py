@@ -155,13 +155,35 @@ def test_merge_rule_names_are_validated():
 
 
 def test_digest_traffic_is_bounded():
-    cfg = VMConfig(digest_max=4, digest_period=10)
+    cfg = VMConfig(digest_max=4, digest_period=10, digest_period_max=80)
     vm = lone_vm(0, cfg)
     for sid in range(20):
         vm.robot.stigmergy(sid).put("k", sid)
-    tick(vm, 1)                                           # flush the puts
-    out = tick(vm, 10)                                    # a digest step for robot 0
-    assert len(decode(out.packet).get("d", [])) == 4
+    per_packet, late = [], 0
+    for step in range(1, 600):
+        out = tick(vm, step)
+        n = len(decode(out.packet).get("d", [])) if out.packet else 0
+        per_packet.append(n)
+        late += n if step >= 300 else 0
+    assert max(per_packet) == 4
+    assert late <= 20 * (300 // 80 + 1)          # one per stigmergy per 80-step interval
+
+
+def test_quiet_dense_swarm_suppresses_redundant_digests():
+    """Trickle: in a clique of 30 that agrees, a few robots speak per interval, not all."""
+    cfg = VMConfig(digest_period=10, digest_period_max=80, digest_redundancy=2)
+
+    def init(r):
+        if r.id == 0:
+            r.stigmergy(1).put("density", 0.7)
+    xy = [(0.1 * (i % 6), 0.1 * (i // 6)) for i in range(30)]
+    sw = make_swarm(xy, lambda: FnScript(init=init), config=cfg)
+    sw.run(400)
+    sent = [v.outbox.sent_packets for v in sw.vms]
+    sw.run(400)                                  # five intervals of 80 steps
+    quiet = sum(v.outbox.sent_packets for v in sw.vms) - sum(sent)
+    assert quiet <= 5 * 6, f"{quiet} packets in 400 quiet steps"
+    assert all(v.robot.stigmergy(1).get("density") == 0.7 for v in sw.vms)
 
 
 def test_digests_tell_apart_replicas_with_different_versions():

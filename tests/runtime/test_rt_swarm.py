@@ -51,7 +51,7 @@ def test_members_are_gossiped_and_age_out():
     assert sw.vms[0].robot.swarm(2).members() == {0}          # robot 2 is two hops away
     sw.xy[2] = (100.0, 0.0)                                   # robot 2 leaves the range
     age = sw.vms[1].config.swarm_max_age
-    sw.run(age + sw.vms[1].config.digest_period + 1)
+    sw.run(age + sw.vms[1].config.swarm_period + 1)
     assert sw.vms[1].robot.swarm(2).members() == {0}
 
 
