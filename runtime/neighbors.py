@@ -14,7 +14,7 @@ value wins, so a robot re-announcing its state every step cannot flood the queue
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Callable, Hashable, Iterator, NamedTuple
+from typing import TYPE_CHECKING, Any, Callable, Hashable, Iterable, Iterator, NamedTuple
 
 import numpy as np
 
@@ -120,10 +120,14 @@ class NeighborView:
 
     def in_swarm(self, sid: int) -> "NeighborView":
         """The neighbours that gossip membership of swarm ``sid``."""
-        sw = self._table.swarms_of
-        mask = np.fromiter((sid in sw(int(r)) for r in self._ids.tolist()), dtype=bool,
-                           count=len(self._ids))
-        return self._subset(mask)
+        return self._subset(self.swarm_mask((sid,)))
+
+    def swarm_mask(self, sids: Iterable[int]) -> np.ndarray:
+        """Boolean mask over ``arrays()``: neighbours gossiping membership of any of ``sids``."""
+        arrays = [self._table.member_array(s) for s in sids]
+        if not arrays:
+            return np.zeros(len(self._ids), dtype=bool)
+        return np.isin(self._ids, arrays[0] if len(arrays) == 1 else np.concatenate(arrays))
 
 
 class Neighbors(NeighborView):
@@ -172,16 +176,8 @@ class Neighbors(NeighborView):
 
     def kin(self) -> NeighborView:
         """Neighbours sharing at least one swarm with this robot."""
-        mine = self._own_swarms()
-        sw = self._table.swarms_of
-        mask = np.fromiter((not mine.isdisjoint(sw(int(r))) for r in self._ids.tolist()),
-                           dtype=bool, count=len(self._ids))
-        return self._subset(mask)
+        return self._subset(self.swarm_mask(self._own_swarms()))
 
     def nonkin(self) -> NeighborView:
         """Neighbours sharing no swarm with this robot."""
-        mine = self._own_swarms()
-        sw = self._table.swarms_of
-        mask = np.fromiter((mine.isdisjoint(sw(int(r))) for r in self._ids.tolist()),
-                           dtype=bool, count=len(self._ids))
-        return self._subset(mask)
+        return self._subset(~self.swarm_mask(self._own_swarms()))

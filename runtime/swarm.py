@@ -20,24 +20,42 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
+import numpy as np
+
 from runtime.packet import Outbox, pack
 
 _NONE: frozenset = frozenset()
 
 
 class SwarmTable:
-    """Swarm lists gossiped by other robots: ``robot id -> (frozenset, step last heard)``."""
+    """Swarm lists gossiped by other robots: ``robot id -> (frozenset, step last heard)``,
+    with per-swarm member id arrays for vectorised neighbour masks."""
 
-    __slots__ = ("_entries", "max_age")
+    __slots__ = ("_entries", "_members", "_arrays", "max_age")
 
     def __init__(self, max_age: int) -> None:
         self._entries: dict[int, tuple[frozenset, int]] = {}
+        self._members: dict[int, set[int]] = {}
+        self._arrays: dict[int, np.ndarray] = {}
         self.max_age = max_age
+
+    def _set(self, rid: int, new: frozenset) -> None:
+        old = self._entries.get(rid)
+        old_fs = old[0] if old is not None else _NONE
+        for sid in old_fs - new:
+            self._members[sid].discard(rid)
+            self._arrays.pop(sid, None)
+        for sid in new - old_fs:
+            self._members.setdefault(sid, set()).add(rid)
+            self._arrays.pop(sid, None)
 
     def heard(self, rid: int, swarms: list[int], step: int) -> None:
         old = self._entries.get(rid)
-        fs = old[0] if old is not None and len(old[0]) == len(swarms) and \
-            old[0].issuperset(swarms) else frozenset(swarms)
+        if old is not None and len(old[0]) == len(swarms) and old[0].issuperset(swarms):
+            fs = old[0]
+        else:
+            fs = frozenset(swarms)
+            self._set(rid, fs)
         self._entries[rid] = (fs, step)
 
     def swarms_of(self, rid: int) -> frozenset:
@@ -49,13 +67,22 @@ class SwarmTable:
         limit = step - self.max_age
         stale = [r for r, (_, t) in self._entries.items() if t < limit]
         for r in stale:
-            del self._entries[r]
+            self.forget(r)
 
     def forget(self, rid: int) -> None:
-        self._entries.pop(rid, None)
+        if rid in self._entries:
+            self._set(rid, _NONE)
+            del self._entries[rid]
 
     def members(self, sid: int) -> set[int]:
-        return {r for r, (fs, _) in self._entries.items() if sid in fs}
+        return set(self._members.get(sid, ()))
+
+    def member_array(self, sid: int) -> np.ndarray:
+        """Sorted int32 ids of the robots heard in swarm ``sid``."""
+        a = self._arrays.get(sid)
+        if a is None:
+            a = self._arrays[sid] = np.array(sorted(self._members.get(sid, ())), dtype=np.int32)
+        return a
 
     def snapshot(self) -> dict[int, list[int]]:
         return {r: sorted(fs) for r, (fs, _) in self._entries.items()}

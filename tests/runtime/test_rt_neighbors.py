@@ -60,6 +60,8 @@ def test_kin_and_nonkin_follow_swarm_gossip():
     assert sorted(e.id for e in nb.nonkin()) == [1, 3]
     assert nb.get(1).swarms == frozenset({2})
     assert [e.id for e in nb.in_swarm(2)] == [1, 3]
+    assert nb.swarm_mask([2]).tolist() == [True, False, True]
+    assert nb.swarm_mask([1, 2]).all() and not nb.swarm_mask([]).any()
 
 
 def test_broadcast_listen_ignore():
