@@ -137,6 +137,7 @@ class VM:
         self._pending_error: str | None = None
         self._last_error: tuple | None = None
         self._started = False
+        self._dead: set[int] = set()
 
     # -- lifecycle --
 
@@ -192,8 +193,11 @@ class VM:
         else:
             r.pose = None
         self.neighbors._update(t.nbr_ids, t.nbr_dist, t.nbr_azi)
-        for d in t.dead:
-            self.forget(d)
+        if t.dead:
+            for d in t.dead:
+                if d not in self._dead:
+                    self._dead.add(d)
+                    self.forget(d)
         c = self.config
         self.hub.tick(step, t.time, (step + self.id) % c.digest_period == 0, t.nbr_ids)
         if (step + self.id) % c.swarm_period == 0:
