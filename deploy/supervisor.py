@@ -95,6 +95,15 @@ class _Children:
                 pass
 
 
+def _failed_host(children: _Children, cfg: dict) -> str | None:
+    """Why the run cannot start: a host process that already exited, else None."""
+    for h in cfg["hosts"]:
+        p = children.procs.get(h["name"])
+        if p is not None and p.poll() is not None:
+            return f"host {h['name']} exited with code {p.returncode} at startup (see logs/{h['name']}.log)"
+    return None
+
+
 def _sigterm_as_interrupt() -> Callable[[], None]:
     """Treat SIGTERM like Ctrl-C while a run is going on; returns the restore function."""
     if threading.current_thread() is not threading.main_thread():
@@ -150,14 +159,23 @@ def run(
         for h in cfg["hosts"]:
             children.spawn(h["name"], [py, "-m", "runtime.host", "--config", path,
                                        "--host", h["name"], *extra])
+        started = False
         try:
             while world.poll() is None:
                 msg = prog.recv(timeout=0.25)
-                if msg is not None and progress is not None:
+                if msg is not None:
+                    started = True
                     try:
-                        progress(wire.unpack(msg[1], "progress"))
+                        info = wire.unpack(msg[1], "progress")
                     except wire.WireError:
-                        pass
+                        continue
+                    if progress is not None:
+                        progress(info)
+                if not started:
+                    failed = _failed_host(children, cfg)
+                    if failed:  # the world would wait for it until its startup timeout
+                        tx.put(keys.control(cfg["run"]), wire.pack({"cmd": "stop", "reason": failed}))
+                        started = True
         except KeyboardInterrupt:
             interrupted = True
             tx.put(keys.control(cfg["run"]), wire.pack({"cmd": "stop"}))

@@ -38,20 +38,24 @@ def dumps(obj: Any) -> str:
 
 
 def write_config(out_dir: str, config: dict) -> None:
-    """Write ``config.json`` (the resolved run config)."""
+    """Write ``config.json`` (the resolved run config), atomically: processes read it."""
     os.makedirs(out_dir, exist_ok=True)
-    with open(os.path.join(out_dir, "config.json"), "w") as f:
+    path = os.path.join(out_dir, "config.json")
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "w") as f:
         json.dump(config, f, indent=1, default=_jsonable)
         f.write("\n")
+    os.replace(tmp, path)
 
 
 class Recorder:
     """Appends trajectory rows and events to the out dir as the run goes."""
 
-    def __init__(self, out_dir: str, config: dict) -> None:
+    def __init__(self, out_dir: str, config: dict, *, config_written: bool = False) -> None:
         self.out_dir = out_dir
         os.makedirs(out_dir, exist_ok=True)
-        write_config(out_dir, config)
+        if not config_written:  # the world process reads the supervisor's config.json
+            write_config(out_dir, config)
         host_of = {int(r): h["name"] for h in config.get("hosts", []) for r in h["robots"]}
         with open(os.path.join(out_dir, "robots.csv"), "w") as f:
             f.write("id,role,localization,host\n")

@@ -47,7 +47,8 @@ class WorldProcess:
         self.tx = transport
         self.stopping = stopping
         self.deadline = float(cfg["world"]["deadline"])
-        self.core = WorldCore(cfg, Recorder(out_dir, cfg))
+        self.core = WorldCore(cfg, Recorder(out_dir, cfg, config_written=True))
+        self.stop_reason = "interrupted"
         self.acts = transport.subscribe(keys.acts(self.run))
         self.hosts_alive = transport.watch(keys.alive_host(self.run, "*"))
         self.control = transport.subscribe(keys.control(self.run))
@@ -70,7 +71,10 @@ class WorldProcess:
             self._alive(ev)
         while (msg := self.control.recv(timeout=0)) is not None:
             try:
-                if wire.unpack(msg[1], "control").get("cmd") == "stop":
+                ctl = wire.unpack(msg[1], "control")
+                if ctl.get("cmd") == "stop":
+                    if isinstance(ctl.get("reason"), str):
+                        self.stop_reason = ctl["reason"]
                     self.stopping.set()
             except wire.WireError:
                 self.malformed += 1
@@ -131,12 +135,15 @@ class WorldProcess:
         completed, reason = False, "interrupted"
         try:
             if not self.wait_hosts(startup_timeout):
-                reason = "interrupted" if self.stopping.is_set() else "hosts did not start"
+                reason = self.stop_reason if self.stopping.is_set() else "hosts did not start"
             else:
                 t0 = _time.perf_counter()
                 last = t0
+                self.tx.put(keys.progress(self.run), wire.pack(progress_info(core, 0.0)))  # started
                 while not self.stopping.is_set():
                     self._events()
+                    if self.stopping.is_set():
+                        break
                     end = core.finished()
                     if end is not None:
                         completed, reason = end
@@ -146,6 +153,8 @@ class WorldProcess:
                     if now - last >= PROGRESS_EVERY:
                         last = now
                         self.tx.put(keys.progress(self.run), wire.pack(progress_info(core, now - t0)))
+            if self.stopping.is_set() and reason == "interrupted":
+                reason = self.stop_reason
         finally:
             for host, batch in core.tick_batches(stop=True).items():
                 self.tx.put(keys.tick(self.run, host), wire.encode_tick(batch))

@@ -12,7 +12,7 @@ import pytest
 from deploy.supervisor import run
 from world.inprocess import run_inprocess
 
-from conftest import PROBE, cmdline, probe_config, processes_mentioning, wait_for
+from integration_helpers import PROBE, cmdline, probe_config, processes_mentioning, wait_for
 
 pytestmark = pytest.mark.integration
 
@@ -85,3 +85,13 @@ def test_sigkill_one_robot_then_sigint_supervisor(tmp_path):
     # The recording was flushed: the last recorded step is the run's final step.
     assert int(pd.read_csv(traj).step.max()) == summary["steps"]
     wait_for(lambda: processes_mentioning(str(out)) == [], 10, "every child to exit")
+
+
+def test_host_failing_at_startup_stops_the_run(tmp_path):
+    cfg = probe_config(n=3)
+    cfg["robots"][1]["script"] = "no.such.module:Script"  # this host cannot load its script
+    summary = run(cfg, str(tmp_path), startup_timeout=60)
+    assert not summary["completed"] and "host h1 exited with code 2" in summary["reason"]
+    assert summary["wall_seconds"] < 30  # stopped, not left waiting for the startup timeout
+    assert "no.such.module" in (tmp_path / "logs" / "h1.log").read_text()
+    assert processes_mentioning(str(tmp_path)) == []

@@ -1,4 +1,4 @@
-"""Helpers for the integration tests: real router, world and robot processes."""
+"""Helpers for the integration tests: real router, world and robot processes (not a conftest: names must not clash with other folders)."""
 import os
 import time
 
