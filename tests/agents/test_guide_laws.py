@@ -1,0 +1,102 @@
+"""The guides' pure laws: edge following, formation movement, centroid knowledge."""
+import math
+
+import numpy as np
+import pytest
+
+from agents.centroid import CentroidKnowledge
+from agents.edgefollow import EdgeFollower, tangent
+from agents.movement import movement_command
+
+
+class Dict:
+    """A stand-in stigmergy replica (get/put) for pure tests."""
+
+    def __init__(self):
+        self.d = {}
+
+    def get(self, k):
+        return self.d.get(k)
+
+    def put(self, k, v):
+        self.d[k] = v
+        return True
+
+
+def test_tangent_moves_clockwise_and_keeps_the_distance():
+    # neighbour straight ahead at the edge distance: move purely sideways (right turn = -y)
+    v = tangent(np.array([0.0, 0.8]), 0.8)
+    assert v == pytest.approx([-1.0, 0.0])
+    closer = tangent(np.array([0.5, 0.0]), 0.8)
+    assert closer[0] < 0  # too close: back off
+    farther = tangent(np.array([1.2, 0.0]), 0.8)
+    assert farther[0] > 0
+
+
+def test_edge_follower_never_recommits_to_a_recent_neighbour():
+    f = EdgeFollower(distance=0.8, speed=0.1)
+    ids = np.array([1, 2])
+    xy = np.array([[0.7, 0.0], [0.0, 0.9]])
+    elig = np.array([True, True])
+    f.command(0, 0.0, ids, xy, elig, {}, np.zeros(2, bool))
+    assert f.current == 1
+    xy2 = np.array([[0.95, 0.0], [0.0, 0.75]])   # 2 is now the nearest: switch, remember 1
+    f.command(0, 0.1, ids, xy2, elig, {}, np.zeros(2, bool))
+    assert f.current == 2 and 1 in f.recent
+    xy3 = np.array([[0.6, 0.0], [0.0, 0.75]])    # 1 nearest again, but recent: stay on 2
+    f.command(0, 0.2, ids, xy3, elig, {}, np.zeros(2, bool))
+    assert f.current == 2
+    f.command(0, 100.0, ids, xy3, elig, {}, np.zeros(2, bool))  # forgotten after 60 s
+    assert f.current == 1
+
+
+def test_edge_follower_yields_to_a_guide_ahead_lower_id_first():
+    ids = np.array([1, 7])
+    elig = np.array([True, False])
+    xy = np.array([[0.0, 0.8], [-0.5, 0.3]])  # worker on the left, guide 7 ahead (-x)
+    f = EdgeFollower()
+    v = f.command(5, 0.0, ids, xy, elig, {7: False}, np.zeros(2, bool))
+    assert f.yielding and not v.any()
+    # both yielding: the lower id (5) goes first
+    v = f.command(5, 0.1, ids, xy, elig, {7: True}, np.zeros(2, bool))
+    assert not f.yielding and v.any()
+    # never forever
+    g = EdgeFollower(yield_timeout=1.0)
+    g.command(9, 0.0, ids, xy, elig, {7: False}, np.zeros(2, bool))
+    g.command(9, 2.0, ids, xy, elig, {7: False}, np.zeros(2, bool))
+    assert not g.yielding
+
+
+LAW = dict(speed=0.01, k=2.0, alpha_g=1.0, beta_g=0.1, gamma_g=0.1)
+
+
+def test_movement_heads_for_the_waypoint_when_the_formation_holds():
+    u = movement_command(np.array([5.0, 0.0]), np.array([1.5, 0.0]), 1.5, 0.0, math.pi, **LAW)
+    assert u == pytest.approx([0.01, 0.0])
+
+
+def test_movement_waits_for_a_lagging_cluster_but_never_runs_back():
+    # front guide 2 m ahead of a centroid it held at 1.5 m: the pull back is clamped
+    u = movement_command(np.array([5.0, 0.0]), np.array([-3.5, 0.0]), 1.5, 0.0, 0.0, **LAW)
+    assert u[0] == pytest.approx(0.0, abs=1e-12)
+    v = movement_command(np.array([5.0, 0.0]), np.array([-1.8, 0.0]), 1.5, 0.0, 0.0, **LAW)
+    assert 0 < v[0] < 0.01
+
+
+def test_movement_turns_back_to_the_initial_bearing():
+    # started at angle 0 (in front); now 0.5 rad CCW of it: move clockwise (-y)
+    c = -1.5 * np.array([math.cos(0.5), math.sin(0.5)])
+    u = movement_command(np.zeros(2), c, 1.5, 0.0, 0.0, **LAW)
+    assert u[1] < 0
+
+
+def test_estimated_centroid_pools_the_guides_observations():
+    st = Dict()
+    a = CentroidKnowledge("estimated", [9.0, 9.0], 1, [1, 2], st)
+    b = CentroidKnowledge("estimated", [9.0, 9.0], 2, [1, 2], st)
+    assert a.get() == pytest.approx([9.0, 9.0])  # nothing heard yet: the hint
+    a.observe(0, (0.0, 0.0, 0.0), np.array([[1.0, 0.0], [1.0, 2.0]]))
+    b.observe(0, (4.0, 0.0, math.pi), np.array([[1.0, 0.0]]))   # sees a worker at (3, 0)
+    assert a.get() == pytest.approx([5.0 / 3.0, 2.0 / 3.0])
+    given = CentroidKnowledge("given", [1.0, 2.0], 1, [1], None)
+    assert given.get() == pytest.approx([1.0, 2.0])

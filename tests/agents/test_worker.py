@@ -1,0 +1,92 @@
+"""The worker law on arrays, and the worker script over LocalSwarm (no physics)."""
+import numpy as np
+import pytest
+
+from agents.cp import CP_STIGMERGY, put_cp, read_cp
+from agents.potential import phi, worker_command
+from agents.worker import Worker
+from runtime import VM, LocalSwarm, Medium, Script
+
+LAW = dict(k=2.0, alpha=0.1, beta=0.9, rfov=0.8, density=0.7, safety=0.3)
+NONE = np.zeros((0, 2))
+
+
+def test_phi_is_a_signed_harmonic():
+    assert phi(0.2, 2.0) == pytest.approx(0.04)
+    assert phi(-0.2, 2.0) == pytest.approx(-0.04)
+    assert phi(0.0, 2.0) == 0.0
+
+
+def test_bonds_attract_beyond_rest_and_repel_below():
+    far = worker_command(np.array([[1.0, 0.0]]), np.array([0.7]), NONE, np.array([[1.0, 0.0]]), **LAW)
+    near = worker_command(np.array([[0.5, 0.0]]), np.array([0.7]), NONE, np.array([[0.5, 0.0]]), **LAW)
+    assert far[0] > 0 and near[0] < 0 and abs(far[1]) < 1e-12
+
+
+def test_safety_overrides_everything():
+    xy = np.array([[0.2, 0.0], [0.0, 0.8]])
+    u = worker_command(xy[1:], np.array([0.7]), NONE, xy, **LAW)
+    assert u[0] < 0 and u[1] == pytest.approx(0.0)
+
+
+def test_guides_within_rfov_push_workers_away():
+    bond = np.array([[0.0, 0.7]])
+    u = worker_command(bond, np.array([0.7]), np.array([[0.5, 0.0]]), np.vstack([bond, [[0.5, 0.0]]]), **LAW)
+    assert u[0] == pytest.approx(-0.9)
+    far = worker_command(bond, np.array([0.7]), np.array([[0.9, 0.0]]), np.vstack([bond, [[0.9, 0.0]]]), **LAW)
+    assert far[0] == pytest.approx(0.0)
+
+
+def test_rigid_gain_scales_the_command():
+    a = worker_command(np.array([[1.0, 0.0]]), np.array([0.7]), NONE, np.array([[1.0, 0.0]]), **LAW)
+    b = worker_command(np.array([[1.0, 0.0]]), np.array([0.7]), NONE, np.array([[1.0, 0.0]]), gain=5.0, **LAW)
+    assert b == pytest.approx(5 * a)
+
+
+class CPWriter(Script):
+    """Puts a CP schedule {step: cps} into the stigmergy (a stand-in for the guides)."""
+
+    def init(self, robot):
+        self.cp = robot.stigmergy(CP_STIGMERGY)
+
+    def step(self, robot):
+        cps = robot.params["schedule"].get(str(robot.step_count))
+        if cps:
+            put_cp(self.cp, **cps)
+
+
+def _pair(distance, schedule):
+    vms = [VM(0, Worker(), role="worker", seed=1, params={}, localization=False),
+           VM(1, Worker(), role="worker", seed=1, params={}, localization=False),
+           VM(9, CPWriter(), role="guide", seed=1, params={"schedule": schedule}, localization=True)]
+    xy = np.array([[0.0, 0.0], [distance, 0.0], [0.0, 3.5]])
+    return vms, LocalSwarm(vms, xy, np.zeros(3), Medium(range_m=4.0), kinematics="holonomic")
+
+
+def _gap(swarm):
+    return float(np.hypot(*(swarm.xy[0] - swarm.xy[1])))
+
+
+LOOSE = {"density": 0.7, "fov": 0.7, "rfov": 0.8, "mode": "loose"}
+
+
+def test_worker_stands_still_until_it_has_every_cp():
+    vms, swarm = _pair(0.85, {"0": {"density": 0.7, "fov": 0.7}})  # no mode, no rfov
+    swarm.run(100)
+    assert read_cp(vms[0].script.cp_stig) is None
+    assert _gap(swarm) == pytest.approx(0.85)
+
+
+def test_loose_workers_settle_at_the_density():
+    vms, swarm = _pair(0.85, {"0": LOOSE})
+    swarm.run(400)
+    assert _gap(swarm) == pytest.approx(0.7, abs=0.03)
+
+
+def test_rigid_keeps_the_stored_distance_and_shape_the_density():
+    vms, swarm = _pair(0.5, {"0": {**LOOSE, "mode": "rigid"}})
+    swarm.run(300)
+    assert _gap(swarm) == pytest.approx(0.5, abs=0.02)
+    vms, swarm = _pair(0.5, {"0": {**LOOSE, "mode": "shape"}})
+    swarm.run(400)
+    assert _gap(swarm) == pytest.approx(0.7, abs=0.03)
