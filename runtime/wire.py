@@ -15,6 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import math
+
 import msgpack
 import numpy as np
 
@@ -77,7 +79,7 @@ def _array(msg: dict, key: str, dtype: np.dtype, shape: tuple[int, ...], what: s
     raw = msg.get(key)
     if not isinstance(raw, (bytes, bytearray)):
         raise WireError(f"{what}.{key}: expected bytes")
-    n = int(np.prod(shape))
+    n = math.prod(shape)
     if len(raw) != n * dtype.itemsize:
         raise WireError(f"{what}.{key}: {len(raw)} bytes, expected {n * dtype.itemsize}")
     return np.frombuffer(raw, dtype=dtype).reshape(shape)
@@ -203,11 +205,13 @@ def decode_act(data: bytes) -> ActBatch:
     ids = np.frombuffer(raw_ids, dtype=_I32)
     cmd = _array(msg, "cmd", _F32, (n, 2), w)
     pkt = _list(msg, "pkt", n, w)
-    if not all(p is None or isinstance(p, bytes) for p in pkt):
-        raise WireError(f"{w}.pkt: expected bytes or nil per robot")
+    for p in pkt:
+        if p is not None and type(p) is not bytes:
+            raise WireError(f"{w}.pkt: expected bytes or nil per robot")
     status = _list(msg, "status", n, w)
-    if not all(s is None or isinstance(s, dict) for s in status):
-        raise WireError(f"{w}.status: expected a map or nil per robot")
+    for st in status:
+        if st is not None and type(st) is not dict:
+            raise WireError(f"{w}.status: expected a map or nil per robot")
     events = _list(msg, "events", None, w)
     if not all(isinstance(e, list) and len(e) == 3 and isinstance(e[2], dict) for e in events):
         raise WireError(f"{w}.events: expected [robot, kind, fields] entries")

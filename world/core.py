@@ -63,6 +63,8 @@ class WorldCore:
         self.status: list[dict] = [{} for _ in range(self.n)]
         self.errors = 0
         self.deadline_misses = 0
+        self._live = dict.fromkeys(self.hosts)  # ordered set of hosts with live robots
+        self._dead_mask = np.zeros(self.n, dtype=bool)
         self._route([None] * self.n)
 
     # ---- ticks out -------------------------------------------------------------------------
@@ -81,9 +83,8 @@ class WorldCore:
         pose = self.poses()
         dead = sorted(self.dead)
         out = {}
-        for name, idx in self.hosts.items():
-            if all(int(self.ids[k]) in self.dead for k in idx):
-                continue
+        for name in self._live:
+            idx = self.hosts[name]
             out[name] = TickBatch(
                 t=self.t, time=self.time, ids=self.ids[idx], pose=pose[idx],
                 nbr=[self._delivery[k][:3] for k in idx],
@@ -92,7 +93,8 @@ class WorldCore:
         return out
 
     def live_hosts(self) -> list[str]:
-        return [h for h, idx in self.hosts.items() if any(int(self.ids[k]) not in self.dead for k in idx)]
+        """Hosts with at least one robot not lost, in config order."""
+        return list(self._live)
 
     # ---- acts in ---------------------------------------------------------------------------
     def apply(self, acts: dict[str, ActBatch | None]) -> None:
@@ -102,7 +104,7 @@ class WorldCore:
         packets: list[bytes | None] = [None] * self.n
         rows: list[dict] = []
         status_changed = False
-        for name in self.live_hosts():
+        for name in self._live:
             act = acts.get(name)
             idx = self.hosts[name]
             if act is None:
@@ -113,7 +115,7 @@ class WorldCore:
             if act.t != t or not np.array_equal(act.ids, self.ids[idx]):
                 raise ValueError(f"act from {name}: step {act.t} / robots do not match step {t}")
             # float32 on the wire: the physics uses exactly what the host sent.
-            cmd[idx] = np.nan_to_num(act.cmd.astype(np.float64))
+            cmd[idx] = act.cmd
             for j, k in enumerate(idx):
                 packets[k] = act.pkt[j]
                 st = act.status[j]
@@ -133,9 +135,8 @@ class WorldCore:
             for robot, text in act.errors:
                 self.errors += 1
                 rows.append({"step": t, "time": time, "robot": robot, "kind": "error", "text": text})
-        for k in range(self.n):
-            if int(self.ids[k]) in self.dead:
-                cmd[k] = 0.0
+        if self.dead:
+            cmd[self._dead_mask] = 0.0
         if self.recorder is not None:
             self.recorder.events(rows)
             if status_changed or t % self.record_every == 0:
@@ -148,13 +149,15 @@ class WorldCore:
         """Declare every robot of ``host`` lost (its process is gone); returns their ids."""
         lost = [int(self.ids[k]) for k in self.hosts[host] if int(self.ids[k]) not in self.dead]
         self.dead.update(lost)
+        self._dead_mask[self.hosts[host]] = True
+        self._live.pop(host, None)
         if self.recorder is not None:
             self.recorder.events([{"step": self.t, "time": self.time, "robot": r, "kind": "lost",
                                    "host": host, "why": why} for r in lost])
         return lost
 
     def _route(self, packets: list[bytes | None]) -> None:
-        alive = [k for k in range(self.n) if int(self.ids[k]) not in self.dead]
+        alive = np.flatnonzero(~self._dead_mask).tolist()
         empty = (np.zeros(0, np.int32), np.zeros(0, np.float32), np.zeros(0, np.float32), [])
         self._delivery: list[Any] = [empty] * self.n
         if not alive:
