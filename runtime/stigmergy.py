@@ -318,7 +318,12 @@ class Stigmergy:
         if dtime is not None and hub.time - dtime > hub.tombstone_ttl:
             return False  # an expired tombstone: already collected elsewhere
         e = Entry(key, stamp, writer, base, dtime, raw)
-        if cur is not None and not self.rule.wins(key, e, cur):
+        try:
+            keep_ours = cur is not None and not self.rule.wins(key, e, cur)
+        except Exception:
+            hub.on_error()  # a script's merge rule raised: keep what we hold
+            return False
+        if keep_ours:
             # The sender is behind: send it (and everyone around) the version we hold.
             hub.outbox.relay(self.cls, ("g", self.id, key), "g",
                              cur.wire(self.id, self.rule.name))
@@ -328,7 +333,10 @@ class Stigmergy:
         hub.outbox.relay(self.cls, ("g", self.id, key), "g", e.wire(self.id, self.rule.name))
         if cur is not None and cur.writer == hub.robot_id and writer != hub.robot_id \
                 and self._lost is not None:
-            self._lost(key, cur)
+            try:
+                self._lost(key, cur)
+            except Exception:
+                hub.on_error()
         return True
 
     def repair(self, step: int, period: int) -> None:
@@ -381,9 +389,12 @@ class StigmergyHub:
 
     def __init__(self, robot_id: int, outbox: Outbox, *, digest_period: int, digest_max: int,
                  query_backoff: int, tombstone_ttl: float, digest_period_max: int | None = None,
-                 digest_redundancy: int = 2) -> None:
+                 digest_redundancy: int = 2, on_error: Callable[[], None] | None = None
+                 ) -> None:
         self.robot_id = robot_id
         self.outbox = outbox
+        # called inside ``except`` when a script callback (merge rule, onconflictlost) raised
+        self.on_error = on_error or (lambda: None)
         self.digest_period = digest_period
         self.digest_max = digest_max
         self.query_backoff = query_backoff

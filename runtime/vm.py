@@ -122,7 +122,8 @@ class VM:
                              {"broadcast": c.broadcast_queue, "stigmergy": c.stigmergy_queue,
                               "barrier": c.barrier_queue, "swarm": 4})
         self.swarms = SwarmState(robot_id, self.outbox, c.swarm_max_age)
-        self.hub = StigmergyHub(robot_id, self.outbox, digest_period=c.digest_period,
+        self.hub = StigmergyHub(robot_id, self.outbox, on_error=self._fail,
+                                digest_period=c.digest_period,
                                 digest_max=c.digest_max, query_backoff=c.query_backoff,
                                 tombstone_ttl=c.tombstone_ttl,
                                 digest_period_max=c.digest_period_max,
@@ -258,12 +259,15 @@ class VM:
                 d = msg.get("d")
                 if d:
                     hub.on_digests(d)
-                b = msg.get("b")
-                if b:
-                    for topic, value in b:
-                        nbrs._deliver(topic, value, sender)
             except Exception:
-                self._fail()  # a listener or merge rule raised; go on with the next packet
+                self._fail()  # a runtime bug must not take the robot down; next packet
+            b = msg.get("b")
+            if b:
+                for topic, value in b:
+                    try:
+                        nbrs._deliver(topic, value, sender)
+                    except Exception:
+                        self._fail()  # the listener raised; the other messages still go
 
     def _out(self, ok: bool) -> TickOut:
         r = self.robot

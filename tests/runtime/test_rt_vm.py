@@ -133,3 +133,23 @@ def test_bad_status_and_log_fields_are_reported():
     assert "status['bad']" in out.error
     with pytest.raises(TypeError, match="msgpack"):
         vm.robot.log("x", thing=object())
+
+
+def test_a_raising_listener_does_not_lose_the_rest_of_the_packet():
+    from runtime.packet import encode, pack
+    got = []
+
+    def init(r):
+        r.neighbors.listen("bad", lambda t, v, s: 1 / 0)
+        r.neighbors.listen("good", lambda t, v, s: got.append(v))
+        r.stigmergy(1).onconflictlost(lambda k, e: 1 / 0)
+        r.stigmergy(1).put("k", "mine")
+    vm = VM(0, FnScript(init=init), role="w", seed=0, params={}, localization=False)
+    vm.start()
+    pkt = encode(5, b=[["bad", 1], ["good", 2]],
+                 g=[[1, None, "k", 9, 5, 0, None, pack("theirs")],
+                    [1, None, "k2", 9, 5, 0, None, pack("more")]])
+    out = _tick(vm, 0, inbox=[pkt])
+    assert got == [2]
+    assert vm.robot.stigmergy(1).get("k") == "theirs" and vm.robot.stigmergy(1).get("k2") == "more"
+    assert "ZeroDivisionError" in out.error and vm.stats["errors"] == 2
