@@ -99,6 +99,16 @@ def _int(msg: dict, key: str, what: str) -> int:
     return val
 
 
+def _header(data: bytes, what: str) -> tuple[dict, int, np.ndarray]:
+    """The map, step and robot ids common to ticks and acts."""
+    msg = _unpack(data, what)
+    t = _int(msg, "t", what)
+    raw_ids = msg.get("ids")
+    if not isinstance(raw_ids, bytes) or len(raw_ids) % 4:
+        raise WireError(f"{what}.ids: expected int32 bytes")
+    return msg, t, np.frombuffer(raw_ids, dtype=_I32)
+
+
 def encode_tick(b: TickBatch) -> bytes:
     """Pack one host's tick."""
     return msgpack.packb(
@@ -127,16 +137,11 @@ def encode_tick(b: TickBatch) -> bytes:
 def decode_tick(data: bytes) -> TickBatch:
     """Unpack and validate one host's tick; raises :class:`WireError`."""
     w = "tick"
-    msg = _unpack(data, w)
-    t = _int(msg, "t", w)
+    msg, t, ids = _header(data, w)
+    n = len(ids)
     tm = msg.get("time")
     if not isinstance(tm, float):
         raise WireError(f"{w}.time: expected a float (s)")
-    raw_ids = msg.get("ids")
-    if not isinstance(raw_ids, bytes) or len(raw_ids) % 4:
-        raise WireError(f"{w}.ids: expected int32 bytes")
-    n = len(raw_ids) // 4
-    ids = np.frombuffer(raw_ids, dtype=_I32)
     pose = _array(msg, "pose", _F32, (n, 3), w)
     nbr = []
     for entry in _list(msg, "nbr", n, w):
@@ -193,16 +198,11 @@ def _plain(obj: Any) -> Any:
 def decode_act(data: bytes) -> ActBatch:
     """Unpack and validate one host's answer; raises :class:`WireError`."""
     w = "act"
-    msg = _unpack(data, w)
-    t = _int(msg, "t", w)
+    msg, t, ids = _header(data, w)
+    n = len(ids)
     host = msg.get("host")
     if not isinstance(host, str):
         raise WireError(f"{w}.host: expected a string")
-    raw_ids = msg.get("ids")
-    if not isinstance(raw_ids, bytes) or len(raw_ids) % 4:
-        raise WireError(f"{w}.ids: expected int32 bytes")
-    n = len(raw_ids) // 4
-    ids = np.frombuffer(raw_ids, dtype=_I32)
     cmd = _array(msg, "cmd", _F32, (n, 2), w)
     pkt = _list(msg, "pkt", n, w)
     for p in pkt:
