@@ -189,17 +189,16 @@ def main(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(progress_line(info), end="\r" if tty else "\n", flush=True)
 
-    where = "in this process" if args.inprocess else f"on {len(resolved['hosts'])} host process(es)"
-    listen = None
-    if not args.inprocess:
-        from deploy.supervisor import router_endpoint
+    head = f"run {resolved['run']}: {len(resolved['robots'])} robots"
 
-        listen = None if args.router else router_endpoint()
-        where += f", router {args.router or listen}"
-    print(f"run {resolved['run']}: {len(resolved['robots'])} robots {where}, out {out_dir}", flush=True)
+    def announce(router: str) -> None:
+        print(f"{head} on {len(resolved['hosts'])} host process(es), router {router}, out {out_dir}",
+              flush=True)
+
     if args.inprocess:
         from world.inprocess import run_inprocess
 
+        print(f"{head} in this process, out {out_dir}", flush=True)
         try:
             summary = run_inprocess(resolved, out_dir, progress=show)
         except KeyboardInterrupt:  # the driver has flushed the recording and summary.json
@@ -208,8 +207,8 @@ def main(args: argparse.Namespace) -> int:
     else:
         from deploy.supervisor import run
 
-        summary = run(resolved, out_dir, router=args.router, listen=listen, zenoh_config=args.zenoh_config,
-                      progress=show)
+        summary = run(resolved, out_dir, router=args.router, zenoh_config=args.zenoh_config,
+                      progress=show, announce=announce)
     if tty and not args.quiet:
         print()
     print_summary(summary, out_dir)

@@ -47,6 +47,22 @@ def router_endpoint(port: int | None = None) -> str:
     return f"tcp/127.0.0.1:{port}"
 
 
+def _open_router(listen: str | None) -> tuple[str, Transport]:
+    """Open the embedded router at ``listen`` (or the default), else on a free port.
+
+    Several runs may start at once (sweeps): a port found free can be taken meanwhile.
+    """
+    endpoint = listen or router_endpoint()
+    for attempt in range(5):
+        try:
+            return endpoint, Transport.router(endpoint)
+        except Exception:
+            if attempt == 4:
+                raise
+            endpoint = router_endpoint(free_port())
+    raise AssertionError("unreachable")
+
+
 class _Children:
     """The processes of one run; stops and reaps them all, whatever happened."""
 
@@ -125,6 +141,7 @@ def run(
     listen: str | None = None,
     zenoh_config: str | None = None,
     progress: Progress | None = None,
+    announce: Callable[[str], None] | None = None,
     startup_timeout: float = 120.0,
     python: str | None = None,
 ) -> dict:
@@ -133,7 +150,8 @@ def run(
     ``pack`` VMs per host (default: the config's hosts, else 1); ``router`` an external router
     endpoint (default: an embedded router on loopback at ``listen``, by default port 7447 if
     free, else any free port); ``progress(info)`` gets the world's
-    progress messages (about 2 Hz). The summary's ``reason`` is ``"interrupted"`` after Ctrl-C.
+    progress messages (about 2 Hz); ``announce(endpoint)`` is called once the router is known.
+    The summary's ``reason`` is ``"interrupted"`` after Ctrl-C.
     """
     cfg = resolve(config, pack=pack)
     py = python or sys.executable
@@ -147,8 +165,9 @@ def run(
             connect = router
             tx = Transport.client(connect, zenoh_config)
         else:
-            connect = listen or router_endpoint()
-            tx = Transport.router(connect)
+            connect, tx = _open_router(listen)
+        if announce is not None:
+            announce(connect)
         cfg["zenoh"] = {"connect": connect}
         path = os.path.join(os.path.abspath(out_dir), "config.json")
         write_config(out_dir, cfg)
