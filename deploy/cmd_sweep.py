@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tomllib
 from pathlib import Path
 
 from deploy.cli import UsageError
@@ -23,6 +24,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("sweep", help="sweep file (TOML), or the name of one shipped in agents/sweeps")
     p.add_argument("--jobs", "-j", type=int, default=1, help="parallel runs (default 1)")
     p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="set a mission field for every run, e.g. robot=holonomic (repeatable; "
+                   "VALUE is a TOML value: 600.0, true, \"text\" or a bare word)")
     p.add_argument("--only", action="append", default=[], metavar="FIELD=V1,V2",
                    help="run only the runs whose FIELD is one of the values (repeatable)")
     p.add_argument("--dry-run", action="store_true", help="list the runs and exit")
@@ -41,6 +45,17 @@ def shipped_sweep(name: str) -> Path:
         return shipped
     names = sorted(p.stem for p in shipped.parent.glob("*.toml"))
     raise UsageError(f"sweep: {name!r} is neither a file nor a shipped sweep; shipped: {', '.join(names)}")
+
+
+def _assignment(text: str) -> tuple[str, object]:
+    """Parse ``FIELD=VALUE``; VALUE as TOML, or as a string when it is a bare word."""
+    field, sep, value = text.partition("=")
+    if not sep or not field.strip() or not value.strip():
+        raise UsageError(f"--set: expected FIELD=VALUE, got {text!r}")
+    try:
+        return field.strip(), tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        return field.strip(), value.strip()
 
 
 def select(sweep: sweepspec.Sweep, only: list[str]) -> sweepspec.Sweep:
@@ -65,7 +80,7 @@ def main(args: argparse.Namespace) -> int:
         raise UsageError(f"--jobs: expected 1..{4 * (os.cpu_count() or 1)}, got {args.jobs}")
     path = shipped_sweep(args.sweep)
     try:
-        sweep = sweepspec.load_sweep(path)
+        sweep = sweepspec.load_sweep(path, overrides=dict(_assignment(a) for a in args.set))
     except sweepspec.SweepError as exc:
         raise UsageError(str(exc)) from None
     sweep = select(sweep, args.only)

@@ -59,8 +59,11 @@ class Sweep:
     runs: list[RunSpec]
 
 
-def load_sweep(path: str | Path) -> Sweep:
-    """Parse and validate a sweep file; raise :class:`SweepError` on bad input."""
+def load_sweep(path: str | Path, overrides: dict[str, Any] | None = None) -> Sweep:
+    """Parse and validate a sweep file; raise :class:`SweepError` on bad input.
+
+    ``overrides`` are added to the file's ``[fixed]`` fields (and win over them).
+    """
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -68,6 +71,9 @@ def load_sweep(path: str | Path) -> Sweep:
         raise SweepError(f"sweep file {path}: not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"sweep file {path.name}: not valid TOML ({exc})") from None
+    if overrides:
+        fixed = data.get("fixed", {})
+        data["fixed"] = {**fixed, **overrides} if isinstance(fixed, dict) else fixed
     return parse_sweep(data, default_name=path.stem)
 
 

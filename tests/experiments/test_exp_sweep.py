@@ -131,3 +131,13 @@ def test_only_selects_runs_and_names_bad_fields(tmp_path, capsys):
     assert len(names) == 2 and all("seed-2" in n for n in names)
     assert cli_main(["sweep", str(path), "--out", str(tmp_path / "o"), "--only", "shape=x"]) == 2
     assert "fields of this sweep: mission, seed" in capsys.readouterr().err
+
+
+def test_set_adds_a_field_to_every_run(tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text('seeds = [1]\n[[grid]]\nmission = ["a", "b"]\n')
+    sweep = sweepspec.load_sweep(path, overrides={"robot": "holonomic", "max_time": 60.0})
+    assert all(r.params["robot"] == "holonomic" and r.params["max_time"] == 60.0
+               for r in sweep.runs)
+    assert cli_main(["sweep", str(path), "--out", str(tmp_path / "o"), "--set", "novalue"]) == 2
+    assert "--set" in capsys.readouterr().err
