@@ -15,6 +15,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 
+_TWO_PI = np.float32(2 * np.pi)
+_INV_TWO_PI = np.float32(1 / (2 * np.pi))
+
+
 class Delivery(NamedTuple):
     """One robot's view of a step: neighbours (sorted by id) and received packets."""
 
@@ -74,9 +78,8 @@ class Medium:
         if self.range_noise > 0 and len(dist):
             noise = self.rng.normal(0.0, self.range_noise, len(dist)).astype(np.float32)
             dist = np.maximum(dist + noise, np.float32(0.0))
-        two_pi = np.float32(2 * np.pi)
-        azi32 = (ang[order] - theta[recv].astype(np.float32) + np.float32(np.pi)) % two_pi \
-            - np.float32(np.pi)
+        azi32 = ang[order] - theta.astype(np.float32)[recv]
+        azi32 -= _TWO_PI * np.floor(azi32 * _INV_TWO_PI + np.float32(0.5))  # to [-pi, pi)
         nbr_ids = ids[send].astype(np.int32)
         dist32 = dist
         bounds = np.searchsorted(recv, np.arange(n + 1)).tolist()
