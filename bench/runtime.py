@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from runtime import VM, LocalSwarm, Medium, Script, TickIn
+from runtime import VM, LocalSwarm, Medium, Robot, Script, TickIn
 from runtime.packet import Outbox, encode, pack
 from runtime.stigmergy import StigmergyHub
 
@@ -26,10 +26,10 @@ CPS = ("density", "fov", "mode", "rfov")
 class BenchWorker(Script):
     """Worker-like: reads the four CPs, a vectorised harmonic law over its neighbours."""
 
-    def init(self, robot) -> None:
+    def init(self, robot: Robot) -> None:
         self.cp = robot.stigmergy(CP_SID)
 
-    def step(self, robot) -> None:
+    def step(self, robot: Robot) -> None:
         cp = [self.cp.get(k) for k in CPS]
         if None in cp:
             return  # no CP yet: stand still
