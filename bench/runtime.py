@@ -139,6 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="short runs (about 3 s in all)")
     ap.add_argument("--flood", type=int, default=2000, help="robots in the flood test")
     args = ap.parse_args(argv)
+    if args.flood < 2:
+        ap.error(f"--flood: expected an integer >= 2, got {args.flood}")
     sec = 0.3 if args.quick else 1.5
     puts = bench_puts(sec)
     merges = bench_merges(sec)

@@ -76,7 +76,11 @@ class Robot:
         return self._done
 
     def stigmergy(self, sid: int | str, merge: "str | MergeFn | None" = None) -> "Stigmergy":
-        """The virtual stigmergy ``sid`` (created on first use); see ``runtime.stigmergy``."""
+        """The virtual stigmergy ``sid`` (created on first use); see ``runtime.stigmergy``.
+        Ids are ints or strs; strs starting with "!" are reserved for the runtime."""
+        if isinstance(sid, str) and sid.startswith("!"):
+            raise ValueError(f"stigmergy id {sid!r}: ids starting with '!' are reserved for "
+                             f"the runtime (barriers)")
         return self._hub.open(sid, merge)
 
     def swarm(self, sid: int) -> "Swarm":

@@ -211,3 +211,8 @@ def test_onconflict_sets_a_custom_rule():
     sw = make_swarm(line(3), lambda: FnScript(init=init), range_m=1.5)
     sw.run(6)
     assert [v.robot.stigmergy(1).get("name") for v in sw.vms] == ["xxxxx0"] * 3
+
+
+def test_system_stigmergy_ids_are_reserved():
+    with pytest.raises(ValueError, match="reserved"):
+        lone_vm().robot.stigmergy("!bar:x")
