@@ -43,7 +43,8 @@ class VMConfig:
     dt: float = 0.1                  # s per control step
     packet_budget: int = 4096        # bytes per outgoing packet (one packet per step)
     digest_period: int = 10          # steps: shortest digest interval (Trickle's Imin)
-    digest_period_max: int = 80      # steps: longest digest interval (Trickle's Imax)
+    digest_period_max: int | None = None  # steps: longest interval (Trickle's Imax);
+    #                                       None = 8 x digest_period
     digest_redundancy: int = 2       # matching digests heard that suppress our own
     digest_max: int = 8              # stigmergy digests per packet at most
     swarm_period: int = 20           # steps between swarm membership gossips
@@ -66,12 +67,17 @@ class VMConfig:
                   "step_budget": (1e-6, 1e3)}
         for f in fields(self):
             v = getattr(self, f.name)
+            if v is None and f.name == "digest_period_max":
+                continue
             lo, hi = limits[f.name]
             kind = float if f.type == "float" else int
             ok = (isinstance(v, (int, float)) if kind is float else type(v) is int)
             if not ok or not lo <= v <= hi:
                 raise ValueError(f"VMConfig.{f.name}: expected {kind.__name__} in "
                                  f"[{lo}, {hi}], got {v!r}")
+        if self.digest_period_max is not None and self.digest_period_max < self.digest_period:
+            raise ValueError(f"VMConfig.digest_period_max: expected >= digest_period "
+                             f"({self.digest_period}), got {self.digest_period_max}")
 
 
 @dataclass(slots=True)

@@ -76,6 +76,10 @@ def test_config_validation_names_the_field():
         VMConfig(packet_budget=10)
     with pytest.raises(ValueError, match="VMConfig.digest_period"):
         VMConfig(digest_period=0)
+    with pytest.raises(ValueError, match="VMConfig.digest_period_max"):
+        VMConfig(digest_period=20, digest_period_max=10)
+    with pytest.raises(ValueError, match="VMConfig.tombstone_ttl"):
+        VMConfig(tombstone_ttl="long")
 
 
 def test_overrun_is_counted_and_logged_once_per_100_steps():
