@@ -27,9 +27,10 @@ Semantics:
 - Values are stored by copy (as msgpack bytes): mutating a dict after ``put`` or after
   ``get`` does not change the replica.
 - Every robot relays every stigmergy it hears, whether its script opened it or not.
-- Robots exchange periodic digests (entry count and a hash) with their neighbours; on a
-  mismatch both sides re-send their entries, so late joiners and robots that lost packets
-  still learn every key. Digests are small and sent every ``VMConfig.digest_period`` steps.
+- Anti-entropy: robots exchange small digests (entry count and a hash per replica, and a
+  summary over all replicas) on a Trickle timer, between ``VMConfig.digest_period`` and
+  ``digest_period_max`` steps apart; on a mismatch both sides re-send their entries, so late
+  joiners and robots that lost packets still learn every key (see ``StigmergyHub``).
 - ``get`` of an unknown key asks the neighbours at most once per ``VMConfig.query_backoff``
   steps; a query is answered by robots holding the key and never forwarded.
 - Tombstones are kept ``VMConfig.tombstone_ttl`` seconds after the delete, then dropped; a
@@ -42,7 +43,7 @@ another robot's.
 from __future__ import annotations
 
 import hashlib
-from typing import Any, Callable, Hashable, Iterator
+from typing import Any, Callable, Iterator
 
 from runtime.packet import Outbox, pack, unpack
 
