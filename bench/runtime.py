@@ -105,7 +105,8 @@ def bench_vm_steps(seconds: float, inbox_packets: int, script: Script | None = N
     dist = rng.uniform(0.3, 1.2, 20).astype(np.float32)
     azi = rng.uniform(-math.pi, math.pi, 20).astype(np.float32)
     # neighbours' packets: swarm gossip, a beacon and a CP digest, as a worker hears them
-    digest = [CP_SID, None, 4, vm.hub.stigs[CP_SID].digest_hash]
+    cp = vm.hub.stigs[CP_SID]
+    digest = [CP_SID, None, 4, cp.digest_hash, cp.clock]
     pkts = [encode(int(i), w=[1], b=[["beacon", 0]], d=[digest]) for i in ids[:inbox_packets]]
     step = [0]
 

@@ -8,7 +8,7 @@ Wire format (version 1), a msgpack map; every field but ``v`` and ``s`` is optio
      "b": [[topic, value], ...],  # neighbour broadcasts
      "g": [[sid, rule, key, stamp, writer, base, dtime, raw], ...]   # stigmergy entries
      "z": [count, hash],          # summary of all stigmergy replicas (anti-entropy)
-     "d": [[sid, rule, count, hash], ...],                            # stigmergy digests
+     "d": [[sid, rule, count, hash, clock], ...],                     # stigmergy digests
      "q": [[sid, key], ...]}      # stigmergy queries (answered, never forwarded)
 
 ``raw`` is the entry's value as msgpack bytes (so relays forward it without re-encoding);
@@ -239,9 +239,10 @@ def decode(data: bytes) -> dict[str, Any]:
     if d is not None:
         _check(isinstance(d, list), "'d' is not a list")
         for it in d:
-            _check(isinstance(it, list) and len(it) == 4 and isinstance(it[0], _KEY_TYPES)
+            _check(isinstance(it, list) and len(it) == 5 and isinstance(it[0], _KEY_TYPES)
                    and (it[1] is None or isinstance(it[1], str))
-                   and type(it[2]) is int and type(it[3]) is int, "'d' item malformed")
+                   and type(it[2]) is int and type(it[3]) is int and type(it[4]) is int,
+                   "'d' item malformed")
     q = msg.get("q")
     if q is not None:
         _check(isinstance(q, list), "'q' is not a list")

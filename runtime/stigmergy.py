@@ -27,8 +27,8 @@ Semantics:
 - Values are stored by copy (as msgpack bytes): mutating a dict after ``put`` or after
   ``get`` does not change the replica.
 - Every robot relays every stigmergy it hears, whether its script opened it or not.
-- Anti-entropy: robots exchange small digests (entry count and a hash per replica, and a
-  summary over all replicas) on a Trickle timer, between ``VMConfig.digest_period`` and
+- Anti-entropy: robots exchange small digests (entry count, hash and Lamport clock per
+  replica, and a summary over all replicas) on a Trickle timer, between ``VMConfig.digest_period`` and
   ``digest_period_max`` steps apart; on a mismatch both sides re-send their entries, so late
   joiners and robots that lost packets still learn every key (see ``StigmergyHub``).
 - ``get`` of an unknown key asks the neighbours at most once per ``VMConfig.query_backoff``
@@ -340,12 +340,19 @@ class Stigmergy:
                 hub.on_error()
         return True
 
-    def repair(self, step: int, period: int) -> None:
-        """Re-send every entry (digest mismatch), at most once per ``period`` steps."""
-        if step - self._last_repair < period:
+    def repair(self, their_clock: int, step: int, period: int) -> None:
+        """A neighbour's digest differs: send what it cannot have seen (stamps above its
+        clock); if that is nothing, re-send every entry, at most once per ``period`` steps."""
+        hub = self._hub
+        sent = False
+        for k, e in self.entries.items():
+            if e.stamp > their_clock:
+                hub.outbox.relay(self.cls, ("g", self.id, k), "g",
+                                 e.wire(self.id, self.rule.name))
+                sent = True
+        if sent or step - self._last_repair < period:
             return
         self._last_repair = step
-        hub = self._hub
         for k, e in self.entries.items():
             hub.outbox.relay(self.cls, ("g", self.id, k), "g", e.wire(self.id, self.rule.name))
 
@@ -365,7 +372,8 @@ class Stigmergy:
         return self._part
 
     def digest(self) -> bytes:
-        return pack([self.id, self.rule.name, len(self.entries), self.digest_hash])
+        """``[sid, rule, count, hash, clock]`` as sent in the packet's "d" field."""
+        return pack([self.id, self.rule.name, len(self.entries), self.digest_hash, self.clock])
 
     def snapshot(self) -> dict:
         return {"rule": self.rule.name or ("custom" if self.rule.fn else "lww"),
@@ -477,14 +485,14 @@ class StigmergyHub:
                 self._send_digest(s)
 
     def on_digests(self, items: list[list]) -> None:
-        for sid, rule, count, h in items:
+        for sid, rule, count, h, clock in items:
             s = self.stigs.get(sid)
             if s is None:
                 s = self._replica(sid, rule)
             if len(s.entries) == count and s.digest_hash == h:
                 continue
             self.stats["digest_mismatch"] += 1
-            s.repair(self.step, self.digest_period)
+            s.repair(clock, self.step, self.digest_period)
             self._send_digest(s)  # so the other side re-sends what we lack
 
     def _send_digest(self, s: Stigmergy) -> None:
