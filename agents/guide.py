@@ -58,7 +58,7 @@ class Guide(Script):
         self.k = float(P.get("k", 2.0))
         self.ids = [int(i) for i in P["guide_ids"]]
         self.stages = P["stages"]
-        self.swarm = robot.swarm(GUIDES)  # joined once the runtime's swarm gossip is usable
+        robot.swarm(GUIDES).join()
         self.cp = robot.stigmergy(CP_STIGMERGY)
         self.bids = robot.stigmergy(TASK_STIGMERGY, merge=MERGE)
         mode = P.get("centroid_mode", "given")

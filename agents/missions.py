@@ -75,7 +75,7 @@ SECTIONS: dict[str, dict[str, tuple]] = {
         "edge_speed": ("num", 0.10, _POS), "approach_speed": ("num", 0.10, _POS),
         "touch_distance": ("num", 0.70, _POS), "shaping_speed": ("num", 0.02, _POS),
         "block_angle": ("num", math.pi / 8, _ANGLE), "block_distance": ("num", 0.80, _POS),
-        "move_speed": ("num", 0.01, _POS), "alpha_g": ("num", 1.0, _NONNEG),
+        "move_speed": ("num", 0.02, _POS), "alpha_g": ("num", 1.0, _NONNEG),
         "beta_g": ("num", 0.1, _NONNEG), "gamma_g": ("num", 0.1, _NONNEG),
         "target_tolerance": ("num", 0.1, _POS), "loose_seconds": ("num", 5.0, _NONNEG),
         "recent_size": ("int", 10, _COUNT), "recent_forget": ("num", 60.0, _POS),

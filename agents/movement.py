@@ -8,9 +8,11 @@ the centroid that reduces e (the paper's p(θ) picks its sign). ``v`` is the mov
 (m/s, about 0.01); the harmonic terms are already speeds. The orientation term is harmonic
 in the arc-length error |c0|·e rather than the reference's constant 0.01·γ_g (far too weak
 to stop side guides from drifting ahead of a slow cluster). The two formation terms together
-are clamped to α_g·v, so a guide at worst waits for the cluster and never runs back into it:
-unclamped, a front guide pulled toward a lagging centroid pushes the front workers back,
-which moves the centroid back further, and the whole formation drifts away from the goal. A guide's waypoint for goal x_t is its own position at
+are clamped to :data:`HOLD` · α_g·v, so they can slow a guide down but neither stop it nor
+send it back: unclamped, a front guide pulled toward a lagging centroid pushes the front
+workers back, which moves the centroid back further, and the formation drifts away from the
+goal; clamped to a full stop, a waiting front guide holds back the workers the rear guide
+pushes, and the two deadlock. A guide's waypoint for goal x_t is its own position at
 the start of movement plus (x_t − centroid): the formation is translated as a whole.
 """
 from __future__ import annotations
@@ -20,6 +22,8 @@ import math
 import numpy as np
 
 from agents.potential import phi
+
+HOLD = 0.75  # the formation terms may take away at most this fraction of the goal speed
 
 
 def wrap(a: float) -> float:
@@ -50,6 +54,6 @@ def movement_command(to_waypoint: np.ndarray, to_centroid: np.ndarray, dist0: fl
         tang = np.array([c_hat[1], -c_hat[0]])
         f = f - gamma_g * float(phi(dist0 * err, k)) * tang
         fn = float(np.hypot(*f))
-        cap = speed * alpha_g
+        cap = HOLD * speed * alpha_g
         u += f * (cap / fn) if fn > cap else f
     return u

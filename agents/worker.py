@@ -38,7 +38,7 @@ class Worker(Script):
         self.p = {**DEFAULTS, **robot.params.get("worker", {})}
         self.cp_stig = robot.stigmergy(CP_STIGMERGY)
         self.guides = GuideTracker(robot)
-        self.swarm = robot.swarm(WORKERS)  # joined once the runtime's swarm gossip is usable
+        robot.swarm(WORKERS).join()
         self.mode: str | None = None
         self.table_ids = np.zeros(0, dtype=np.int64)   # stored neighbours (shape, rigid)
         self.table_dist = np.zeros(0)                  # their distances when stored (m)

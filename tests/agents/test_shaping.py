@@ -38,7 +38,7 @@ def phases(vms):
 
 @pytest.fixture(scope="module")
 def shaped_run():
-    cfg, vms, swarm = build("clover-50", workers=30)
+    cfg, vms, swarm = build("demo")
     n = cfg["mission"]["workers"]
     seen = []
     unshaped = None
