@@ -13,11 +13,12 @@ interrupted sweep) is emptied and run again.
 """
 from __future__ import annotations
 
-import concurrent.futures as cf
 import importlib
 import json
 import multiprocessing
+import queue
 import shutil
+import signal
 import sys
 import time
 import traceback
@@ -92,6 +93,58 @@ def _run_one(runner: str, spec: RunSpec, run_dir: Path) -> dict[str, Any]:
                 "wall": time.monotonic() - started}
 
 
+def _child(runner: str, spec: RunSpec, run_dir: Path, results: Any) -> None:
+    results.put((spec.name, _run_one(runner, spec, run_dir)))
+
+
+def _run_parallel(runner: str, todo: list[RunSpec], runs_dir: Path, jobs: int):
+    """Yield ``(spec, outcome)`` as runs finish, at most ``jobs`` child processes at a time.
+
+    One spawned process per run (never fork: a runner may hold zenoh sessions), so runs
+    cannot leak state into each other. On an interrupt (Ctrl-C, SIGTERM) the children are
+    terminated; their half-written directories are rerun next time.
+    """
+    ctx = multiprocessing.get_context("spawn")
+    results = ctx.Queue()
+    pending = list(reversed(todo))
+    running: dict[str, tuple[RunSpec, Any]] = {}
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        while pending or running:
+            while pending and len(running) < jobs:
+                spec = pending.pop()
+                proc = ctx.Process(target=_child, args=(runner, spec, runs_dir / spec.name, results),
+                                   name=f"sweep-{spec.name}")
+                proc.start()
+                running[spec.name] = (spec, proc)
+            try:
+                name, outcome = results.get(timeout=1.0)
+            except queue.Empty:
+                for name, (spec, proc) in list(running.items()):
+                    if not proc.is_alive() and proc.exitcode not in (0, None):  # died hard
+                        del running[name]
+                        yield spec, {"ok": False, "wall": 0.0,
+                                     "error": f"run process exited with code {proc.exitcode}"}
+                continue
+            if name not in running:  # already reported as dead (it crashed while exiting)
+                continue
+            spec, proc = running.pop(name)
+            proc.join(timeout=30.0)
+            if proc.is_alive():  # finished its run but hangs at exit: the result stands
+                proc.terminate()
+            yield spec, outcome
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        for _, proc in running.values():
+            proc.terminate()
+        for _, proc in running.values():
+            proc.join(timeout=10.0)
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
 def _fmt_duration(seconds: float) -> str:
     seconds = max(0, int(round(seconds)))
     h, rem = divmod(seconds, 3600)
@@ -145,20 +198,7 @@ def run_sweep(sweep: Sweep, out: Path, jobs: int, *, stream: TextIO = sys.stderr
     print(f"sweep {sweep.name}: {len(sweep.runs)} runs, {skipped} already finished, "
           f"{len(todo)} to run on {jobs} process(es)", file=stream, flush=True)
     if todo:
-        # spawn, not fork: a runner may hold zenoh sessions; one run per child keeps runs apart.
-        ctx = multiprocessing.get_context("spawn")
-        with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, max_tasks_per_child=1) as pool:
-            futures = {pool.submit(_run_one, sweep.runner, s, runs_dir / s.name): s for s in todo}
-            try:
-                for fut in cf.as_completed(futures):
-                    try:
-                        outcome = fut.result()
-                    except Exception as exc:  # the worker process died (e.g. killed)
-                        outcome = {"ok": False, "error": f"{type(exc).__name__}: {exc}", "wall": 0.0}
-                    progress.report(futures[fut].name, outcome)
-            except KeyboardInterrupt:
-                for fut in futures:
-                    fut.cancel()
-                raise
+        for spec, outcome in _run_parallel(sweep.runner, todo, runs_dir, jobs):
+            progress.report(spec.name, outcome)
     return {"total": len(sweep.runs), "skipped": skipped, "ran": len(todo),
             "failed": progress.failed}

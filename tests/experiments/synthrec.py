@@ -116,11 +116,15 @@ def fake_runner(params: dict, out_dir: Path) -> dict:
 
     Workers scale about their centroid at ``params["scale_rate"]`` (1/s) during movement, so
     distortion grows with it; ``params["fail"]`` makes the run raise; every call appends the
-    run's directory name to ``params["calls_file"]`` when given.
+    run's directory name to ``params["calls_file"]`` when given; ``params["crash"]`` kills the
+    process.
     """
     if params.get("calls_file"):
         with open(params["calls_file"], "a") as fh:
             fh.write(Path(out_dir).name + "\n")
+    if params.get("crash"):
+        import os
+        os._exit(3)  # the process dies without a word, as on a segfault or a kill
     if params.get("fail"):
         raise RuntimeError("synthetic failure")
     w, g = int(params.get("workers", 4)), int(params.get("guides", 2))

@@ -100,10 +100,14 @@ def test_failed_run_is_reported_and_rerun(tmp_path):
         mission = "synthetic"
         [[grid]]
         fail = [true, false]
+        crash = [false]
+        [[grid]]
+        crash = [true]
     """))
     out = tmp_path / "out"
     rc = cli_main(["sweep", str(path), "--jobs", "1", "--out", str(out)])
     assert rc == 1
+    assert len(list((out / "runs").iterdir())) == 3
     failed = [p for p in (out / "runs").iterdir() if (p / "failed.txt").exists()]
     assert len(failed) == 1 and "synthetic failure" in (failed[0] / "failed.txt").read_text()
     assert len(pd.read_csv(out / "runs.csv")) == 1
