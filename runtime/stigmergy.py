@@ -43,12 +43,14 @@ another robot's.
 from __future__ import annotations
 
 import hashlib
+from collections import deque
 from typing import Any, Callable, Iterator
 
 from runtime.packet import Outbox, pack, unpack
 
 Key = int | str
 _SCALARS = (int, float, str, bool, bytes, type(None))
+ECHO_ROUNDS = 2   # resends of a version that too few neighbours echoed
 _MISSING = object()
 
 
@@ -220,6 +222,8 @@ class Stigmergy:
         self._lost: Callable[[Key, Entry], Any] | None = None
         self._last_repair = -(10**9)
         self._part: int | None = None   # this replica's share of the summary hash
+        # versions stored lately: key -> [stamp, writer, copies heard, resends left]
+        self._echo: dict[Key, list[int]] = {}
 
     # -- script API --
 
@@ -298,6 +302,7 @@ class Stigmergy:
 
     def _store(self, key: Key, e: Entry, cur: Entry | None) -> None:
         self._hub.changed(self)
+        self._hub.echo_later(self, key, e)
         if cur is not None:
             self.digest_hash ^= cur.hash
             self.live -= cur.dtime is None
@@ -313,6 +318,9 @@ class Stigmergy:
         cur = self.entries.get(key)
         if cur is not None and cur.stamp == stamp and cur.writer == writer:
             hub.stats["duplicates"] += 1
+            ec = self._echo.get(key)
+            if ec is not None and ec[0] == stamp and ec[1] == writer:
+                ec[2] += 1
             return False
         if stamp > self.clock:
             self.clock = stamp
@@ -398,8 +406,8 @@ class StigmergyHub:
 
     def __init__(self, robot_id: int, outbox: Outbox, *, digest_period: int, digest_max: int,
                  query_backoff: int, tombstone_ttl: float, digest_period_max: int | None = None,
-                 digest_redundancy: int = 2, on_error: Callable[[], None] | None = None
-                 ) -> None:
+                 digest_redundancy: int = 2, on_error: Callable[[], None] | None = None,
+                 echo_delay: int = 2) -> None:
         self.robot_id = robot_id
         self.outbox = outbox
         # called inside ``except`` when a script callback (merge rule, onconflictlost) raised
@@ -419,8 +427,10 @@ class StigmergyHub:
         self._digest_sent: dict[Key, int] = {}
         self._digest_rr = 0
         self._nbrs: set[int] = set()
+        self.echo_delay = echo_delay
+        self._echoes: deque[tuple[int, Stigmergy, Key]] = deque()   # (due step, replica, key)
         self.stats = {"merges": 0, "duplicates": 0, "digest_mismatch": 0,
-                      "summary_mismatch": 0, "queries": 0}
+                      "summary_mismatch": 0, "queries": 0, "resends": 0}
 
     # -- replicas --
 
@@ -455,6 +465,31 @@ class StigmergyHub:
         if news:
             self.trickle.reset(self.step)
 
+    def echo_later(self, s: Stigmergy, key: Key, e: Entry) -> None:
+        """Check in ``echo_delay`` steps that neighbours echoed version ``e`` (flooding sends
+        each version once; on a lossy sparse link one resend saves a digest round trip)."""
+        if self.echo_delay <= 0:
+            return
+        s._echo[key] = [e.stamp, e.writer, 0, ECHO_ROUNDS]
+        self._echoes.append((self.step + self.echo_delay, s, key))
+
+    def _resend(self, step: int) -> None:
+        """Resend the versions fewer than ``digest_redundancy`` neighbours echoed."""
+        echoes = self._echoes
+        while echoes and echoes[0][0] <= step:
+            _, s, key = echoes.popleft()
+            ec = s._echo.get(key)
+            e = s.entries.get(key)
+            if ec is None or e is None or e.stamp != ec[0] or e.writer != ec[1]:
+                continue  # superseded since; its own check is queued
+            if ec[2] >= self.trickle.k or ec[3] <= 0:
+                del s._echo[key]
+                continue
+            ec[3] -= 1
+            self.stats["resends"] += 1
+            self.outbox.relay(s.cls, ("g", s.id, key), "g", e.wire(s.id, s.rule.name))
+            echoes.append((step + self.echo_delay, s, key))
+
     def summary(self) -> tuple[int, int]:
         """(number of non-empty replicas, xor of their ``part()``)."""
         if self._summary is None:
@@ -472,7 +507,12 @@ class StigmergyHub:
         for sid, rule, key, stamp, writer, base, dtime, raw in items:
             self._replica(sid, rule).merge(key, stamp, writer, base, dtime, raw)
 
-    def on_summary(self, z: list[int]) -> None:
+    def on_sync(self, z: list[int] | None, d: list[list] | None) -> None:
+        """A neighbour's summary ``z`` and digests ``d`` (either may be missing)."""
+        if d:
+            self.on_digests(d)
+        if z is None:
+            return
         n, h = z
         mine = self.summary()
         if mine[0] == n and mine[1] == h:
@@ -480,8 +520,14 @@ class StigmergyHub:
             return
         self.stats["summary_mismatch"] += 1
         self.trickle.reset(self.step)
+        listed = {it[0] for it in d} if d else set()
+        complete = len(listed) == n       # the neighbour listed every replica it holds
         for s in self.stigs.values():
-            if s.entries:
+            if not s.entries:
+                continue
+            if complete and s.id not in listed:
+                s.repair(0, self.step, self.digest_period)   # it has none of this one
+            elif not complete:
                 self._send_digest(s)
 
     def on_digests(self, items: list[list]) -> None:
@@ -538,6 +584,8 @@ class StigmergyHub:
                 if not ids <= self._nbrs:
                     t.reset(step)
                 self._nbrs = ids
+        if self._echoes and self._echoes[0][0] <= step:
+            self._resend(step)
         if step >= t.end:
             t.start(step, min(2 * t.interval, t.imax) if t.end else t.imin)
         if t.send > step:

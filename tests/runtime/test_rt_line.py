@@ -36,4 +36,5 @@ def test_line_of_50_reaches_all_with_30_percent_loss():
     sw = _line_swarm(50, 0.3, seed=3)
     taken = sw.run(2000, until=lambda s: _holders(s) == 50)
     assert _holders(sw) == 50, f"{_holders(sw)} of 50 after {taken} steps"
+    assert taken < 500          # flooding, resends and digests, not luck (about 100-150)
     assert not sw.errors

@@ -79,7 +79,7 @@ def test_a_bad_packet_has_no_partial_effect():
 
 def test_classes_share_the_packet_fairly():
     """A robot broadcasting many topics every step does not starve the stigmergy."""
-    cfg = VMConfig(packet_budget=512)
+    cfg = VMConfig(packet_budget=512, echo_delay=0)
     vm = lone_vm(config=cfg)
     s = vm.robot.stigmergy(1)
     for k in range(40):

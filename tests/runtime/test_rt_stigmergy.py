@@ -40,7 +40,7 @@ def test_values_are_stored_by_copy():
 
 
 def test_unchanged_put_does_not_reflood():
-    vm = lone_vm()
+    vm = lone_vm(config=VMConfig(echo_delay=0))
     s = vm.robot.stigmergy(1)
     s.put("k", 0.7)
     assert tick(vm, 1).packet is not None
@@ -80,6 +80,14 @@ def test_robots_relay_stigmergies_they_never_opened():
     sw.run(3)
     assert sw.vms[2].hub.stigs[1].entries["k"].value == "v"
     assert not sw.vms[1].hub.stigs[1].opened
+
+
+def test_a_version_nobody_echoed_is_resent_a_bounded_number_of_times():
+    vm = lone_vm(config=VMConfig(echo_delay=2, digest_period=1000))
+    vm.robot.stigmergy(1).put("k", 1)
+    sent = [tick(vm, t).packet is not None for t in range(1, 12)]
+    assert sent == [True, True, False, True] + [False] * 7    # flood at 1, resends at 2 and 4
+    assert vm.hub.stats["resends"] == 2
 
 
 def test_late_joiner_learns_every_key_from_digests():
