@@ -26,7 +26,10 @@ Semantics:
   (``put`` returns False). A put of the value already held does nothing (no re-flood).
 - Values are stored by copy (as msgpack bytes): mutating a dict after ``put`` or after
   ``get`` does not change the replica.
-- Every robot relays every stigmergy it hears, whether its script opened it or not.
+- Every robot relays every stigmergy it hears, whether its script opened it or not, once;
+  if fewer than ``VMConfig.digest_redundancy`` neighbours echo a new version within
+  ``VMConfig.echo_delay`` steps it resends it (twice at most): cheap insurance on lossy,
+  sparse links, silent in dense swarms.
 - Anti-entropy: robots exchange small digests (entry count, hash and Lamport clock per
   replica, and a summary over all replicas) on a Trickle timer, between ``VMConfig.digest_period`` and
   ``digest_period_max`` steps apart; on a mismatch both sides re-send their entries, so late
