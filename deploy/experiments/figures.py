@@ -28,6 +28,14 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
+def mission_goals(rec: Recording) -> np.ndarray:
+    """The goals (m, world frame) of the recorded mission's stages, float[k, 2] (maybe empty)."""
+    mission = rec.config.get("mission") or {}
+    pts = [t for st in mission.get("stage", []) if isinstance(st, dict)
+           for t in st.get("targets", []) if isinstance(t, (list, tuple)) and len(t) == 2]
+    return np.array(pts, dtype=float).reshape(-1, 2)
+
+
 def trajectories(recordings: dict[str, Recording], path: Path) -> Path:
     """One panel per label (shape): worker paths in grey, guide paths in colour."""
     n = max(1, len(recordings))
@@ -42,6 +50,10 @@ def trajectories(recordings: dict[str, Recording], path: Path) -> Path:
             elif rid in guides:
                 line, = ax.plot(xy[:, 0], xy[:, 1], lw=1.0)
                 ax.plot(xy[-1, 0], xy[-1, 1], "^", color=line.get_color(), ms=5)
+        goals = mission_goals(rec)
+        if len(goals):
+            ax.plot(goals[:, 0], goals[:, 1], "*", color="gold", mec="k", ms=12, label="goal")
+            ax.legend(loc="best", fontsize=8)
         ax.set_title(label)
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("x (m)")
