@@ -16,6 +16,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "configuration, CP propagation time vs workers, and write DIR/report.md.")
     p.add_argument("dir", help="a sweep's out dir (and/or one holding cpprop.csv)")
     p.add_argument("--cp", help="CP propagation table (default DIR/cpprop.csv)")
+    p.add_argument("--title", help="the report's title (default: from DIR's name)")
     p.set_defaults(func=main)
 
 
@@ -27,7 +28,7 @@ def main(args: argparse.Namespace) -> int:
     if cp is not None and not cp.is_file():
         raise UsageError(f"--cp: {cp} is not a file")
     try:
-        path = write_report(out, cp)
+        path = write_report(out, cp, args.title)
     except ReportError as exc:
         raise UsageError(str(exc)) from None
     print(f"report: {path}", file=sys.stderr)

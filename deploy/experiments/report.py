@@ -82,11 +82,14 @@ def _last_line(path: Path) -> str:
     return lines[-1].strip() if lines else "(no traceback)"
 
 
-def write_report(out: Path, cp_csv: Path | None = None) -> Path:
-    """Make the figures and ``report.md`` under ``out``; returns the report's path."""
+def write_report(out: Path, cp_csv: Path | None = None, title: str | None = None) -> Path:
+    """Make the figures and ``report.md`` under ``out``; returns the report's path.
+
+    ``title`` defaults to "Experiment report: <the directory's name>".
+    """
     out = Path(out)
     fig_dir = out / "figures"
-    sections = [f"# Experiment report: {out.name}", ""]
+    sections = [f"# {title or f'Experiment report: {out.name}'}", ""]
     have_sweep = (out / "results.csv").exists() and (out / "runs.csv").exists()
     cp_csv = cp_csv or (out / "cpprop.csv")
     if not have_sweep and not cp_csv.exists():
