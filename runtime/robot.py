@@ -25,7 +25,8 @@ from runtime.script import Pose
 
 if TYPE_CHECKING:
     from runtime.neighbors import Neighbors
-    from runtime.stigmergy import MergeFn, Stigmergy, StigmergyHub
+    from runtime.merge import MergeFn
+    from runtime.stigmergy import Stigmergy, StigmergyHub
     from runtime.swarm import Swarm, SwarmState
 
 
