@@ -135,3 +135,18 @@ def test_never_passes_early(ready, loss, seed):
     sw.run(400, until=lambda s: len(passed) == n)
     assert len(passed) == n
     assert min(passed.values()) >= max(ready)
+
+
+def test_wait_calls_back_once_before_the_step_after_passing():
+    calls = []
+
+    def init(r):
+        r.barrier("w", members=[0, 1]).wait(lambda: calls.append((r.id, r.step_count)))
+
+    def step(r):
+        if r.step_count >= 3:
+            r.barrier("w").ready()
+    sw = make_swarm(line(2), lambda: FnScript(init=init, step=step), range_m=1.5)
+    sw.run(10)
+    # both ready at step 3; each hears the other at step 4, polled before step 4's step()
+    assert sorted(calls) == [(0, 4), (1, 4)]
