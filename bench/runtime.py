@@ -69,6 +69,7 @@ def bench_puts(seconds: float) -> float:
 
     def run() -> int:
         v[0] += 1.0
+        hub.tick(int(v[0]), v[0] * 0.1, False)          # one step per round of puts
         for k in keys:
             s.put(k, v[0])
         hub.outbox.queues["stigmergy"].items.clear()   # as if sent
@@ -84,6 +85,7 @@ def bench_merges(seconds: float) -> float:
     def run() -> int:
         st = stamp[0]
         stamp[0] += 1
+        hub.tick(st, st * 0.1, False)
         hub.on_entries([[CP_SID, None, f"k{i}", st, 7, 0, None, raw] for i in range(100)])
         hub.outbox.queues["stigmergy"].items.clear()
         return 100

@@ -22,7 +22,7 @@ _MISSING = object()
 class Entry:
     """One version of a key: ``value``, ``robot`` (writer id), ``stamp``, ``deleted``."""
 
-    __slots__ = ("key", "stamp", "writer", "base", "dtime", "raw", "_value", "hash")
+    __slots__ = ("key", "stamp", "writer", "base", "dtime", "raw", "_value", "hash", "_wire")
 
     def __init__(self, key: Key, stamp: int, writer: int, base: int, dtime: float | None,
                  raw: bytes) -> None:
@@ -33,6 +33,7 @@ class Entry:
         self.dtime = dtime        # deletion time (s) for a tombstone, None when live
         self.raw = raw            # value as msgpack bytes
         self._value: Any = _MISSING
+        self._wire: tuple[Key, str | None, bytes] | None = None
         self.hash = 0             # set when stored (see _version_hash)
 
     @property
@@ -55,8 +56,12 @@ class Entry:
         return self.dtime is not None
 
     def wire(self, sid: Key, rule: str | None) -> bytes:
-        return pack([sid, rule, self.key, self.stamp, self.writer, self.base, self.dtime,
-                     self.raw])
+        """The packet item for this version (encoded once: relays and repairs reuse it)."""
+        w = self._wire
+        if w is None or w[0] != sid or w[1] != rule:
+            w = self._wire = (sid, rule, pack([sid, rule, self.key, self.stamp, self.writer,
+                                               self.base, self.dtime, self.raw]))
+        return w[2]
 
     def __repr__(self) -> str:
         return (f"Entry({self.key!r}, value={self.value!r}, stamp={self.stamp}, "

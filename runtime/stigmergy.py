@@ -280,6 +280,7 @@ class StigmergyHub:
         self._digest_rr = 0
         self._nbrs: set[int] = set()
         self.echo_delay = echo_delay
+        self._nbr_count = 0
         self._echoes: deque[tuple[int, Stigmergy, Key]] = deque()   # (due step, replica, key)
         self.stats = {"merges": 0, "duplicates": 0, "digest_mismatch": 0,
                       "summary_mismatch": 0, "queries": 0, "resends": 0}
@@ -319,14 +320,17 @@ class StigmergyHub:
 
     def echo_later(self, s: Stigmergy, key: Key, e: Entry) -> None:
         """Check in ``echo_delay`` steps that neighbours echoed version ``e`` (flooding sends
-        each version once; on a lossy sparse link one resend saves a digest round trip)."""
-        if self.echo_delay <= 0:
+        each version once; on a lossy sparse link one resend saves a digest round trip).
+        Alone, there is nobody to resend to: the digests serve whoever comes."""
+        if self.echo_delay <= 0 or not self._nbr_count:
             return
         s._echo[key] = [e.stamp, e.writer, 0, ECHO_ROUNDS]
         self._echoes.append((self.step + self.echo_delay, s, key))
 
-    def _resend(self, step: int) -> None:
-        """Resend the versions fewer than ``digest_redundancy`` neighbours echoed."""
+    def resend(self) -> None:
+        """After the inbox: resend the versions due for their echo check that fewer than
+        ``digest_redundancy`` neighbours echoed."""
+        step = self.step
         echoes = self._echoes
         while echoes and echoes[0][0] <= step:
             _, s, key = echoes.popleft()
@@ -426,6 +430,8 @@ class StigmergyHub:
         new neighbour appeared; send the summary and digests when the timer fires."""
         self.step = step
         self.time = time
+        if nbr_ids is not None:
+            self._nbr_count = len(nbr_ids)
         t = self.trickle
         if due:
             for s in self.stigs.values():
@@ -436,8 +442,6 @@ class StigmergyHub:
                 if not ids <= self._nbrs:
                     t.reset(step)
                 self._nbrs = ids
-        if self._echoes and self._echoes[0][0] <= step:
-            self._resend(step)
         if step >= t.end:
             t.start(step, min(2 * t.interval, t.imax) if t.end else t.imin)
         if t.send > step:

@@ -218,6 +218,7 @@ class VM:
         t0 = perf_counter()
         if t.inbox:
             self._receive(t.inbox, step)
+        self.hub.resend()
         for b in r._barriers.values():
             if not self._guard(lambda _r, b=b: b.poll(r.log)):
                 break

@@ -52,9 +52,9 @@ def lone_vm(rid: int = 0, config: VMConfig = VMConfig(), script: Script | None =
     return vm
 
 
-def tick(vm: VM, step: int, inbox=(), dead=()):
-    """One step of ``vm`` alone (no neighbour table), at time step * dt."""
-    e_i = np.zeros(0, np.int32)
-    e_f = np.zeros(0, np.float32)
-    return vm.tick(TickIn(step, step * vm.config.dt, None, e_i, e_f, e_f, list(inbox),
-                          list(dead)))
+def tick(vm: VM, step: int, inbox=(), dead=(), nbrs=()):
+    """One step of ``vm`` at time step * dt; ``nbrs``: ids of neighbours 1 m ahead."""
+    ids = np.array(nbrs, np.int32)
+    dist = np.ones(len(ids), np.float32)
+    return vm.tick(TickIn(step, step * vm.config.dt, None, ids, dist, np.zeros_like(dist),
+                          list(inbox), list(dead)))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from runtime import VMConfig
-from runtime.packet import decode, pack
+from runtime.packet import decode, encode, pack
 
 from rt_helpers import FnScript, line, lone_vm, make_swarm, tick
 
@@ -84,10 +84,28 @@ def test_robots_relay_stigmergies_they_never_opened():
 
 def test_a_version_nobody_echoed_is_resent_a_bounded_number_of_times():
     vm = lone_vm(config=VMConfig(echo_delay=2, digest_period=1000))
+    tick(vm, 0, nbrs=[5])                       # a neighbour, that will echo nothing
     vm.robot.stigmergy(1).put("k", 1)
-    sent = [tick(vm, t).packet is not None for t in range(1, 12)]
+    sent = [tick(vm, t, nbrs=[5]).packet is not None for t in range(1, 12)]
     assert sent == [True, True, False, True] + [False] * 7    # flood at 1, resends at 2 and 4
     assert vm.hub.stats["resends"] == 2
+    alone = lone_vm(config=VMConfig(echo_delay=2, digest_period=1000))
+    tick(alone, 0)
+    alone.robot.stigmergy(1).put("k", 1)
+    assert [tick(alone, t).packet is not None for t in range(1, 6)] == [True] + [False] * 4
+
+
+def test_echoes_heard_cancel_the_resend():
+    vm = lone_vm(config=VMConfig(echo_delay=2, digest_period=1000, digest_redundancy=2))
+    tick(vm, 0, nbrs=[5, 6])
+    vm.robot.stigmergy(1).put("k", 1)
+    tick(vm, 1, nbrs=[5, 6])                    # the flood
+    e = vm.hub.stigs[1].entries["k"]
+    echoes = [encode(n, g=[[1, None, "k", e.stamp, e.writer, e.base, None, e.raw]])
+              for n in (5, 6)]                  # both neighbours relay it back
+    for t in range(2, 8):
+        tick(vm, t, inbox=echoes if t == 2 else (), nbrs=[5, 6])
+    assert vm.hub.stats["resends"] == 0 and vm.hub.stats["duplicates"] == 2
 
 
 def test_late_joiner_learns_every_key_from_digests():
