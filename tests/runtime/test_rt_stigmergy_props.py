@@ -11,8 +11,6 @@ from runtime.packet import Outbox
 from runtime.stigmergy import StigmergyHub
 
 RULES = ["lww", "min", "max:cost"]
-_E_I = np.zeros(0, np.int32)
-_E_F = np.zeros(0, np.float32)
 
 
 def _state(vm: VM, sid=1) -> dict:
@@ -119,6 +117,8 @@ def _run_net(n, adj, ops, rule, joins, loss, dup, delay, rng, steps, cfg, quiet_
     vms = [VM(i, Writer(ops.get(i, {}), rule), role="worker", seed=0, params={},
               localization=False, config=cfg) for i in range(n)]
     started = [False] * n
+    nbr_ids = [np.array(sorted(a), dtype=np.int32) for a in adj]
+    nbr_f = [np.ones(len(a), dtype=np.float32) for a in adj]
     pending: dict[int, list[list]] = {}          # delivery step -> [(dst, pkt)]
     for t in range(steps):
         inbox = [[] for _ in range(n)]
@@ -132,7 +132,7 @@ def _run_net(n, adj, ops, rule, joins, loss, dup, delay, rng, steps, cfg, quiet_
                 started[i] = True
             box = inbox[i]
             rng.shuffle(box)                     # reordering within a step
-            out = vm.tick(TickIn(t, t * 0.1, None, _E_I, _E_F, _E_F, box, []))
+            out = vm.tick(TickIn(t, t * 0.1, None, nbr_ids[i], nbr_f[i], nbr_f[i], box, []))
             assert out.error is None, out.error
             if out.packet is None:
                 continue
