@@ -182,9 +182,11 @@ class Mission:
     def name(self) -> str:
         return self.data["name"]
 
-    def run_config(self, seed: int) -> dict:
-        """The mission's part of the run config (CONTRACTS.md section 5) for a run seed."""
+    def run_config(self, seed: int | None = None) -> dict:
+        """The mission's part of the run config (CONTRACTS.md section 5) for a run seed
+        (None: the mission's own ``seed``)."""
         m = self.data
+        seed = m["seed"] if seed is None else seed
         n, g = m["workers"], m["guides"]
         wpose, gpose = place(n, g, seed, **m["placement"])
         centroid = [float(wpose[:, 0].mean()), float(wpose[:, 1].mean())]

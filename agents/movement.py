@@ -4,16 +4,15 @@ u = α_g·v·ĝ + β_g·phi(|c| − |c0|)·ĉ + γ_g·phi(|c0|·e)·a, where ĝ 
 the guide's current waypoint, c the vector from the guide to the centroid of the workers it
 hears (|c0| its length when movement began), e the change (rad) of the angle between
 (centroid → guide) and the goal direction since the start, and a the unit tangent around
-the centroid that reduces e (the paper's p(θ) picks its sign). ``v`` is the movement speed
-(m/s, about 0.01); the harmonic terms are already speeds. The orientation term is harmonic
+the centroid that reduces e (the paper's p(θ) picks its sign). ``v`` is the guides' speed
+(m/s; missions use 0.02, which moves a 50-worker clover at about 0.007 m/s); the harmonic terms are already speeds. The orientation term is harmonic
 in the arc-length error |c0|·e rather than the reference's constant 0.01·γ_g (far too weak
 to stop side guides from drifting ahead of a slow cluster). The two formation terms together
-are clamped to :data:`HOLD` · α_g·v, so they can slow a guide down but neither stop it nor
-send it back: unclamped, a front guide pulled toward a lagging centroid pushes the front
-workers back, which moves the centroid back further, and the formation drifts away from the
-goal; clamped to a full stop, a waiting front guide holds back the workers the rear guide
-pushes, and the two deadlock. A guide's waypoint for goal x_t is its own position at
-the start of movement plus (x_t − centroid): the formation is translated as a whole.
+are clamped to :data:`HOLD` · α_g·v, so they can slow a guide down to a stop (waiting for the
+cluster) but never send it back: unclamped, a front guide pulled toward a lagging centroid
+pushes the front workers back, which moves the centroid back further, and the formation
+drifts away from the goal. (A clamp below 1 keeps guides always creeping forward; a rear
+guide then ploughs into a cluster that does not follow and splits it.)
 """
 from __future__ import annotations
 
@@ -23,7 +22,7 @@ import numpy as np
 
 from agents.potential import phi
 
-HOLD = 0.75  # the formation terms may take away at most this fraction of the goal speed
+HOLD = 1.0  # the formation terms may take away at most this fraction of the goal speed
 
 
 def wrap(a: float) -> float:

@@ -76,5 +76,7 @@ def test_guides_stand_at_their_target_angles(shaped_run):
     swarm, vms, n, *_ = shaped_run
     c = swarm.xy[:n].mean(axis=0)
     rel = swarm.xy[n:] - c
-    ang = sorted(np.arctan2(rel[:, 1], rel[:, 0]))
-    assert np.allclose(ang, sorted(CLOVER), atol=0.35)
+    ang = np.arctan2(rel[:, 1], rel[:, 0])
+    for target in CLOVER:
+        off = np.abs((ang - target + math.pi) % (2 * math.pi) - math.pi)
+        assert off.min() < 0.35, f"no guide near {target:.2f} rad: {np.round(ang, 2)}"
