@@ -34,8 +34,9 @@ Semantics:
   replica, and a summary over all replicas) on a Trickle timer, between ``VMConfig.digest_period`` and
   ``digest_period_max`` steps apart; on a mismatch both sides re-send their entries, so late
   joiners and robots that lost packets still learn every key (see ``StigmergyHub``).
-- ``get`` of an unknown key asks the neighbours at most once per ``VMConfig.query_backoff``
-  steps; a query is answered by robots holding the key and never forwarded.
+- ``get`` of an unknown key asks the neighbours, then again after ``VMConfig.query_backoff``
+  steps and at doubling intervals; a query is answered by robots holding the key and never
+  forwarded.
 - Tombstones are kept ``VMConfig.tombstone_ttl`` seconds after the delete, then dropped; a
   robot partitioned away for longer than that may bring a deleted value back.
 
@@ -275,7 +276,7 @@ class StigmergyHub:
         self.step = 0
         self.time = 0.0
         self._summary: tuple[int, int] | None = None
-        self._queried: dict[tuple, int] = {}
+        self._queried: dict[tuple, tuple[int, int]] = {}   # (sid, key) -> (step, gap)
         self._digest_sent: dict[Key, int] = {}
         self._digest_rr = 0
         self._nbrs: set[int] = set()
@@ -411,15 +412,19 @@ class StigmergyHub:
                 self.outbox.relay(s.cls, ("g", sid, key), "g", e.wire(sid, s.rule.name))
 
     def query(self, s: Stigmergy, key: Key) -> None:
+        """Ask the neighbours for an unknown key: first after ``query_backoff`` steps of
+        asking, then at doubling intervals (capped at 64 x), so a key nobody holds costs
+        almost nothing."""
         if self.query_backoff <= 0:
             return
         q = (s.id, key)
-        last = self._queried.get(q)
-        if last is not None and self.step - last < self.query_backoff:
+        prev = self._queried.get(q)
+        if prev is not None and self.step - prev[0] < prev[1]:
             return
         if len(self._queried) > 1024:
             self._queried.clear()
-        self._queried[q] = self.step
+        gap = self.query_backoff if prev is None else min(2 * prev[1], 64 * self.query_backoff)
+        self._queried[q] = (self.step, gap)
         self.stats["queries"] += 1
         self.outbox.push(s.cls, ("q", s.id, key), "q", pack([s.id, key]), "query")
 

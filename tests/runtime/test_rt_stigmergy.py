@@ -157,9 +157,9 @@ def test_queries_for_unknown_keys_are_bounded():
         if r.id == 0:
             assert r.stigmergy(1).get("nobody-has-it") is None
     sw = make_swarm(line(3), lambda: FnScript(step=step), range_m=1.5, config=cfg)
-    sw.run(100)
+    sw.run(700)
     assert not sw.errors
-    assert sw.vms[0].hub.stats["queries"] == 5            # once per 20 steps
+    assert sw.vms[0].hub.stats["queries"] == 6            # steps 0, 20, 60, 140, 300, 620
     assert sw.vms[1].outbox.sent_packets == 0             # never answered nor forwarded
     assert sw.vms[2].outbox.sent_packets == 0
 
