@@ -215,6 +215,7 @@ def decode(data: bytes) -> dict[str, Any]:
     w = msg.get("w")
     if w is not None:
         _check(isinstance(w, list) and all(type(x) is int for x in w), "'w' is not a list of ints")
+        msg["w"] = frozenset(w)  # decoded once, shared read-only by every receiver
     b = msg.get("b")
     if b is not None:
         _check(isinstance(b, list), "'b' is not a list")

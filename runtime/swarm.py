@@ -49,14 +49,11 @@ class SwarmTable:
             self._members.setdefault(sid, set()).add(rid)
             self._arrays.pop(sid, None)
 
-    def heard(self, rid: int, swarms: list[int], step: int) -> None:
+    def heard(self, rid: int, swarms: frozenset, step: int) -> None:
         old = self._entries.get(rid)
-        if old is not None and len(old[0]) == len(swarms) and old[0].issuperset(swarms):
-            fs = old[0]
-        else:
-            fs = frozenset(swarms)
-            self._set(rid, fs)
-        self._entries[rid] = (fs, step)
+        if old is None or old[0] != swarms:
+            self._set(rid, swarms)
+        self._entries[rid] = (swarms, step)
 
     def swarms_of(self, rid: int) -> frozenset:
         e = self._entries.get(rid)

@@ -240,11 +240,10 @@ class VM:
 
     def _receive(self, inbox: list[bytes], step: int) -> None:
         stats = self.stats
+        stats["packets_in"] += len(inbox)
         hub = self.hub
         table = self.swarms.table
-        nbrs = self.neighbors
         for pkt in inbox:
-            stats["packets_in"] += 1
             try:
                 msg = decode_shared(pkt)
             except MalformedPacket:
@@ -253,10 +252,12 @@ class VM:
             sender = msg["s"]
             if sender == self.id:
                 continue
+            w = msg.get("w")
+            if w is not None:
+                table.heard(sender, w, step)
+                if len(msg) == 3:
+                    continue  # the common packet: v, s and a swarm list only
             try:
-                w = msg.get("w")
-                if w is not None:
-                    table.heard(sender, w, step)
                 g = msg.get("g")
                 if g:
                     hub.on_entries(g)
@@ -273,7 +274,7 @@ class VM:
             if b:
                 for topic, value in b:
                     try:
-                        nbrs._deliver(topic, value, sender)
+                        self.neighbors._deliver(topic, value, sender)
                     except Exception:
                         self._fail()  # the listener raised; the other messages still go
 
