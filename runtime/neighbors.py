@@ -44,7 +44,7 @@ class Neighbor(NamedTuple):
 class NeighborView:
     """A set of neighbours (the whole table or a query result), Buzz's neighbour structure."""
 
-    __slots__ = ("_ids", "_dist", "_azi", "_table", "_index")
+    __slots__ = ("_ids", "_dist", "_azi", "_table", "_index", "_xy")
 
     def __init__(self, ids: np.ndarray, dist: np.ndarray, azi: np.ndarray,
                  table: "SwarmTable") -> None:
@@ -53,6 +53,7 @@ class NeighborView:
         self._azi = azi
         self._table = table
         self._index: dict[int, int] | None = None
+        self._xy: np.ndarray | None = None
 
     def _entry(self, i: int) -> Neighbor:
         rid = int(self._ids[i])
@@ -65,10 +66,17 @@ class NeighborView:
         return self._ids, self._dist, self._azi
 
     def xy(self) -> np.ndarray:
-        """Relative positions, float64[k, 2] in m, robot frame."""
-        d = self._dist.astype(np.float64)
-        a = self._azi.astype(np.float64)
-        return np.column_stack((d * np.cos(a), d * np.sin(a)))
+        """Relative positions, float64[k, 2] in m, robot frame (computed once per step,
+        read-only)."""
+        out = self._xy
+        if out is None:
+            a = self._azi
+            out = np.empty((len(a), 2))
+            np.multiply(self._dist, np.cos(a), out=out[:, 0])
+            np.multiply(self._dist, np.sin(a), out=out[:, 1])
+            out.flags.writeable = False
+            self._xy = out
+        return out
 
     def count(self) -> int:
         """Number of neighbours."""
@@ -147,6 +155,7 @@ class Neighbors(NeighborView):
         self._dist = dist
         self._azi = azi
         self._index = None
+        self._xy = None
 
     def broadcast(self, topic: int | str, value: Any) -> None:
         """Send ``value`` (msgpack-able) on ``topic`` to every robot in range, once.
