@@ -190,6 +190,7 @@ def run(
                         continue
                     if progress is not None:
                         progress(info)
+                children.alive()  # reaps hosts that exited (a killed robot is no zombie)
                 if not started:
                     failed = _failed_host(children, cfg)
                     if failed:  # the world would wait for it until its startup timeout

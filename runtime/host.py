@@ -20,6 +20,7 @@ from runtime import keys, wire
 from runtime.hostcore import HostCore, ScriptError
 
 POLL = 0.5  # s: how often the host checks that its parent and the world are still there
+SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -46,8 +47,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"host {args.host}: error: {exc}", file=sys.stderr)
         return 2
     stopping = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stopping.set())
-    signal.signal(signal.SIGTERM, lambda *_: stopping.set())
+    # The main thread blocks in zenoh's recv, where Python signal handlers cannot run: block the
+    # signals in every thread (zenoh's inherit the mask) and take them in the watchdog instead.
+    signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
     from runtime.transport import Transport  # after the imports of scripts: no fork after zenoh
 
     run = cfg["run"]
@@ -56,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     malformed = 0
     transport = Transport.client(args.connect or cfg["zenoh"]["connect"], args.zenoh_config)
     try:
-        ticks = transport.subscribe(keys.tick(run, args.host))
+        ticks = transport.channel(keys.tick(run, args.host))
         world = transport.watch(keys.alive_world(run))
 
         def snapshot(rid: int) -> bytes | None:
@@ -68,20 +70,26 @@ def main(argv: list[str] | None = None) -> int:
             transport.serve(keys.robot_state(run, rid), lambda rid=rid: snapshot(rid))
             transport.token(keys.alive_robot(run, rid))
         core.start()
-        transport.token(keys.alive_host(run, args.host))  # last: the world starts on it
-        world_seen = False
-        while not stopping.is_set():
-            got = ticks.recv(timeout=POLL)
-            while (ev := world.recv(timeout=0)) is not None:
-                world_seen = world_seen or ev[1] == b"1"
-                if ev[1] == b"0":
+
+        def watchdog() -> None:
+            """Stop when the world's token goes, the parent dies or a signal came; wake recv."""
+            while not stopping.is_set():
+                if signal.sigtimedwait(SIGNALS, POLL) is not None or os.getppid() != parent:
                     stopping.set()
-            if os.getppid() != parent:
-                break  # the supervisor is gone: do not linger as an orphan
-            if got is None:
-                continue
+                while (ev := world.recv(timeout=0)) is not None:
+                    if ev[1] == b"0":
+                        stopping.set()
+            ticks.wake()
+
+        dog = threading.Thread(target=watchdog, name="host-watchdog", daemon=True)
+        dog.start()
+        transport.token(keys.alive_host(run, args.host))  # last: the world starts on it
+        while not stopping.is_set():
+            data = ticks.recv()
+            if stopping.is_set():
+                break
             try:
-                tick = wire.decode_tick(got[1])
+                tick = wire.decode_tick(data)
             except wire.WireError as exc:
                 malformed += 1
                 print(f"host {args.host}: dropped malformed tick ({malformed}): {exc}", file=sys.stderr)
@@ -91,6 +99,8 @@ def main(argv: list[str] | None = None) -> int:
             with lock:
                 act = core.step(tick)
             transport.put(keys.act(run, args.host), wire.encode_act(act))
+        stopping.set()
+        dog.join(timeout=2 * POLL)
     finally:
         with lock:
             core.stop()

@@ -64,6 +64,23 @@ class Subscription:
             return None
 
 
+class Channel:
+    """A channel subscriber: :meth:`recv` blocks (GIL released) until a sample arrives."""
+
+    def __init__(self, transport: "Transport", key: str, sub: object) -> None:
+        self._tx = transport
+        self.key = key
+        self._sub = sub
+
+    def recv(self) -> bytes:
+        """The next payload (blocking)."""
+        return self._sub.recv().payload.to_bytes()  # type: ignore[attr-defined]
+
+    def wake(self) -> None:
+        """Deliver an empty payload to this (local) subscriber, to unblock :meth:`recv`."""
+        self._tx.session.put(self.key, b"")
+
+
 class Transport:
     """One zenoh session and the resources declared on it."""
 
@@ -109,6 +126,16 @@ class Transport:
         )
         self._resources.append(sub)
         return Subscription(q, sub)
+
+    def channel(self, key: str) -> "Channel":
+        """Samples of ``key`` received by a blocking :meth:`Channel.recv` in the caller's thread.
+
+        Cheaper than :meth:`subscribe` (no Python callback on zenoh's threads, no queue):
+        for the one hot subscriber of a host. Wake a blocked receiver with :meth:`Channel.wake`.
+        """
+        sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(1024))
+        self._resources.append(sub)
+        return Channel(self, key, sub)
 
     def watch(self, key: str) -> Subscription:
         """Liveliness of ``key``: queued ``(token key, b"1")`` on appear, ``b"0"`` on loss.
