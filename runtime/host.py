@@ -12,15 +12,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
 import threading
 
-from runtime import keys, wire
+from runtime import keys, signals, wire
 from runtime.hostcore import HostCore, ScriptError
 
 POLL = 0.5  # s: how often the host checks that its parent and the world are still there
-SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -47,9 +45,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"host {args.host}: error: {exc}", file=sys.stderr)
         return 2
     stopping = threading.Event()
-    # The main thread blocks in zenoh's recv, where Python signal handlers cannot run: block the
-    # signals in every thread (zenoh's inherit the mask) and take them in the watchdog instead.
-    signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
+    signals.block()  # the main thread blocks in zenoh: signals go to a watch thread
     from runtime.transport import Transport  # after the imports of scripts: no fork after zenoh
 
     run = cfg["run"]
@@ -59,7 +55,19 @@ def main(argv: list[str] | None = None) -> int:
     transport = Transport.client(args.connect or cfg["zenoh"]["connect"], args.zenoh_config)
     try:
         ticks = transport.channel(keys.tick(run, args.host))
-        world = transport.watch(keys.alive_world(run))
+
+        def stop() -> None:
+            stopping.set()
+            ticks.wake()
+
+        def check() -> None:
+            while (ev := world.recv(timeout=0)) is not None:
+                if ev[1] == b"0":
+                    stop()  # the world is gone
+            if os.getppid() != parent:
+                stop()  # the supervisor is gone: do not linger as an orphan
+
+        world = transport.watch(keys.alive_world(run), notify=check)
 
         def snapshot(rid: int) -> bytes | None:
             with lock:
@@ -70,19 +78,8 @@ def main(argv: list[str] | None = None) -> int:
             transport.serve(keys.robot_state(run, rid), lambda rid=rid: snapshot(rid))
             transport.token(keys.alive_robot(run, rid))
         core.start()
-
-        def watchdog() -> None:
-            """Stop when the world's token goes, the parent dies or a signal came; wake recv."""
-            while not stopping.is_set():
-                if signal.sigtimedwait(SIGNALS, POLL) is not None or os.getppid() != parent:
-                    stopping.set()
-                while (ev := world.recv(timeout=0)) is not None:
-                    if ev[1] == b"0":
-                        stopping.set()
-            ticks.wake()
-
-        dog = threading.Thread(target=watchdog, name="host-watchdog", daemon=True)
-        dog.start()
+        watch = signals.SignalWatch(on_signal=stop, tick=check, poll=POLL)
+        watch.start()
         transport.token(keys.alive_host(run, args.host))  # last: the world starts on it
         while not stopping.is_set():
             data = ticks.recv()
@@ -99,8 +96,7 @@ def main(argv: list[str] | None = None) -> int:
             with lock:
                 act = core.step(tick)
             transport.put(keys.act(run, args.host), wire.encode_act(act))
-        stopping.set()
-        dog.join(timeout=2 * POLL)
+        watch.stop()
     finally:
         with lock:
             core.stop()

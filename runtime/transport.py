@@ -67,9 +67,9 @@ class Subscription:
 class Channel:
     """A channel subscriber: :meth:`recv` blocks (GIL released) until a sample arrives."""
 
-    def __init__(self, transport: "Transport", key: str, sub: object) -> None:
+    def __init__(self, transport: "Transport", wake_key: str, sub: object) -> None:
         self._tx = transport
-        self.key = key
+        self.wake_key = wake_key
         self._sub = sub
 
     def recv(self) -> bytes:
@@ -78,7 +78,8 @@ class Channel:
 
     def wake(self) -> None:
         """Deliver an empty payload to this (local) subscriber, to unblock :meth:`recv`."""
-        self._tx.session.put(self.key, b"")
+        if not self._tx.closed:
+            self._tx.session.put(self.wake_key, b"")
 
 
 class Transport:
@@ -118,36 +119,44 @@ class Transport:
             self._resources.append(pub)
         pub.put(payload)
 
-    def subscribe(self, key: str) -> Subscription:
-        """Queue every sample of ``key`` (may contain wildcards)."""
+    def subscribe(self, key: str, notify: Callable[[], None] | None = None) -> Subscription:
+        """Queue every sample of ``key`` (may contain wildcards); then call ``notify()``."""
         q: "queue.Queue[tuple[str, bytes]]" = queue.Queue()
-        sub = self.session.declare_subscriber(
-            key, lambda s: q.put((str(s.key_expr), s.payload.to_bytes()))
-        )
+
+        def on_sample(s: zenoh.Sample) -> None:
+            q.put((str(s.key_expr), s.payload.to_bytes()))
+            if notify is not None:
+                notify()
+
+        sub = self.session.declare_subscriber(key, on_sample)
         self._resources.append(sub)
         return Subscription(q, sub)
 
-    def channel(self, key: str) -> "Channel":
+    def channel(self, key: str, wake_key: str | None = None) -> "Channel":
         """Samples of ``key`` received by a blocking :meth:`Channel.recv` in the caller's thread.
 
-        Cheaper than :meth:`subscribe` (no Python callback on zenoh's threads, no queue):
-        for the one hot subscriber of a host. Wake a blocked receiver with :meth:`Channel.wake`.
+        Cheaper than :meth:`subscribe` (no Python callback on zenoh's threads, no queue): for
+        the one hot subscriber of a host or of the world. :meth:`Channel.wake` unblocks the
+        receiver with an empty payload put on ``wake_key`` (default ``key``, which must then be
+        concrete; a wildcard ``key`` needs a concrete ``wake_key`` it matches).
         """
         sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(1024))
         self._resources.append(sub)
-        return Channel(self, key, sub)
+        return Channel(self, wake_key or key, sub)
 
-    def watch(self, key: str) -> Subscription:
+    def watch(self, key: str, notify: Callable[[], None] | None = None) -> Subscription:
         """Liveliness of ``key``: queued ``(token key, b"1")`` on appear, ``b"0"`` on loss.
 
-        Tokens alive when the watch starts are reported too (history).
+        Tokens alive when the watch starts are reported too (history); ``notify()`` after each.
         """
         q: "queue.Queue[tuple[str, bytes]]" = queue.Queue()
-        sub = self.session.liveliness().declare_subscriber(
-            key,
-            lambda s: q.put((str(s.key_expr), b"1" if s.kind == zenoh.SampleKind.PUT else b"0")),
-            history=True,
-        )
+
+        def on_sample(s: zenoh.Sample) -> None:
+            q.put((str(s.key_expr), b"1" if s.kind == zenoh.SampleKind.PUT else b"0"))
+            if notify is not None:
+                notify()
+
+        sub = self.session.liveliness().declare_subscriber(key, on_sample, history=True)
         self._resources.append(sub)
         return Subscription(q, sub)
 

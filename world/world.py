@@ -14,18 +14,54 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
 import threading
 import time as _time
+from typing import Callable
 
-from runtime import keys, wire
+from runtime import keys, signals, wire
 from world.core import WorldCore
 from world.inprocess import progress_info, summary_base
 from world.recording import Recorder
 
 PROGRESS_EVERY = 0.5  # s wall
 MISSES_LOST = 3  # consecutive missed deadlines after which a host counts as lost
+
+
+class _DeadlineTimer(threading.Thread):
+    """Calls ``fire()`` when the armed deadline (``time.monotonic()`` s) passes."""
+
+    def __init__(self, fire: Callable[[], None]) -> None:
+        super().__init__(name="deadline", daemon=True)
+        self.fire = fire
+        self.cond = threading.Condition()
+        self.deadline: float | None = None
+        self.closed = False
+        self.start()
+
+    def arm(self, deadline: float | None) -> None:
+        with self.cond:
+            self.deadline = deadline
+            self.cond.notify()
+
+    def close(self) -> None:
+        with self.cond:
+            self.closed = True
+            self.cond.notify()
+        self.join(timeout=1.0)
+
+    def run(self) -> None:
+        with self.cond:
+            while not self.closed:
+                if self.deadline is None:
+                    self.cond.wait()
+                    continue
+                left = self.deadline - _time.monotonic()
+                if left > 0:
+                    self.cond.wait(left)
+                    continue
+                self.deadline = None
+                self.fire()
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -49,12 +85,21 @@ class WorldProcess:
         self.deadline = float(cfg["world"]["deadline"])
         self.core = WorldCore(cfg, Recorder(out_dir, cfg, config_written=True))
         self.stop_reason = "interrupted"
-        self.acts = transport.subscribe(keys.acts(self.run))
-        self.hosts_alive = transport.watch(keys.alive_host(self.run, "*"))
-        self.control = transport.subscribe(keys.control(self.run))
+        # The hot path: a channel read in this thread. Anything that must interrupt the wait
+        # for acts (deadline, lost host, stop) wakes it with an empty payload.
+        self.acts = transport.channel(keys.acts(self.run), wake_key=keys.act(self.run, "_wake"))
+        self.waiting = False
+        self.hosts_alive = transport.watch(keys.alive_host(self.run, "*"), notify=self.nudge)
+        self.control = transport.subscribe(keys.control(self.run), notify=self.nudge)
+        self.timer = _DeadlineTimer(self.acts.wake)
         self.up: set[str] = set()
         self.misses: dict[str, int] = {}
         self.malformed = 0
+
+    def nudge(self) -> None:
+        """Wake the wait for acts (only while waiting: wakes must not pile up in the channel)."""
+        if self.waiting:
+            self.acts.wake()
 
     def _alive(self, ev: tuple[str, bytes]) -> None:
         host = keys.last_chunk(ev[0])
@@ -99,25 +144,28 @@ class WorldProcess:
         waiting = set(batches)
         got: dict[str, wire.ActBatch | None] = {}
         end = _time.monotonic() + self.deadline
-        while waiting:
-            left = end - _time.monotonic()
-            if left <= 0 or self.stopping.is_set():
-                break
-            msg = self.acts.recv(timeout=min(left, 0.2))
-            if msg is None:
-                self._events()
-                waiting &= set(core.live_hosts())
-                continue
-            try:
-                act = wire.decode_act(msg[1])
-            except wire.WireError as exc:
-                self.malformed += 1
-                print(f"world: dropped malformed act ({self.malformed}): {exc}", file=sys.stderr)
-                continue
-            if act.t != core.t or act.host not in waiting:
-                continue  # a late answer to an earlier step
-            got[act.host] = act
-            waiting.discard(act.host)
+        self.waiting = True
+        self.timer.arm(end)
+        try:
+            while waiting and not self.stopping.is_set() and _time.monotonic() < end:
+                data = self.acts.recv()
+                if not data:  # a wake: deadline, liveliness or control
+                    self._events()
+                    waiting &= set(core.live_hosts())
+                    continue
+                try:
+                    act = wire.decode_act(data)
+                except wire.WireError as exc:
+                    self.malformed += 1
+                    print(f"world: dropped malformed act ({self.malformed}): {exc}", file=sys.stderr)
+                    continue
+                if act.t != core.t or act.host not in waiting:
+                    continue  # a late answer to an earlier step
+                got[act.host] = act
+                waiting.discard(act.host)
+        finally:
+            self.waiting = False
+            self.timer.arm(None)
         if self.stopping.is_set() and waiting:
             return  # interrupted mid-step: do not record a half step
         for host in waiting:
@@ -176,16 +224,27 @@ def main(argv: list[str] | None = None) -> int:
         print(f"world: error: --config: {exc}", file=sys.stderr)
         return 2
     stopping = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stopping.set())
-    signal.signal(signal.SIGTERM, lambda *_: stopping.set())
+    signals.block()  # the main thread blocks in zenoh: signals go to a watch thread
     from runtime.transport import Transport
 
     out_dir = os.path.dirname(os.path.abspath(args.config))
     tx = Transport.client(args.connect or cfg["zenoh"]["connect"], args.zenoh_config)
+    world = None
     try:
         tx.token(keys.alive_world(cfg["run"]))
-        summary = WorldProcess(cfg, out_dir, tx, stopping).loop(args.startup_timeout)
+        world = WorldProcess(cfg, out_dir, tx, stopping)
+
+        def on_signal() -> None:
+            stopping.set()
+            world.nudge()
+
+        watch = signals.SignalWatch(on_signal)
+        watch.start()
+        summary = world.loop(args.startup_timeout)
+        watch.stop()
     finally:
+        if world is not None:
+            world.timer.close()
         tx.close()
     return 0 if summary.get("completed") else 1
 

@@ -95,3 +95,18 @@ def test_host_failing_at_startup_stops_the_run(tmp_path):
     assert summary["wall_seconds"] < 30  # stopped, not left waiting for the startup timeout
     assert "no.such.module" in (tmp_path / "logs" / "h1.log").read_text()
     assert processes_mentioning(str(tmp_path)) == []
+
+
+def test_missed_deadlines_are_reported_then_the_host_is_lost(tmp_path):
+    cfg = probe_config(n=3, max_time=3.0)
+    cfg["world"]["deadline"] = 0.4
+    for r in cfg["robots"]:
+        r["script"] = os.path.join(os.path.dirname(PROBE), "sleeper.py")
+    cfg["robots"][2]["role"] = "sleeper"
+    summary = run(cfg, str(tmp_path))
+    events = [json.loads(line) for line in open(tmp_path / "events.jsonl")]
+    missed = [e["step"] for e in events if e["kind"] == "deadline_missed"]
+    assert missed == [5, 6, 7]  # three in a row, then the host counts as lost
+    assert [e["robot"] for e in events if e["kind"] == "lost"] == [2]
+    assert summary["completed"] and summary["steps"] == 30 and summary["lost"] == [2]
+    wait_for(lambda: processes_mentioning(str(tmp_path)) == [], 10, "every child to exit")
