@@ -29,7 +29,16 @@ class ReportError(ValueError):
 def config_labels(results: pd.DataFrame, runs: pd.DataFrame) -> list[str]:
     """Short labels for the configurations: the fields that vary between them."""
     keys = [k for k in config_columns(runs) if k in results.columns]
-    varying = [k for k in keys if results[k].astype(str).nunique() > 1] or keys[:1]
+    text = results[keys].astype(str)
+    varying: list[str] = []
+    for k in keys:
+        if text[k].nunique() < 2:
+            continue
+        # Skip a field the ones kept already determine (a mission's shape, say).
+        if varying and text.groupby(varying)[k].nunique().max() == 1:
+            continue
+        varying.append(k)
+    varying = varying or keys[:1]
     return [", ".join(f"{k}={row[k]}" for k in varying) for _, row in results.iterrows()]
 
 
