@@ -1,8 +1,8 @@
 """Micro-benchmark of the agent runtime: ``python -m bench.runtime [--quick]``.
 
 Prints stigmergy puts/s and merges/s, VM steps/s for a worker-like script with 20
-neighbours (idle step, and a step that hears 20 packets), and a LocalSwarm flood, each with
-its ratio to what the platform needs: 1000 robots at 10 steps/s on 2 cores is 5000 VM steps/s
+neighbours (idle step, and a step that hears 20 packets), a LocalSwarm flood and the radio
+traffic of a dense quiet swarm, with ratios to what the platform needs: 1000 robots at 10 steps/s on 2 cores is 5000 VM steps/s
 per core (``NEED_STEPS``).
 """
 from __future__ import annotations
@@ -137,6 +137,34 @@ def bench_flood(n: int) -> tuple[int, float]:
     return steps, time.perf_counter() - t0
 
 
+class _Changer(Script):
+    """Robot 0 changes a CP every 50 steps; every robot is in swarm 1 (gossips it)."""
+
+    def init(self, robot: Robot) -> None:
+        self.cp = robot.stigmergy(CP_SID)
+        robot.swarm(1).join()
+
+    def step(self, robot: Robot) -> None:
+        if robot.id == 0 and robot.step_count % 50 == 0:
+            self.cp.put("density", 0.6 + 0.001 * robot.step_count)
+
+
+def bench_traffic(n: int, steps: int = 200) -> tuple[float, float, bool]:
+    """Radio traffic of ``n`` static robots packed as the paper's workers (area fraction
+    0.1, so about everyone hears everyone), 10 % loss: (packets and bytes per robot-step,
+    whether every replica agrees at the end)."""
+    h = math.sqrt(math.pi * 0.085037 ** 2 * n / 0.1) / 2
+    xy = np.random.default_rng(1).uniform(-h, h, (n, 2))
+    vms = [VM(i, _Changer(), role="worker", seed=1, params={}, localization=False)
+           for i in range(n)]
+    sw = LocalSwarm(vms, xy, np.zeros(n), Medium(4.0, loss=0.1, seed=1), kinematics="static")
+    sw.run(steps)
+    pk = sum(v.outbox.sent_packets for v in vms) / (n * steps)
+    by = sum(v.outbox.sent_bytes for v in vms) / (n * steps)
+    agree = len({v.robot.stigmergy(CP_SID).get("density") for v in vms}) == 1
+    return pk, by, agree
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.runtime", description=__doc__)
     ap.add_argument("--quick", action="store_true", help="short runs (about 3 s in all)")
@@ -161,6 +189,10 @@ def main(argv: list[str] | None = None) -> int:
     steps, wall = bench_flood(n)
     print(f"LocalSwarm flood, {n} robots: {steps} steps in {wall:.2f} s = "
           f"{n * steps / wall:,.0f} robot-steps/s")
+    n = 100 if args.quick else 300
+    pk, by, agree = bench_traffic(n)
+    print(f"radio traffic, {n} dense robots, a CP change every 5 s, 10 % loss: "
+          f"{pk:.3f} packets and {by:.1f} bytes per robot-step; replicas agree: {agree}")
     return 0
 
 
