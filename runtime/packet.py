@@ -31,7 +31,7 @@ PACKET_VERSION = 1
 # Bytes reserved for the map header, "v", "s" and the per-field array headers.
 HEADER_RESERVE = 48
 
-# Traffic classes, in the order the round-robin visits them.
+# Traffic classes; each packet starts the round-robin one class further along.
 CLASSES = ("swarm", "barrier", "stigmergy", "broadcast")
 FIELDS = ("w", "b", "g", "z", "d", "q")
 WHOLE = ("w", "z")   # fields queued as one pre-encoded value, not as a list of items
@@ -122,12 +122,6 @@ class Outbox:
             return
         self.queues[cls].push(key, field, data)
 
-    def pending(self) -> bool:
-        for q in self.queues.values():
-            if q.items:
-                return True
-        return False
-
     def build(self) -> bytes | None:
         """Take items round-robin from the classes until the budget is full; ``None`` if idle."""
         queues = self._order
@@ -203,7 +197,8 @@ def decode(data: bytes) -> dict[str, Any]:
     except Exception as exc:  # msgpack raises several types for garbage
         raise MalformedPacket(f"not msgpack: {type(exc).__name__}") from None
     _check(isinstance(msg, dict), "packet is not a map")
-    _check(msg.get("v") == PACKET_VERSION, f"packet version {msg.get('v')!r} != {PACKET_VERSION}")
+    v = msg.get("v")
+    _check(type(v) is int and v == PACKET_VERSION, f"packet version {v!r} != {PACKET_VERSION}")
     s = msg.get("s")
     _check(type(s) is int and 0 <= s < 2**31, "sender id 's' missing or not an int32")
     for name in msg:

@@ -45,6 +45,7 @@ def test_oversize_in_step_is_reported_as_that_robots_error():
     b"\xff\xfe garbage",
     pack([1, 2, 3]),
     pack({"v": 2, "s": 1}),
+    pack({"v": True, "s": 1}),
     pack({"s": 1}),
     pack({"v": 1, "s": "one"}),
     pack({"v": 1, "s": 1, "zz": []}),
