@@ -44,7 +44,7 @@ class Barrier:
 
     def __init__(self, hub: "StigmergyHub", swarms: "SwarmState", robot_id: int, name: str,
                  members: "Iterable[int] | Swarm | int", timeout: float | None,
-                 count: int | None) -> None:
+                 count: int | None, dead: Iterable[int] = ()) -> None:
         self.name = name
         self._hub = hub
         self._robot_id = robot_id
@@ -59,7 +59,7 @@ class Barrier:
         self._since: float | None = None     # time of this robot's ready() in this epoch
         self._timeout_reported = -1
         self._callbacks: list[Callable[[], Any]] = []
-        self.forgotten: set[int] = set()
+        self.forgotten: set[int] = set(dead)   # robots already known lost
         if self._is_member():
             self._stig.put(robot_id, 0)      # registration
 
@@ -82,7 +82,7 @@ class Barrier:
             if not all(type(i) is int for i in ids):
                 raise TypeError(f"barrier {self.name!r} members: robot ids must be ints")
             self._swarm, self._explicit = None, ids
-        if timeout is not None and not timeout > 0:
+        if timeout is not None and not (isinstance(timeout, (int, float)) and timeout > 0):
             raise ValueError(f"barrier {self.name!r} timeout: expected a number of seconds > 0 "
                              f"or None, got {timeout!r}")
         if count is not None and (type(count) is not int or count < 1):

@@ -49,6 +49,7 @@ class Robot:
         self._hub = hub
         self._swarms = swarms
         self._barriers: dict[str, Barrier] = {}
+        self._dead: set[int] = set()          # robots the VM was told are lost
         self._cmd = (0.0, 0.0)
         self._events: list[tuple[str, dict]] = []
         self._done: str | None = None
@@ -101,7 +102,7 @@ class Robot:
                 raise ValueError(f"barrier {name!r}: members are required when it is created "
                                  f"(a swarm, a swarm id or an iterable of robot ids)")
             b = self._barriers[name] = Barrier(self._hub, self._swarms, self.id, name, members,
-                                               timeout, count)
+                                               timeout, count, dead=self._dead)
         else:
             b.configure(self._swarms, members, timeout, count)
         return b

@@ -147,7 +147,6 @@ class VM:
         self._pending_error: str | None = None
         self._last_error: tuple | None = None
         self._started = False
-        self._dead: set[int] = set()
 
     # -- lifecycle --
 
@@ -204,9 +203,10 @@ class VM:
             r.pose = None
         self.neighbors._update(t.nbr_ids, t.nbr_dist, t.nbr_azi)
         if t.dead:
+            dead = self.robot._dead
             for d in t.dead:
-                if d not in self._dead:
-                    self._dead.add(d)
+                if d not in dead:
+                    dead.add(d)
                     self.forget(d)
         c = self.config
         self.hub.tick(step, t.time, (step + self.id) % c.digest_period == 0, t.nbr_ids)

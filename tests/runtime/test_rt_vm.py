@@ -123,6 +123,9 @@ def test_dead_robots_are_forgotten():
     vm.start()
     assert _tick(vm, 0).status == {"p": False}
     assert _tick(vm, 1, dead=[5]).status == {"p": True}
+    later = vm.robot.barrier("created-after", members=[0, 5])   # 5 is known dead already
+    later.ready()
+    assert later.passed()
 
 
 def test_bad_status_and_log_fields_are_reported():
