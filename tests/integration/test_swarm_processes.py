@@ -110,3 +110,16 @@ def test_missed_deadlines_are_reported_then_the_host_is_lost(tmp_path):
     assert [e["robot"] for e in events if e["kind"] == "lost"] == [2]
     assert summary["completed"] and summary["steps"] == 30 and summary["lost"] == [2]
     wait_for(lambda: processes_mentioning(str(tmp_path)) == [], 10, "every child to exit")
+
+
+def test_external_router_carries_the_run(tmp_path):
+    from runtime.transport import Transport, free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with Transport.router(endpoint) as router:
+        seen = router.subscribe("smartswarm/*/progress")
+        summary = run(probe_config(n=3, max_time=2.0), str(tmp_path), router=endpoint)
+        assert summary["completed"] and summary["steps"] == 20
+        assert seen.recv(timeout=5) is not None  # the run's traffic went through our router
+    assert json.loads((tmp_path / "config.json").read_text())["zenoh"]["connect"] == endpoint
+    assert processes_mentioning(str(tmp_path)) == []
