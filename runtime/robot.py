@@ -4,7 +4,8 @@ Attributes (read them, do not assign them): ``id`` (int), ``role`` (str), ``para
 mission data from the launcher), ``dt`` (s, one control step), ``step_count`` (int),
 ``time`` (s), ``rng`` (``numpy.random.Generator``, one stream per robot derived from the run
 seed and the id), ``pose`` (``Pose(x, y, theta)`` in the world frame, m and rad, or ``None``
-on a robot without localization), ``neighbors`` (``runtime.neighbors.Neighbors``).
+on a robot without localization), ``neighbors`` (``runtime.neighbors.Neighbors``),
+``lost`` (ids the platform reported lost), ``finished`` (the reason given to ``finish``).
 
 Read-write: ``status`` (dict of scalars the world records when it changes).
 
@@ -71,6 +72,11 @@ class Robot:
         """Declare this robot's mission complete (reported once)."""
         if self._done is None:
             self._done = str(reason)
+
+    @property
+    def lost(self) -> frozenset[int]:
+        """Robots the platform reported lost (``TickIn.dead``); barriers already ignore them."""
+        return frozenset(self._dead)
 
     @property
     def finished(self) -> str | None:

@@ -49,7 +49,7 @@ def test_killed_robot_stops_and_is_reported_dead():
     dead_seen.clear()
     sw.run(2)
     assert dead_seen == [(0, 0), (0, 0)] and np.allclose(sw.xy[1], x1)
-    assert sw.vms[0].robot._dead == {1}
+    assert sw.vms[0].robot.lost == {1}
 
 
 def test_same_seed_same_run():
