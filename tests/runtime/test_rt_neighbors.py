@@ -109,3 +109,17 @@ def test_medium_validates():
         Medium(loss=1.5)
     with pytest.raises(ValueError, match="range_m"):
         Medium(range_m=0)
+
+
+def test_medium_with_unsorted_ids_sorts_each_table_by_sender_id():
+    rng = np.random.default_rng(2)
+    xy = rng.uniform(0, 6, (40, 2))
+    ids = rng.permutation(1000)[:40].astype(np.int32)
+    d = Medium(range_m=3.0).route(ids, xy, np.zeros(40), [b"%d" % i for i in ids])
+    for i in range(40):
+        true = np.hypot(*(xy - xy[i]).T)
+        expect = sorted(int(ids[j]) for j in range(40) if j != i and true[j] <= 3.0)
+        assert d[i].nbr_ids.tolist() == expect
+        assert d[i].inbox == [b"%d" % j for j in expect]
+        az = np.arctan2(*(xy[[int(np.flatnonzero(ids == j)[0]) for j in expect]] - xy[i]).T[::-1])
+        assert np.allclose(d[i].nbr_azi, az, atol=1e-5)
