@@ -116,9 +116,6 @@ class SwarmState:
         """Queue this robot's swarm list (replaces any list still waiting)."""
         self._outbox.push("swarm", "w", "w", pack(sorted(self.mine)), "swarm list")
 
-    def gossip_packed(self) -> bytes:
-        return pack(sorted(self.mine))
-
 
 class Swarm:
     """One swarm as seen by this robot (Buzz's swarm object)."""

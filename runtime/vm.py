@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import sys
 import traceback
-from time import perf_counter
 from dataclasses import dataclass, field, fields
+from time import perf_counter
 from typing import Any
 
 import numpy as np
