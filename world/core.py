@@ -195,6 +195,21 @@ class WorldCore:
             return False, "lost robots"
         return None
 
+    def progress(self, wall: float) -> dict:
+        """The ``progress`` message body (CONTRACTS.md section 4) after ``wall`` s of stepping."""
+        return {"t": self.t, "time": round(self.time, 6), "robots": self.n - len(self.dead),
+                "rsps": self.t * self.n / wall if wall > 0 else 0.0, "states": self.states()}
+
+    def summary(self, completed: bool, reason: str, wall: float) -> dict:
+        """The summary fields the world knows (the recording adds digest and metrics)."""
+        return {
+            "completed": bool(completed), "reason": reason, "sim_seconds": round(self.time, 6),
+            "steps": self.t, "wall_seconds": round(wall, 3), "robots": self.n,
+            "robot_steps_per_second": round(self.t * self.n / wall, 1) if wall > 0 else 0.0,
+            "lost": sorted(self.dead), "errors": self.errors, "deadline_misses": self.deadline_misses,
+            "done": {str(k): v for k, v in sorted(self.done.items())},
+        }
+
     def states(self) -> dict[str, int]:
         """How many robots are in each ``status["state"]`` (for progress lines)."""
         counts: dict[str, int] = {}

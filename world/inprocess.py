@@ -23,24 +23,6 @@ from world.recording import Recorder
 Progress = Callable[[dict], None]
 
 
-def progress_info(core: WorldCore, wall: float) -> dict:
-    """The progress message body (CONTRACTS.md section 4 ``progress``)."""
-    live = core.n - len(core.dead)
-    return {"t": core.t, "time": round(core.time, 6), "robots": live,
-            "rsps": (core.t * core.n) / wall if wall > 0 else 0.0, "states": core.states()}
-
-
-def summary_base(core: WorldCore, completed: bool, reason: str, wall: float) -> dict:
-    """The summary fields the world knows (recording adds digest and metrics)."""
-    return {
-        "completed": bool(completed), "reason": reason, "sim_seconds": round(core.time, 6),
-        "steps": core.t, "wall_seconds": round(wall, 3), "robots": core.n,
-        "robot_steps_per_second": round(core.t * core.n / wall, 1) if wall > 0 else 0.0,
-        "lost": sorted(core.dead), "errors": core.errors, "deadline_misses": core.deadline_misses,
-        "done": {str(k): v for k, v in sorted(core.done.items())},
-    }
-
-
 def run_inprocess(
     config: dict,
     out_dir: str | None = None,
@@ -83,12 +65,12 @@ def run_inprocess(
             now = _time.perf_counter()
             if progress is not None and now - last >= progress_every:
                 last = now
-                progress(progress_info(core, now - t0))
+                progress(core.progress(now - t0))
     finally:
         for h in hosts.values():
             h.stop()
         core.record()
-        summary = recorder.finish(summary_base(core, completed, reason, _time.perf_counter() - t0))
+        summary = recorder.finish(core.summary(completed, reason, _time.perf_counter() - t0))
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
     return summary

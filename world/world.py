@@ -21,7 +21,6 @@ from typing import Callable
 
 from runtime import keys, signals, wire
 from world.core import WorldCore
-from world.inprocess import progress_info, summary_base
 from world.recording import Recorder
 
 PROGRESS_EVERY = 0.5  # s wall
@@ -187,7 +186,7 @@ class WorldProcess:
             else:
                 t0 = _time.perf_counter()
                 last = t0
-                self.tx.put(keys.progress(self.run), wire.pack(progress_info(core, 0.0)))  # started
+                self.tx.put(keys.progress(self.run), wire.pack(core.progress(0.0)))  # started
                 while not self.stopping.is_set():
                     self._events()
                     if self.stopping.is_set():
@@ -200,7 +199,7 @@ class WorldProcess:
                     now = _time.perf_counter()
                     if now - last >= PROGRESS_EVERY:
                         last = now
-                        self.tx.put(keys.progress(self.run), wire.pack(progress_info(core, now - t0)))
+                        self.tx.put(keys.progress(self.run), wire.pack(core.progress(now - t0)))
             if self.stopping.is_set() and reason == "interrupted":
                 reason = self.stop_reason
         finally:
@@ -208,10 +207,10 @@ class WorldProcess:
                 self.tx.put(keys.tick(self.run, host), wire.encode_tick(batch))
             core.record()
             wall = _time.perf_counter() - t0
-            base = summary_base(core, completed, reason, wall)
+            base = core.summary(completed, reason, wall)
             base["malformed_acts"] = self.malformed
             summary = core.recorder.finish(base)
-            self.tx.put(keys.progress(self.run), wire.pack({**progress_info(core, wall), "final": True}))
+            self.tx.put(keys.progress(self.run), wire.pack({**core.progress(wall), "final": True}))
         return summary
 
 
