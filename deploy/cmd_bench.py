@@ -1,130 +1,126 @@
-"""`smartswarm bench`: lockstep throughput and memory of local swarms.
+"""`smartswarm bench [SCENARIO ...] [--json FILE] [--list] [--steps N]`: the benchmark suite.
 
-For each robot count and mode (``process``: one robot per host process; ``packed``: ``--pack``
-robots per host; ``inprocess``: no zenoh) it runs the aggregation example (or ``--script``) for
-``--steps`` steps from the placement of SPEC.md section 6 and prints lockstep steps per wall
-second, robot-steps per second (both measured from the first step, so process start-up is not
-counted), and the memory per robot: the proportional set size (PSS, shared pages split between
-processes) of the world and host processes, sampled during the run, divided by the robot count.
+Fixed scenarios with fixed seeds (``bench.scenarios``): the clover with 50+4 robots one process
+per robot, 300+16 per process and packed, 1000+32 packed, the CP propagation experiment with
+5000 workers, real time with 300 robot processes at 10 Hz, and a scaling table (group
+``scale``: 50 to 2000 workers, per mode). Names may be scenario names or groups (``main``,
+``scale``, ``all``, the default).
+
+Each mission scenario runs a warm-up and then ``--steps`` lockstep steps (dt = 0.1 s), not a
+whole mission, and prints: steps per wall second, robot-steps per second, the ratio to real
+time (simulated seconds per wall second), peak memory (PSS of the world and host processes,
+summed, sampled during the run) per robot and in all, world, host and transport (zenoh) time
+per step, and the start-up time. ``--json FILE`` writes the list of records (one per
+scenario), so two commits can be compared.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
-import tempfile
+import sys
 import time as _time
 
 from deploy.cli import UsageError
 
-MODES = ("process", "packed", "inprocess")
-DEFAULT_SCRIPT = "agents.examples.aggregate:Aggregate"
-
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("bench", help="measure lockstep steps/s and memory per robot",
-                              description=__doc__.split("\n")[0])
-    p.add_argument("--robots", default="50,300,1000", help="comma-separated robot counts (default 50,300,1000)")
-    p.add_argument("--modes", default="process,packed", help=f"comma-separated, of {', '.join(MODES)}")
-    p.add_argument("--pack", default="100", help="robots per host in packed mode (default 100)")
-    p.add_argument("--steps", default="200", help="lockstep steps per run (default 200)")
+    p = subparsers.add_parser(
+        "bench", help="benchmark fixed scenarios: steps/s, real-time ratio, memory per robot",
+        description="Run fixed benchmark scenarios (fixed seeds) and print steps per wall "
+        "second, robot-steps per second, the ratio to real time, PSS memory per robot and "
+        "where the time goes. Units: s, MiB, ms per step.")
+    p.add_argument("scenarios", nargs="*", metavar="SCENARIO",
+                   help="scenario or group names (main, scale, all; default all); see --list")
+    p.add_argument("--list", action="store_true", help="name the scenarios and groups, then exit")
+    p.add_argument("--json", metavar="FILE", help="write the records (a JSON list) to FILE")
+    p.add_argument("--steps", default=None, help="measured steps per mission scenario "
+                   "(integer >= 10, default 200)")
+    p.add_argument("--warmup", default=None, help="steps before the measured ones (integer >= 0, "
+                   "default 20)")
+    p.add_argument("--pack", default=None, help="VMs per host in packed mode (integer >= 1; "
+                   "default: two host processes per core)")
     p.add_argument("--max-processes", default="300",
-                   help="skip process mode above this many robots (default 300)")
-    p.add_argument("--script", default=DEFAULT_SCRIPT, help=f"script on every robot (default {DEFAULT_SCRIPT})")
+                   help="skip one-process-per-robot scenarios above this many robots (default 300)")
     p.set_defaults(func=main)
 
 
-def _ints(name: str, raw: str, lo: int) -> list[int]:
+def _int(name: str, raw: str | None, lo: int, default: int | None) -> int | None:
+    if raw is None:
+        return default
     try:
-        vals = [int(x) for x in raw.split(",") if x.strip()]
+        v = int(raw)
     except ValueError:
-        vals = []
-    if not vals or min(vals) < lo:
-        raise UsageError(f"--{name}: {raw!r}; accepted: comma-separated integers >= {lo}")
-    return vals
+        raise UsageError(f"--{name}: {raw!r} is not an integer; accepted: integers >= {lo}") from None
+    if v < lo:
+        raise UsageError(f"--{name}: {v}; accepted: integers >= {lo}")
+    return v
 
 
-def pss_kib(marker: str) -> int:
-    """Summed PSS (KiB) of the processes whose command line contains ``marker``."""
-    total = 0
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f"/proc/{entry}/cmdline", "rb") as f:
-                if marker.encode() not in f.read():
-                    continue
-            with open(f"/proc/{entry}/smaps_rollup") as f:
-                for line in f:
-                    if line.startswith("Pss:"):
-                        total += int(line.split()[1])
-                        break
-        except OSError:
-            continue  # gone meanwhile, or not ours to read
-    return total
+def list_lines() -> list[str]:
+    from bench.scenarios import GROUPS, SCENARIOS
 
-
-def bench_config(robots: int, steps: int, script: str) -> dict:
-    from agents.placement import place
-
-    poses, _ = place(robots, 0, seed=1)
-    return {
-        "seed": 1, "max_time": steps * 0.1, "finish_roles": [],
-        "robots": [{"id": i, "role": "worker", "script": script, "x": float(x), "y": float(y),
-                    "theta": float(t)} for i, (x, y, t) in enumerate(poses)],
-        "world": {"model": "khepera", "record_every": 10},
-    }
-
-
-def bench_one(robots: int, mode: str, pack: int, steps: int, script: str) -> dict:
-    """Run one configuration; returns steps/s, robot-steps/s and KiB per robot."""
-    from deploy.supervisor import run
-    from world.inprocess import run_inprocess
-
-    cfg = bench_config(robots, steps, script)
-    with tempfile.TemporaryDirectory(prefix="smartswarm-bench-") as out:
-        peak = [0]
-
-        def progress(info: dict) -> None:
-            if info.get("t", 0) > 0:  # every process is up and stepping
-                peak[0] = max(peak[0], pss_kib(out))
-
-        if mode == "inprocess":
-            summary = run_inprocess(cfg, out)
-            peak[0] = 0
-        else:
-            summary = run(cfg, out, pack=1 if mode == "process" else pack, progress=progress)
-    wall = summary.get("wall_seconds") or float("nan")
-    return {"robots": robots, "mode": mode, "steps": summary.get("steps", 0),
-            "steps_per_s": summary.get("steps", 0) / wall,
-            "robot_steps_per_s": summary.get("robot_steps_per_second", 0.0),
-            "kib_per_robot": peak[0] / robots if peak[0] else None,
-            "reason": summary.get("reason")}
+    lines = [f"{s.name:<24} {s.group:<6} {s.mode:<10} {s.robots:>5} robots  {s.description}"
+             for s in SCENARIOS.values()]
+    lines.append("groups: " + ", ".join(f"{g} ({len(n)})" for g, n in GROUPS.items()))
+    return lines
 
 
 def main(args: argparse.Namespace) -> int:
-    counts = _ints("robots", args.robots, 1)
-    pack = _ints("pack", args.pack, 1)[0]
-    steps = _ints("steps", args.steps, 1)[0]
-    cap = _ints("max-processes", args.max_processes, 1)[0]
-    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
-    bad = [m for m in modes if m not in MODES]
-    if bad or not modes:
-        raise UsageError(f"--modes: {args.modes!r}; accepted: comma-separated of {', '.join(MODES)}")
-    from runtime.hostcore import ScriptError, load_script
+    from bench import scenarios as scn
+    from bench import suite
 
+    if args.list:
+        print("\n".join(list_lines()))
+        return 0
+    steps = _int("steps", args.steps, 10, scn.STEPS)
+    warmup = _int("warmup", args.warmup, 0, scn.WARMUP_STEPS)
+    pack = _int("pack", args.pack, 1, None)
+    cap = _int("max-processes", args.max_processes, 1, 300)
     try:
-        load_script(args.script)
-    except ScriptError as exc:
-        raise UsageError(f"--{exc}") from None
-    print(f"{'robots':>7} {'mode':>10} {'steps/s':>9} {'robot-steps/s':>14} {'MiB/robot':>10}")
-    for n in counts:
-        for mode in modes:
-            if mode == "process" and n > cap:
-                print(f"{n:>7} {mode:>10} {'skipped (> --max-processes)':>35}")
-                continue
-            t0 = _time.perf_counter()
-            r = bench_one(n, mode, pack, steps, args.script)
-            mem = "-" if r["kib_per_robot"] is None else f"{r['kib_per_robot'] / 1024:.1f}"
-            print(f"{n:>7} {mode:>10} {r['steps_per_s']:>9.1f} {r['robot_steps_per_s']:>14.0f} "
-                  f"{mem:>10}   ({r['reason']}, {_time.perf_counter() - t0:.0f} s total)", flush=True)
-    return 0
+        chosen = scn.select(args.scenarios)
+    except scn.UnknownScenario as exc:
+        raise UsageError(str(exc)) from None
+    if args.json:
+        try:
+            open(args.json, "a").close()  # fail now, not after minutes of benchmarking
+        except OSError as exc:
+            raise UsageError(f"--json: cannot write {args.json!r}: {exc.strerror}") from None
+    commit = suite.git_commit()
+    print(f"smartswarm bench: {len(chosen)} scenario(s), seed {scn.SEED}, {warmup} warm-up + "
+          f"{steps} measured steps, dt {scn.DT} s, {os.cpu_count()} cores"
+          + (f", commit {commit}" if commit else ""), flush=True)
+    print(suite.header(), flush=True)
+    records: list[dict] = []
+    done: dict[tuple, dict] = {}  # the same measurement listed in two groups runs once
+    for sc in chosen:
+        key = sc.key(pack)
+        t0 = _time.perf_counter()
+        if key in done and sc.mode not in ("realtime", "localsim"):
+            rec = {**done[key], "scenario": sc.name, "group": sc.group, "description": sc.description}
+            rec.pop("target", None)
+            rec.pop("target_met", None)
+            rec["same_as"] = done[key]["scenario"]
+            rec["note"] = "; ".join(x for x in (rec.get("note"), f"same run as {rec['same_as']}") if x)
+        else:
+            rec = suite.run_scenario(sc, steps=steps, warmup=warmup, pack=pack, max_processes=cap)
+            done[key] = rec
+        rec["commit"] = commit
+        rec["bench_seconds"] = round(_time.perf_counter() - t0, 1)
+        records.append(rec)
+        print(suite.row(rec), flush=True)
+    lines = [ln for r in records if "same_as" not in r
+             for ln in suite.breakdown_lines(r)]
+    if lines:
+        print("where the time goes (world = world process main thread, host = all hosts' main "
+              "threads, zenoh = zenoh runtime threads incl. the router; in-process: wall ms):")
+        print("\n".join(lines))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(suite.jsonable(records), f, indent=1)
+            f.write("\n")
+        print(f"records: {args.json}")
+    failed = [r["scenario"] for r in records if r["status"] == "error"]
+    if failed:
+        print(f"errors in: {', '.join(failed)}", file=sys.stderr)
+    return 1 if failed else 0

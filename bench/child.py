@@ -1,0 +1,136 @@
+"""The bench's child process: ``python -m bench.child KIND`` reads a JSON object of keyword
+arguments on stdin (a run config is too big for a command line) and prints one JSON result.
+
+Run apart from the bench so that its memory (PSS) is the measured swarm's alone.
+
+- ``inprocess {"config", "warmup", "steps"}``: the lockstep loop of
+  ``world.inprocess.run_inprocess`` (world core, host cores, every tick and act through the wire
+  codec), timed by part: world physics, medium routing, the rest of the world core, VM steps,
+  the rest of the host cores, the codec. The first ``warmup`` steps are not timed.
+- ``cpprop {"workers", "guides", "seed"}``: ``deploy.experiments.cpprop.run_cp``, whole.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+from typing import Any, Callable
+
+from bench.measure import pss_kib
+
+
+class _Timed:
+    """Wraps a callable and adds its wall time to ``acc[key]`` while ``acc["on"]``."""
+
+    def __init__(self, fn: Callable, acc: dict, key: str) -> None:
+        self.fn, self.acc, self.key = fn, acc, key
+
+    def __call__(self, *a: Any, **kw: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return self.fn(*a, **kw)
+        finally:
+            self.acc[self.key] += time.perf_counter() - t0
+
+
+def inprocess(config: dict, warmup: int, steps: int) -> dict:
+    """Drive ``warmup + steps`` steps; seconds per part over the last ``steps``."""
+    from runtime import wire
+    from runtime.hostcore import HostCore
+    from world.config import resolve
+    from world.core import WorldCore
+    from world.recording import Recorder
+
+    t_begin = time.perf_counter()
+    cfg = resolve(config)
+    out = tempfile.mkdtemp(prefix="smartswarm-bench-")
+    try:
+        recorder = Recorder(out, cfg)
+        hosts = {h["name"]: HostCore(h["name"], [r for r in cfg["robots"] if r["id"] in set(h["robots"])],
+                                     seed=cfg["seed"]) for h in cfg["hosts"]}
+        core = WorldCore(cfg, recorder)
+        acc = dict.fromkeys(("physics", "medium", "vm"), 0.0)
+        # Instance attributes shadow the methods: the world core and VMs are not modified.
+        core.physics.step = _Timed(core.physics.step, acc, "physics")
+        core.medium.route = _Timed(core.medium.route, acc, "medium")
+        for h in hosts.values():
+            for vm in h.vms:
+                vm.tick = _Timed(vm.tick, acc, "vm")
+            h.start()
+        startup = time.perf_counter() - t_begin
+        world = host = codec = 0.0
+        reason = "steps"
+        done = 0
+        t0 = time.perf_counter()
+        for step in range(warmup + steps):
+            if step == warmup:
+                world = host = codec = 0.0
+                for k in acc:
+                    acc[k] = 0.0
+                t0 = time.perf_counter()
+            end = core.finished()
+            if end is not None:
+                reason = end[1]
+                break
+            a = time.perf_counter()
+            batches = core.tick_batches()
+            world += time.perf_counter() - a
+            acts = {}
+            for name, batch in batches.items():
+                c0 = time.perf_counter()
+                tick = wire.decode_tick(wire.encode_tick(batch))
+                c1 = time.perf_counter()
+                act = hosts[name].step(tick)
+                c2 = time.perf_counter()
+                acts[name] = wire.decode_act(wire.encode_act(act))
+                c3 = time.perf_counter()
+                codec += (c1 - c0) + (c3 - c2)
+                host += c2 - c1
+            d = time.perf_counter()
+            core.apply(acts)
+            world += time.perf_counter() - d
+            if step >= warmup:
+                done += 1
+        seconds = time.perf_counter() - t0
+        pss_end = pss_kib(os.getpid())  # before the VMs are torn down
+        for h in hosts.values():
+            h.stop()
+        recorder.close()
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+    parts = {
+        "world": world, "world_physics": acc["physics"], "world_medium": acc["medium"],
+        "world_rest": world - acc["physics"] - acc["medium"],
+        "host": host, "host_vm": acc["vm"], "host_rest": host - acc["vm"], "codec": codec,
+        "loop_rest": seconds - world - host - codec,
+    }
+    return {"steps": done, "seconds": seconds, "seconds_by_part": parts, "reason": reason,
+            "startup_seconds": round(startup, 3), "pss_kib_run": pss_end}
+
+
+def cpprop(workers: int, guides: int, seed: int) -> dict:
+    from deploy.experiments.cpprop import run_cp
+
+    return run_cp(int(workers), int(guides), int(seed)).row()
+
+
+KINDS: dict[str, Callable[..., dict]] = {"inprocess": inprocess, "cpprop": cpprop}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 1 or argv[0] not in KINDS:
+        print(f"usage: python -m bench.child {{{','.join(KINDS)}}} < ARGS.json", file=sys.stderr)
+        return 2
+    result = KINDS[argv[0]](**json.load(sys.stdin))
+    # The parent samples about once a second; a short run may end between two samples.
+    result["pss_kib_end"] = pss_kib(os.getpid())
+    sys.stdout.write(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

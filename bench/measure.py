@@ -1,0 +1,183 @@
+"""Process-tree measurements for the bench: memory (PSS) and CPU time per thread class.
+
+Everything is read from ``/proc`` (Linux), from outside the measured processes, so the world
+and the hosts need no instrumentation:
+
+- :func:`pss_kib` reads ``Pss`` from ``/proc/<pid>/smaps_rollup``: the proportional set size,
+  where a page shared by k processes counts 1/k in each, so the sum over a process tree is the
+  memory the tree really costs (RSS would count numpy's and zenoh's shared pages once per
+  process).
+- :func:`cpu_by_class` reads ``utime + stime`` of every thread (``/proc/<pid>/task/<tid>/stat``)
+  and files it under ``main`` (the Python main thread: the world's or host's own work, plus the
+  codec and the Python side of zenoh calls), ``zenoh`` (zenoh's runtime threads, named
+  ``rx-N``, ``tx-N``, ``net-N``, ``app-N``, ``acc-N``: the transport) or ``other``.
+- :class:`Sampler` samples the summed PSS of a process tree in a background thread and keeps
+  the peak.
+"""
+from __future__ import annotations
+
+import os
+import re
+import threading
+import time
+from dataclasses import dataclass, field
+
+CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+ZENOH_THREAD = re.compile(r"^(rx|tx|net|app|acc)-\d+$")
+
+
+def _stat_fields(path: str) -> list[str] | None:
+    """The fields of a ``stat`` file after the command name (which may hold spaces)."""
+    try:
+        with open(path) as f:
+            raw = f.read()
+    except OSError:
+        return None
+    return raw[raw.rfind(")") + 2:].split()
+
+
+def children(pid: int) -> list[int]:
+    """Direct children of ``pid``."""
+    out = []
+    try:
+        tasks = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return out
+    for tid in tasks:
+        try:
+            with open(f"/proc/{pid}/task/{tid}/children") as f:
+                out.extend(int(x) for x in f.read().split())
+        except OSError:
+            continue
+    return out
+
+
+def descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (not ``pid`` itself), breadth first."""
+    found: list[int] = []
+    todo = children(pid)
+    seen = set()
+    while todo:
+        p = todo.pop(0)
+        if p in seen:
+            continue
+        seen.add(p)
+        found.append(p)
+        todo.extend(children(p))
+    return found
+
+
+def pss_kib(pid: int) -> int:
+    """PSS of one process in KiB (0 if it is gone)."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as f:
+            for line in f:
+                if line.startswith("Pss:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
+
+
+def cpu_by_class(pid: int) -> dict[str, float]:
+    """CPU seconds (user + system) of ``pid``'s threads: ``{"main", "zenoh", "other"}``."""
+    out = {"main": 0.0, "zenoh": 0.0, "other": 0.0}
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return out
+    for tid in tids:
+        base = f"/proc/{pid}/task/{tid}"
+        fields = _stat_fields(f"{base}/stat")
+        if fields is None:
+            continue
+        try:
+            with open(f"{base}/comm") as f:
+                comm = f.read().strip()
+        except OSError:
+            continue
+        cpu = (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime, stime
+        if int(tid) == pid:
+            out["main"] += cpu
+        elif ZENOH_THREAD.match(comm):
+            out["zenoh"] += cpu
+        else:
+            out["other"] += cpu
+    return out
+
+
+def cmdline(pid: int) -> list[str]:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return [a.decode(errors="replace") for a in f.read().split(b"\0") if a]
+    except OSError:
+        return []
+
+
+def role_of(pid: int) -> str:
+    """``world``, ``host`` or ``other``, from the command line of a run's child process."""
+    argv = cmdline(pid)
+    if "-m" in argv:
+        mod = argv[argv.index("-m") + 1] if argv.index("-m") + 1 < len(argv) else ""
+        if mod == "world":
+            return "world"
+        if mod == "runtime.host":
+            return "host"
+    return "other"
+
+
+@dataclass
+class CpuSnapshot:
+    """CPU seconds per (role, thread class) of a process tree at one instant."""
+
+    wall: float
+    cpu: dict[tuple[str, str], float] = field(default_factory=dict)
+    processes: dict[str, int] = field(default_factory=dict)
+
+    @classmethod
+    def take(cls, root: int, include_root: bool = True) -> "CpuSnapshot":
+        snap = cls(time.perf_counter())
+        pids = ([root] if include_root else []) + descendants(root)
+        for pid in pids:
+            role = "router" if pid == root else role_of(pid)
+            snap.processes[role] = snap.processes.get(role, 0) + 1
+            for cls_, sec in cpu_by_class(pid).items():
+                snap.cpu[(role, cls_)] = snap.cpu.get((role, cls_), 0.0) + sec
+        return snap
+
+    def minus(self, earlier: "CpuSnapshot") -> dict[tuple[str, str], float]:
+        """CPU seconds spent per (role, class) since ``earlier`` (processes gone meanwhile
+        drop out, so take both snapshots while the run is going)."""
+        return {k: v - earlier.cpu.get(k, 0.0) for k, v in self.cpu.items()}
+
+
+class Sampler(threading.Thread):
+    """Samples the summed PSS of ``pids()`` every ``period`` s; ``peak_kib`` is the maximum.
+
+    ``pids`` is called at each sample, so processes that start or end during the run are
+    followed. ``callback(now)`` (optional) runs after each sample, on this thread.
+    """
+
+    def __init__(self, pids, period: float = 0.5) -> None:
+        super().__init__(name="pss-sampler", daemon=True)
+        self.pids = pids
+        self.period = period
+        self.peak_kib = 0
+        self.samples = 0
+        self._halt = threading.Event()
+
+    def sample(self) -> int:
+        total = sum(pss_kib(p) for p in self.pids())
+        self.peak_kib = max(self.peak_kib, total)
+        self.samples += 1
+        return total
+
+    def run(self) -> None:
+        while not self._halt.is_set():
+            self.sample()
+            self._halt.wait(self.period)
+
+    def stop(self) -> int:
+        self._halt.set()
+        self.join(timeout=5.0)
+        return self.peak_kib

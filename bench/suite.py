@@ -1,0 +1,326 @@
+"""Run bench scenarios and turn each into one record (a flat dict, JSON-able).
+
+A mission scenario runs ``warmup + steps`` lockstep steps of the mission's run config (the
+config's ``max_time`` is cut to that), never a whole mission. Rates are taken over the
+``steps`` after the warm-up, so process start-up and the first allocation round are not
+counted (start-up is reported on its own, ``startup_seconds``).
+
+- ``process`` / ``packed``: :func:`deploy.supervisor.run` in this process (which then holds the
+  embedded zenoh router). The rate comes from the world's progress messages (step count and
+  arrival time, about 2 Hz). Where the time goes is read from ``/proc`` (:mod:`bench.measure`):
+  CPU seconds of the world's and the hosts' main threads and of zenoh's threads in every
+  process, over the measured window, per step.
+- ``inprocess``: the world core and the host cores driven through the wire codec exactly as
+  ``world.inprocess.run_inprocess`` does, in a child process (``python -m bench.child``) so its
+  memory is measured alone; the driver times the world core (physics, medium, the rest), the
+  hosts (VM steps, the rest) and the codec directly.
+- ``localsim``: the CP propagation experiment (``deploy.experiments.cpprop``), whole, in a child.
+- ``realtime``: reported as not available until the platform has a real-time clock.
+
+Units in records: seconds, MiB (2**20 bytes), milliseconds per step (``*_ms_per_step``).
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Any, Callable
+
+from bench import measure
+from bench.scenarios import DT, SEED, STEPS, WARMUP_STEPS, Scenario
+
+MIB = 1024.0  # KiB per MiB
+# The issue's targets on a 2-core machine: (description, check(record) -> bool).
+TARGETS: dict[str, tuple[str, Callable[[dict], bool]]] = {
+    "clover-50-process": (">= 150 steps/s", lambda r: r["steps_per_second"] >= 150),
+    "clover-300-packed": (">= 50 steps/s", lambda r: r["steps_per_second"] >= 50),
+    "clover-1000-packed": (">= 10 steps/s and < 4 GiB",
+                           lambda r: r["steps_per_second"] >= 10 and r["pss_mb_total"] < 4096),
+    "cpprop-5000": ("whole experiment < 60 s", lambda r: r["wall_seconds"] < 60),
+    "realtime-300": ("< 1 % missed deadlines, ready < 10 s", lambda r: False),
+}
+REALTIME_MISSING = ("not available: the platform has no real-time mode yet (the world runs "
+                    "lockstep only; DESIGN.md 'Two clocks' describes the 10 Hz mode)")
+
+Log = Callable[[str], None]
+
+
+def mission_config(sc: Scenario, steps: int, warmup: int) -> dict:
+    """The scenario's run config, cut to ``warmup + steps`` steps (dt = 0.1 s)."""
+    from agents.missions import load_mission
+
+    cfg = load_mission(sc.mission, workers=sc.workers, guides=sc.guides).run_config(SEED)
+    cfg["max_time"] = round((warmup + steps) * DT, 6)
+    return cfg
+
+
+def base_record(sc: Scenario, steps: int, warmup: int, pack: int) -> dict:
+    return {
+        "scenario": sc.name, "group": sc.group, "description": sc.description,
+        "robots": sc.robots, "workers": sc.workers, "guides": sc.guides, "mode": sc.mode,
+        "pack": pack, "hosts": None, "seed": SEED, "dt": DT, "warmup_steps": warmup, "steps": steps,
+        "status": "ok", "note": "",
+        "steps_per_second": None, "robot_steps_per_second": None, "realtime_factor": None,
+        "pss_mb_per_robot": None, "pss_mb_total": None, "startup_seconds": None,
+        "wall_seconds": None, "world_ms_per_step": None, "host_ms_per_step": None,
+        "transport_ms_per_step": None, "breakdown": {},
+        "cores": os.cpu_count(),
+    }
+
+
+def _rates(rec: dict, steps_per_second: float) -> None:
+    rec["steps_per_second"] = round(steps_per_second, 3)
+    rec["robot_steps_per_second"] = round(steps_per_second * rec["robots"], 1)
+    rec["realtime_factor"] = round(steps_per_second * DT, 3)
+
+
+def _memory(rec: dict, peak_kib: int) -> None:
+    rec["pss_mb_total"] = round(peak_kib / MIB, 1)
+    rec["pss_mb_per_robot"] = round(peak_kib / MIB / rec["robots"], 3)
+
+
+def _sample_period(processes: int) -> float:
+    """PSS sampling period (s): reading smaps_rollup walks page tables, so space the samples
+    out for large trees (about 1 % of a core)."""
+    return max(1.0, 0.02 * processes)
+
+
+# ---- process and packed modes ---------------------------------------------------------------
+def _tail(path: str) -> str:
+    """The last non-empty line of a log file ('' if none)."""
+    try:
+        with open(path, errors="replace") as f:
+            lines = [ln.strip() for ln in f if ln.strip()]
+    except OSError:
+        return ""
+    return lines[-1][-300:] if lines else ""
+
+
+def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log) -> dict:
+    """A mission scenario as processes over zenoh (supervisor in this process)."""
+    from deploy.supervisor import run
+
+    rec = base_record(sc, steps, warmup, pack)
+    cfg = mission_config(sc, steps, warmup)
+    me = os.getpid()
+    marks: list[tuple[float, int]] = []  # (arrival perf_counter, step) of progress messages
+    cpu: dict[str, measure.CpuSnapshot] = {}
+    t_start = time.perf_counter()
+    started: list[float] = []
+
+    def progress(info: dict) -> None:
+        now = time.perf_counter()
+        if info.get("final"):
+            return
+        if not started:
+            started.append(now)
+        t = int(info.get("t", 0))
+        if t >= warmup:
+            marks.append((now, t))
+            snap = measure.CpuSnapshot.take(me)
+            snap.wall = now
+            cpu.setdefault("first", snap)
+            cpu["last"] = snap
+
+    n_proc = -(-sc.robots // pack) + 1
+    sampler = measure.Sampler(lambda: measure.descendants(me), period=_sample_period(n_proc))
+    sampler.start()
+    try:
+        with tempfile.TemporaryDirectory(prefix="smartswarm-bench-") as out:
+            summary = run(cfg, out, pack=pack, progress=progress,
+                          startup_timeout=max(120.0, 0.5 * n_proc))
+            world_log = _tail(os.path.join(out, "logs", "world.log"))
+    finally:
+        peak = sampler.stop()
+    rec["hosts"] = n_proc - 1
+    rec["wall_seconds"] = round(time.perf_counter() - t_start, 3)
+    if started:
+        rec["startup_seconds"] = round(started[0] - t_start, 3)
+    reason = summary.get("reason")
+    if summary.get("steps", 0) < warmup + steps or reason not in ("timeout", "max_time", "done"):
+        rec["status"] = "error"
+        rec["note"] = f"run ended early: {reason} after {summary.get('steps', 0)} steps" + (
+            f"; world log: {world_log}" if world_log else "")
+    _memory(rec, peak)
+    if len(marks) >= 2 and marks[-1][1] > marks[0][1]:
+        (w0, t0), (w1, t1) = marks[0], marks[-1]
+        measured = t1 - t0
+        _rates(rec, measured / (w1 - w0))
+    elif summary.get("wall_seconds"):
+        measured = int(summary.get("steps", 0))
+        _rates(rec, measured / float(summary["wall_seconds"]))
+        rec["note"] = (rec["note"] + "; " if rec["note"] else "") + "rate includes warm-up (run too short for two progress marks)"
+    else:
+        return rec
+    if "first" in cpu and cpu["last"] is not cpu["first"] and measured > 0:
+        spent = cpu["last"].minus(cpu["first"])
+        per = {f"{role}_{cls}": round(1e3 * sec / measured, 3) for (role, cls), sec in sorted(spent.items())}
+        rec["breakdown"] = {"cpu_ms_per_step": per,
+                            "cpu_cores_busy": round(sum(spent.values()) / (cpu["last"].wall - cpu["first"].wall), 2)}
+        rec["world_ms_per_step"] = per.get("world_main", 0.0)
+        rec["host_ms_per_step"] = round(per.get("host_main", 0.0), 3)
+        rec["transport_ms_per_step"] = round(sum(v for k, v in per.items() if k.endswith("_zenoh")), 3)
+    return rec
+
+
+# ---- child-process modes ---------------------------------------------------------------------
+def run_child(kind: str, payload: dict, log: Log) -> tuple[dict, int, float]:
+    """Run ``python -m bench.child`` for ``kind``; returns (its result, peak PSS KiB, wall s)."""
+    argv = [sys.executable, "-m", "bench.child", kind]
+    t0 = time.perf_counter()
+    with tempfile.TemporaryFile() as err:
+        proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.PIPE)
+        sampler = measure.Sampler(lambda: [proc.pid, *measure.descendants(proc.pid)], period=1.0)
+        sampler.start()
+        try:
+            out, _ = proc.communicate(json.dumps(payload).encode())
+        except BaseException:
+            proc.kill()
+            proc.wait()
+            raise
+        finally:
+            peak = sampler.stop()
+        err.seek(0)
+        text = err.read().decode(errors="replace")
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        last = text.strip().splitlines()[-1] if text.strip() else f"exit code {proc.returncode}"
+        raise RuntimeError(f"bench child {kind} failed: {last}")
+    res = json.loads(out.decode())
+    peak = max(peak, int(res.get("pss_kib_end", 0)), int(res.get("pss_kib_run", 0)))
+    return res, peak, wall
+
+
+def run_inprocess(sc: Scenario, steps: int, warmup: int, log: Log) -> dict:
+    rec = base_record(sc, steps, warmup, 1)
+    cfg = mission_config(sc, steps, warmup)
+    res, peak, wall = run_child("inprocess", {"config": cfg, "warmup": warmup, "steps": steps}, log)
+    rec["hosts"] = 0
+    rec["wall_seconds"] = round(wall, 3)
+    rec["startup_seconds"] = res["startup_seconds"]
+    _memory(rec, peak)
+    _rates(rec, res["steps"] / res["seconds"])
+    per = {k: round(1e3 * v / res["steps"], 3) for k, v in res["seconds_by_part"].items()}
+    rec["breakdown"] = {"ms_per_step": per}
+    rec["world_ms_per_step"] = round(per["world"], 3)
+    rec["host_ms_per_step"] = round(per["host"], 3)
+    rec["transport_ms_per_step"] = 0.0
+    if res["steps"] < steps:
+        rec["status"] = "error"
+        rec["note"] = f"run ended early: {res['reason']} after {warmup + res['steps']} steps"
+    return rec
+
+
+def run_cpprop(sc: Scenario, log: Log) -> dict:
+    rec = base_record(sc, 0, 0, 1)
+    res, peak, wall = run_child("cpprop", {"workers": sc.workers, "guides": sc.guides, "seed": SEED}, log)
+    # run_cp steps phase 1 for setup_steps + 1 steps and phase 2 for steps + 1 steps.
+    total = int(res["setup_steps"]) + int(res["steps"]) + 2
+    rec["steps"] = total
+    rec["wall_seconds"] = round(float(res["wall_seconds"]), 3)
+    _memory(rec, peak)
+    _rates(rec, total / float(res["wall_seconds"]))
+    rec["breakdown"] = {"experiment": res, "child_wall_seconds": round(wall, 3)}
+    rec["note"] = (f"{res['steps']} steps ({res['seconds']} s) for the change to reach every "
+                   f"worker; setup {res['setup_steps']} steps; rate over the whole experiment")
+    if not res.get("reached"):
+        rec["status"] = "error"
+        rec["note"] += "; the new value did not reach every worker"
+    return rec
+
+
+# ---- dispatch ---------------------------------------------------------------------------------
+def run_scenario(sc: Scenario, *, steps: int = STEPS, warmup: int = WARMUP_STEPS,
+                 pack: int | None = None, max_processes: int = 300,
+                 log: Log = lambda s: None) -> dict:
+    """Run one scenario; always returns a record (``status`` ok, error, skipped, not available)."""
+    p = sc.pack_size(pack)
+    try:
+        if sc.mode == "realtime":
+            rec = base_record(sc, 0, 0, 1)
+            rec["status"] = "not available"
+            rec["note"] = REALTIME_MISSING
+        elif sc.mode == "localsim":
+            rec = run_cpprop(sc, log)
+        elif sc.mode == "inprocess":
+            rec = run_inprocess(sc, steps, warmup, log)
+        elif sc.mode == "process" and sc.robots > max_processes:
+            rec = base_record(sc, steps, warmup, p)
+            rec["status"] = "skipped"
+            rec["note"] = (f"{sc.robots} robot processes > --max-processes {max_processes} "
+                           "(start-up and memory grow with the process count; raise the cap to run it)")
+        else:
+            rec = run_processes(sc, steps, warmup, p, log)
+    except Exception as exc:  # one failing scenario must not lose the others' records
+        rec = base_record(sc, steps, warmup, p)
+        rec["status"] = "error"
+        rec["note"] = f"{type(exc).__name__}: {exc}"
+    target = TARGETS.get(sc.name)
+    if target is not None:
+        rec["target"] = target[0]
+        rec["target_met"] = bool(rec["status"] == "ok" and target[1](rec))
+    return rec
+
+
+# ---- output -----------------------------------------------------------------------------------
+COLUMNS: list[tuple[str, str, int, str]] = [
+    # (record key, header, width, format)
+    ("scenario", "scenario", 22, "s"), ("robots", "robots", 6, "d"), ("mode", "mode", 9, "s"),
+    ("pack", "pack", 4, "d"), ("steps_per_second", "steps/s", 8, ".1f"),
+    ("robot_steps_per_second", "rsteps/s", 9, ".0f"), ("realtime_factor", "x real", 6, ".2f"),
+    ("pss_mb_per_robot", "MiB/rob", 7, ".2f"), ("pss_mb_total", "MiB", 7, ".0f"),
+    ("world_ms_per_step", "world ms", 8, ".2f"), ("host_ms_per_step", "host ms", 8, ".2f"),
+    ("transport_ms_per_step", "zenoh ms", 8, ".2f"), ("startup_seconds", "start s", 7, ".1f"),
+]
+
+
+def header() -> str:
+    return "  ".join(f"{h:>{w}}" if f != "s" else f"{h:<{w}}" for _, h, w, f in COLUMNS) + "  target"
+
+
+def row(rec: dict) -> str:
+    cells = []
+    for key, _, w, f in COLUMNS:
+        v = rec.get(key)
+        if v is None:
+            cells.append(f"{'-':>{w}}" if f != "s" else f"{'-':<{w}}")
+        elif f == "s":
+            cells.append(f"{v:<{w}}")
+        else:
+            cells.append(f"{v:>{w}{f}}")
+    tail = ""
+    if "target" in rec:
+        tail = f"{rec['target']}: {'met' if rec['target_met'] else 'NOT met'}"
+    if rec["status"] != "ok":
+        tail = (tail + "  " if tail else "") + f"[{rec['status']}] {rec['note']}"
+    elif rec.get("note"):
+        tail = (tail + "  " if tail else "") + f"({rec['note']})"
+    return "  ".join(cells) + "  " + tail
+
+
+def breakdown_lines(rec: dict) -> list[str]:
+    """Where the time goes, one line per record that has a breakdown."""
+    b = rec.get("breakdown") or {}
+    if "cpu_ms_per_step" in b:
+        parts = ", ".join(f"{k} {v:.2f}" for k, v in b["cpu_ms_per_step"].items() if v >= 0.005)
+        return [f"  {rec['scenario']}: CPU ms/step {parts}; cores busy {b['cpu_cores_busy']}"]
+    if "ms_per_step" in b:
+        parts = ", ".join(f"{k} {v:.2f}" for k, v in b["ms_per_step"].items())
+        return [f"  {rec['scenario']}: ms/step {parts}"]
+    return []
+
+
+def git_commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                             cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))), timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+def jsonable(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return json.loads(json.dumps(records, default=str))

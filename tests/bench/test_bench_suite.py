@@ -1,0 +1,107 @@
+"""Smoke tests of the bench machinery (`smartswarm bench`) on tiny scenarios.
+
+No timed assertions: rates are only checked to be present, positive and consistent with each
+other (robot-steps = steps x robots, real-time ratio = steps x dt).
+"""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from bench import measure, scenarios
+from bench.scenarios import Scenario
+from bench.suite import run_scenario
+from deploy.cli import main
+
+REQUIRED = ("scenario", "robots", "mode", "steps_per_second", "robot_steps_per_second",
+            "realtime_factor", "pss_mb_per_robot")
+ISSUE_SCENARIOS = ("clover-50-process", "clover-300-process", "clover-300-packed",
+                   "clover-1000-packed", "cpprop-5000", "realtime-300")
+
+
+def check_rates(rec: dict) -> None:
+    for key in REQUIRED:
+        assert key in rec, key
+    assert rec["status"] == "ok", rec["note"]
+    assert rec["steps_per_second"] > 0
+    assert rec["robot_steps_per_second"] == pytest.approx(rec["steps_per_second"] * rec["robots"], rel=1e-3)
+    assert rec["realtime_factor"] == pytest.approx(rec["steps_per_second"] * scenarios.DT, rel=1e-3)
+    assert rec["pss_mb_per_robot"] > 0
+    assert rec["pss_mb_total"] == pytest.approx(rec["pss_mb_per_robot"] * rec["robots"], rel=1e-2)
+
+
+def test_issue_scenarios_and_groups():
+    names = [s.name for s in scenarios.select(["main"])]
+    assert set(ISSUE_SCENARIOS) <= set(names)
+    scale = scenarios.select(["scale"])
+    assert sorted({s.workers for s in scale}) == list(scenarios.SCALE_COUNTS)
+    assert {s.mode for s in scale} == {"process", "packed", "inprocess"}
+    assert len(scenarios.select(["main", "clover-50-process", "all"])) == len(scenarios.SCENARIOS)
+    with pytest.raises(scenarios.UnknownScenario, match="nope"):
+        scenarios.select(["nope"])
+
+
+def test_default_pack_two_hosts_per_core():
+    assert scenarios.default_pack(1032, cores=2) == 258
+    assert scenarios.default_pack(3, cores=2) == 1
+    assert Scenario("x", "process", 10, 1).pack_size(7) == 1  # only packed mode packs
+
+
+def test_inprocess_record_and_breakdown():
+    rec = run_scenario(Scenario("tiny", "inprocess", 6, 2), steps=10, warmup=2)
+    check_rates(rec)
+    assert rec["steps"] == 10 and rec["transport_ms_per_step"] == 0.0
+    parts = rec["breakdown"]["ms_per_step"]
+    assert parts["world"] == pytest.approx(parts["world_physics"] + parts["world_medium"]
+                                           + parts["world_rest"], abs=1e-2)
+    assert parts["host_vm"] > 0 and parts["world_physics"] > 0 and parts["codec"] > 0
+
+
+def test_realtime_reported_not_available():
+    rec = run_scenario(scenarios.SCENARIOS["realtime-300"])
+    assert rec["status"] == "not available" and "real-time" in rec["note"]
+    assert rec["target_met"] is False
+
+
+def test_process_cap_skips():
+    rec = run_scenario(Scenario("big", "process", 40, 4), max_processes=10)
+    assert rec["status"] == "skipped" and "--max-processes" in rec["note"]
+
+
+def test_cli_json_and_list(tmp_path, monkeypatch, capsys):
+    tiny = Scenario("tiny-inprocess", "inprocess", 4, 1, group="tiny")
+    monkeypatch.setitem(scenarios.SCENARIOS, tiny.name, tiny)
+    monkeypatch.setitem(scenarios.GROUPS, "tiny", [tiny.name, tiny.name])
+    assert main(["bench", "--list"]) == 0
+    assert "clover-1000-packed" in capsys.readouterr().out
+    out = tmp_path / "bench.json"
+    assert main(["bench", "tiny", "--steps", "10", "--warmup", "1", "--json", str(out)]) == 0
+    records = json.loads(out.read_text())
+    assert [r["scenario"] for r in records] == ["tiny-inprocess"]
+    check_rates(records[0])
+    assert "tiny-inprocess" in capsys.readouterr().out
+    assert main(["bench", "nope"]) == 2
+
+
+def test_measure_process_tree():
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        assert child.pid in measure.descendants(os.getpid())
+        assert measure.pss_kib(child.pid) > 0
+    finally:
+        child.kill()
+        child.wait()
+    cpu = measure.cpu_by_class(os.getpid())
+    assert cpu["main"] > 0 and set(cpu) == {"main", "zenoh", "other"}
+    assert measure.pss_kib(child.pid) == 0  # gone: counted as nothing, no error
+
+
+@pytest.mark.integration
+def test_process_and_packed_records():
+    for mode in ("process", "packed"):
+        rec = run_scenario(Scenario(f"tiny-{mode}", mode, 3, 1), steps=20, warmup=2, pack=2)
+        check_rates(rec)
+        assert rec["hosts"] == (4 if mode == "process" else 2)
+        assert rec["startup_seconds"] > 0
