@@ -145,6 +145,8 @@ class WorldProcess:
         end = _time.monotonic() + self.deadline
         self.waiting = True
         self.timer.arm(end)
+        self._events()  # anything that came before the wait could be woken for
+        waiting &= set(core.live_hosts())
         try:
             while waiting and not self.stopping.is_set() and _time.monotonic() < end:
                 data = self.acts.recv()
