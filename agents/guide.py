@@ -32,6 +32,7 @@ from agents.edgefollow import EdgeFollower
 from agents.movement import movement_command, wrap
 from agents.potential import phi
 from agents.roles import GuideTracker
+from agents.steering import steer
 from runtime import Robot, Script
 
 TASK_STIGMERGY = 3
@@ -57,6 +58,7 @@ class Guide(Script):
         self.to = P["timeouts"]
         self.k = float(P.get("k", 2.0))
         self.ids = [int(i) for i in P["guide_ids"]]
+        self.differential = P.get("drive", "holonomic") == "khepera"
         self.stages = P["stages"]
         robot.swarm(GUIDES).join()
         self.cp = robot.stigmergy(CP_STIGMERGY)
@@ -115,7 +117,10 @@ class Guide(Script):
 
     def _go_world(self, robot: Robot, v: np.ndarray) -> None:
         r = self.rot.T @ v
-        robot.goto(float(r[0]), float(r[1]))
+        self._go(robot, float(r[0]), float(r[1]))
+
+    def _go(self, robot: Robot, vx: float, vy: float) -> None:
+        robot.goto(*steer(vx, vy, self.differential))
 
     def _workers_xy(self) -> np.ndarray:
         return self.n_xy[~self.is_guide]
@@ -227,7 +232,7 @@ class Guide(Script):
                                   following, self._guide_mask(("inward",)))
         self.phase = "yield" if self.follower.yielding else "edge"
         robot.status["phase"] = self.phase
-        robot.goto(float(v[0]), float(v[1]))
+        self._go(robot, float(v[0]), float(v[1]))
 
     _p_yield = _p_edge
 

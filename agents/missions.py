@@ -191,9 +191,10 @@ class Mission:
         wpose, gpose = place(n, g, seed, **m["placement"])
         centroid = [float(wpose[:, 0].mean()), float(wpose[:, 1].mean())]
         guide_ids = list(range(n, n + g))
-        worker_params = {"worker": dict(m["worker"])}
+        worker_params = {"worker": dict(m["worker"]), "drive": m["robot"]}
         guide_params = {
             "guide_ids": guide_ids, "workers": n, "centroid_mode": m["centroid"],
+            "drive": m["robot"],
             "centroid": centroid, "cp": dict(m["cp"]), "guide": dict(m["guide"]),
             "timeouts": dict(m["timeouts"]), "vmax": m["vmax"], "k": m["worker"]["k"],
             "stages": [{"shape": s["shape"], "targets": s["shape_targets"], "goals": s["targets"]}

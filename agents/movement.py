@@ -5,9 +5,10 @@ the guide's current waypoint, c the vector from the guide to the centroid of the
 hears (|c0| its length when movement began), e the change (rad) of the angle between
 (centroid → guide) and the goal direction since the start, and a the unit tangent around
 the centroid that reduces e (the paper's p(θ) picks its sign). ``v`` is the guides' speed
-(m/s; missions use 0.02, which moves a 50-worker clover at about 0.007 m/s); the harmonic terms are already speeds. The orientation term is harmonic
-in the arc-length error |c0|·e rather than the reference's constant 0.01·γ_g (far too weak
-to stop side guides from drifting ahead of a slow cluster). The two formation terms together
+(m/s; missions use 0.02, which moves a 50-worker clover at about 0.007 m/s); the harmonic
+terms are already speeds. The orientation term is harmonic in the arc-length error |c0|·e
+rather than the reference's constant 0.01·γ_g (far too weak to stop side guides from
+drifting ahead of a slow cluster). The two formation terms together
 are clamped to :data:`HOLD` · α_g·v, so they can slow a guide down to a stop (waiting for the
 cluster) but never send it back: unclamped, a front guide pulled toward a lagging centroid
 pushes the front workers back, which moves the centroid back further, and the formation

@@ -100,3 +100,14 @@ def test_estimated_centroid_pools_the_guides_observations():
     assert a.get() == pytest.approx([5.0 / 3.0, 2.0 / 3.0])
     given = CentroidKnowledge("given", [1.0, 2.0], 1, [1], None)
     assert given.get() == pytest.approx([1.0, 2.0])
+
+
+def test_steering_turns_a_differential_robot_on_the_spot_first():
+    from agents.steering import steer
+    assert steer(0.0, 0.05, False) == (0.0, 0.05)            # holonomic: unchanged
+    vx, vy = steer(0.0, 0.05, True)                          # 90 deg to the left
+    assert math.atan2(vy, vx) > math.radians(90) and math.hypot(vx, vy) == pytest.approx(0.05)
+    vx, vy = steer(0.01, -0.02, True)                        # right side stays right
+    assert math.atan2(vy, vx) < -math.radians(90)
+    assert steer(0.05, 0.01, True) == (0.05, 0.01)           # nearly ahead: drive
+    assert steer(0.0, 0.001, True) == (0.0, 0.001)           # too slow to bother
