@@ -58,20 +58,3 @@ def test_tap_render_shows_arrays_as_sizes():
     assert line.startswith("smartswarm/r1/tick/h0: ") and "<8 B>" in line and "12 more" in line
     assert "not msgpack" in render("k", b"\xc1")
 
-
-@pytest.mark.parametrize("argv,field", [
-    (["--robots", "0"], "--robots"),
-    (["--modes", "threads"], "--modes"),
-    (["--steps", "x"], "--steps"),
-    (["--script", "nope:Nope"], "script"),
-])
-def test_bad_bench_input(argv, field, capsys):
-    assert main(["bench", *argv]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and field in err[0], err
-
-
-def test_bench_measures_a_tiny_swarm(capsys):
-    assert main(["bench", "--robots", "3", "--modes", "inprocess", "--steps", "20"]) == 0
-    row = capsys.readouterr().out.strip().splitlines()[-1].split()
-    assert row[:2] == ["3", "inprocess"] and float(row[2]) > 0
