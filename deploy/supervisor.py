@@ -121,15 +121,27 @@ def _failed_host(children: _Children, cfg: dict) -> str | None:
 
 
 def _sigterm_as_interrupt() -> Callable[[], None]:
-    """Treat SIGTERM like Ctrl-C while a run is going on; returns the restore function."""
+    """Treat SIGTERM like Ctrl-C while a run is going on; returns the restore function.
+
+    After the run is stopped and its children reaped, restoring re-delivers a SIGTERM that
+    came, so the caller (e.g. a sweep worker) still ends as it would have.
+    """
     if threading.current_thread() is not threading.main_thread():
         return lambda: None
+    got = []
 
     def handler(*_: object) -> None:
+        got.append(True)
         raise KeyboardInterrupt
 
     old = signal.signal(signal.SIGTERM, handler)
-    return lambda: signal.signal(signal.SIGTERM, old)
+
+    def restore() -> None:
+        signal.signal(signal.SIGTERM, old)
+        if got:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    return restore
 
 
 def run(
