@@ -55,6 +55,7 @@ class Scenario:
     mission: str = "clover-50"  # shipped mission whose counts are overridden
     pack: int | None = None  # packed mode: None = default_pack(robots)
     description: str = ""
+    script: str | None = None  # set: every robot runs this script, no mission (ad-hoc swarms)
 
     @property
     def robots(self) -> int:
@@ -67,7 +68,15 @@ class Scenario:
 
     def key(self, pack_override: int | None = None) -> tuple:
         """What makes two scenarios the same measurement (shared between groups)."""
-        return (self.mode, self.mission, self.workers, self.guides, self.pack_size(pack_override))
+        return (self.mode, self.mission, self.script, self.workers, self.guides,
+                self.pack_size(pack_override))
+
+
+def adhoc(robots: list[int], modes: list[str], script: str) -> list[Scenario]:
+    """Ad-hoc swarms: ``script`` on every robot, placed as SPEC.md section 6 says."""
+    return [Scenario(f"{script.rsplit(':', 1)[-1].lower()}-{n}-{mode}", mode, n, 0, group="adhoc",
+                     mission="", script=script, description=f"{script} on {n} robots, {mode}")
+            for n in robots for mode in modes]
 
 
 def _main() -> list[Scenario]:

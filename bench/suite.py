@@ -50,9 +50,17 @@ Log = Callable[[str], None]
 
 def mission_config(sc: Scenario, steps: int, warmup: int) -> dict:
     """The scenario's run config, cut to ``warmup + steps`` steps (dt = 0.1 s)."""
-    from agents.missions import load_mission
+    if sc.script:
+        from agents.placement import place
 
-    cfg = load_mission(sc.mission, workers=sc.workers, guides=sc.guides).run_config(SEED)
+        poses, _ = place(sc.robots, 0, SEED)
+        cfg = {"seed": SEED, "finish_roles": [], "mission": {"name": "bench"},
+               "robots": [{"id": i, "role": "worker", "script": sc.script, "x": float(x),
+                           "y": float(y), "theta": float(t)} for i, (x, y, t) in enumerate(poses)]}
+    else:
+        from agents.missions import load_mission
+
+        cfg = load_mission(sc.mission, workers=sc.workers, guides=sc.guides).run_config(SEED)
     cfg["max_time"] = round((warmup + steps) * DT, 6)
     return cfg
 

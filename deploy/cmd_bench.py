@@ -40,6 +40,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "default 20)")
     p.add_argument("--pack", default=None, help="VMs per host in packed mode (integer >= 1; "
                    "default: two host processes per core)")
+    p.add_argument("--robots", default=None, help="instead of the scenarios: ad-hoc swarms of "
+                   "these robot counts (comma list) running --script")
+    p.add_argument("--modes", default=None, help="modes of the --robots swarms, "
+                   "comma list of process, packed, inprocess (default process,packed)")
+    p.add_argument("--script", default=None, help="script of the --robots swarms (default "
+                   "the aggregation example agents.examples.aggregate:Aggregate)")
     p.add_argument("--max-processes", default="300",
                    help="skip one-process-per-robot scenarios above this many robots (default 300)")
     p.set_defaults(func=main)
@@ -55,6 +61,44 @@ def _int(name: str, raw: str | None, lo: int, default: int | None) -> int | None
     if v < lo:
         raise UsageError(f"--{name}: {v}; accepted: integers >= {lo}")
     return v
+
+
+ADHOC_MODES = ("process", "packed", "inprocess")
+DEFAULT_SCRIPT = "agents.examples.aggregate:Aggregate"
+
+
+def _ints(name: str, raw: str, lo: int) -> list[int]:
+    try:
+        vals = [int(x) for x in raw.split(",") if x.strip()]
+    except ValueError:
+        vals = []
+    if not vals or min(vals) < lo:
+        raise UsageError(f"--{name}: {raw!r}; accepted: comma-separated integers >= {lo}")
+    return vals
+
+
+def _adhoc(args: argparse.Namespace) -> list:
+    """Scenarios from --robots/--modes/--script, checked; [] without --robots."""
+    from bench.scenarios import adhoc
+
+    raw_modes = args.modes if args.modes is not None else "process,packed"
+    modes = [m.strip() for m in raw_modes.split(",") if m.strip()]
+    if not modes or any(m not in ADHOC_MODES for m in modes):
+        raise UsageError(f"--modes: {raw_modes!r}; accepted: comma-separated of {', '.join(ADHOC_MODES)}")
+    script = args.script or DEFAULT_SCRIPT
+    if args.script is not None:
+        from runtime.hostcore import ScriptError, load_script
+
+        try:
+            load_script(script)
+        except ScriptError as exc:
+            raise UsageError(f"--{exc}") from None
+    if args.robots is None:
+        for flag, given in (("--modes", args.modes), ("--script", args.script)):
+            if given is not None:
+                raise UsageError(f"{flag}: only with --robots; accepted: --robots N[,M] {flag} ...")
+        return []
+    return adhoc(_ints("robots", args.robots, 1), modes, script)
 
 
 def list_lines() -> list[str]:
@@ -77,8 +121,9 @@ def main(args: argparse.Namespace) -> int:
     warmup = _int("warmup", args.warmup, 0, scn.WARMUP_STEPS)
     pack = _int("pack", args.pack, 1, None)
     cap = _int("max-processes", args.max_processes, 1, 300)
+    chosen = _adhoc(args)
     try:
-        chosen = scn.select(args.scenarios)
+        chosen += scn.select(args.scenarios) if args.scenarios or not chosen else []
     except scn.UnknownScenario as exc:
         raise UsageError(str(exc)) from None
     if args.json:

@@ -105,3 +105,29 @@ def test_process_and_packed_records():
         check_rates(rec)
         assert rec["hosts"] == (4 if mode == "process" else 2)
         assert rec["startup_seconds"] > 0
+
+
+@pytest.mark.parametrize("argv,field", [
+    (["--robots", "0"], "--robots"),
+    (["--modes", "threads"], "--modes"),
+    (["--modes", "inprocess"], "--modes"),        # only with --robots: never the whole suite
+    (["--steps", "x"], "--steps"),
+    (["--warmup", "-1"], "--warmup"),
+    (["--pack", "0"], "--pack"),
+    (["--robots", "3", "--script", "nope:Nope"], "script"),
+    (["--script", "agents.examples.aggregate:Aggregate"], "--script"),
+    (["clover-9-process"], "clover-9-process"),
+])
+def test_bad_bench_input(argv, field, capsys):
+    assert main(["bench", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0], err
+
+
+def test_adhoc_swarm_with_a_script(tmp_path):
+    out = tmp_path / "adhoc.json"
+    assert main(["bench", "--robots", "3", "--modes", "inprocess", "--steps", "10",
+                 "--json", str(out)]) == 0
+    (rec,) = json.loads(out.read_text())
+    check_rates(rec)
+    assert rec["robots"] == 3 and rec["mode"] == "inprocess" and rec["group"] == "adhoc"
