@@ -58,7 +58,8 @@ class Guide(Script):
         self.to = P["timeouts"]
         self.k = float(P.get("k", 2.0))
         self.ids = [int(i) for i in P["guide_ids"]]
-        self.differential = P.get("drive", "holonomic") == "khepera"
+        # turn-first steering only on request: measured, it slowed the Khepera demo down
+        self.differential = P.get("drive") == "khepera" and self.g.get("steering") == "turn_first"
         self.stages = P["stages"]
         robot.swarm(GUIDES).join()
         self.cp = robot.stigmergy(CP_STIGMERGY)

@@ -81,6 +81,7 @@ SECTIONS: dict[str, dict[str, tuple]] = {
         "recent_size": ("int", 10, _COUNT), "recent_forget": ("num", 60.0, _POS),
         "yield_distance": ("num", 0.70, _POS), "yield_angle": ("num", math.pi / 4, _ANGLE),
         "yield_timeout": ("num", 20.0, _POS), "auction_eps": ("num", 0.2, _POS),
+        "steering": ("str", "plain", ("plain", "turn_first")),
     },
     "timeouts": {
         "barrier": ("num", 900.0, _POS), "allocation_quiet": ("num", 3.0, _POS),
@@ -191,7 +192,7 @@ class Mission:
         wpose, gpose = place(n, g, seed, **m["placement"])
         centroid = [float(wpose[:, 0].mean()), float(wpose[:, 1].mean())]
         guide_ids = list(range(n, n + g))
-        worker_params = {"worker": dict(m["worker"]), "drive": m["robot"]}
+        worker_params = {"worker": dict(m["worker"])}
         guide_params = {
             "guide_ids": guide_ids, "workers": n, "centroid_mode": m["centroid"],
             "drive": m["robot"],

@@ -9,11 +9,13 @@ the centroid that reduces e (the paper's p(θ) picks its sign). ``v`` is the gui
 terms are already speeds. The orientation term is harmonic in the arc-length error |c0|·e
 rather than the reference's constant 0.01·γ_g (far too weak to stop side guides from
 drifting ahead of a slow cluster). The two formation terms together
-are clamped to :data:`HOLD` · α_g·v, so they can slow a guide down to a stop (waiting for the
-cluster) but never send it back: unclamped, a front guide pulled toward a lagging centroid
-pushes the front workers back, which moves the centroid back further, and the formation
-drifts away from the goal. (A clamp below 1 keeps guides always creeping forward; a rear
-guide then ploughs into a cluster that does not follow and splits it.)
+are clamped to :data:`HOLD` · α_g·v, so they can slow a guide down nearly to a stop (waiting
+for the cluster) but never send it back: unclamped, a front guide pulled toward a lagging
+centroid pushes the front workers back, which moves the centroid back further, and the
+formation drifts away from the goal. Clamped to a full stop (HOLD = 1), a waiting front guide
+holds back the workers a waiting rear guide should push, and a 50-worker clover deadlocked
+8 m along the way; much lower (0.75), rear guides plough into a cluster that does not follow
+and split it. 0.9 leaves every guide creeping forward at 0.1·v at least.
 """
 from __future__ import annotations
 
@@ -23,7 +25,7 @@ import numpy as np
 
 from agents.potential import phi
 
-HOLD = 1.0  # the formation terms may take away at most this fraction of the goal speed
+HOLD = 0.9  # the formation terms may take away at most this fraction of the goal speed
 
 
 def wrap(a: float) -> float:

@@ -7,8 +7,11 @@ controller's small speeds (a few cm/s) a robot drives for many seconds in the di
 happens to face. When the command is at least ``min_speed`` and more than ``turn_first`` off
 the robot's heading, :func:`steer` asks for a turn on the spot toward it instead (a vector
 behind the robot on the same side), and gives the command back once the robot faces it.
-This needs only the command itself (robot frame): workers use it too. Holonomic robots get
-their command unchanged.
+It needs only the command itself (robot frame). Guides use it when the mission asks
+(``[guide] steering = "turn_first"``); by default they, like the workers, keep the plain drive
+of the reference, because in the runs measured so far turning on the spot at every change of
+direction slowed the formation down more than the arcs misled it. Holonomic robots get their
+command unchanged.
 """
 from __future__ import annotations
 

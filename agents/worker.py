@@ -25,7 +25,6 @@ from agents import WORKERS
 from agents.cp import CP_STIGMERGY, read_cp
 from agents.potential import worker_command
 from agents.roles import GuideTracker
-from agents.steering import steer
 from runtime import Robot, Script
 
 DEFAULTS = {"k": 2.0, "alpha": 0.1, "beta": 0.9, "safety": 0.30, "rigid_gain": 5.0,
@@ -37,7 +36,6 @@ class Worker(Script):
 
     def init(self, robot: Robot) -> None:
         self.p = {**DEFAULTS, **robot.params.get("worker", {})}
-        self.differential = robot.params.get("drive", "holonomic") == "khepera"
         self.cp_stig = robot.stigmergy(CP_STIGMERGY)
         self.guides = GuideTracker(robot)
         robot.swarm(WORKERS).join()
@@ -90,4 +88,4 @@ class Worker(Script):
         u = worker_command(wxy[sel], rest, xy[~is_w], xy, k=p["k"], alpha=p["alpha"],
                            beta=p["beta"], rfov=float(cp["rfov"]), density=float(cp["density"]),
                            safety=p["safety"], gain=gain)
-        robot.goto(*steer(float(u[0]), float(u[1]), self.differential))
+        robot.goto(float(u[0]), float(u[1]))

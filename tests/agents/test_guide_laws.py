@@ -78,7 +78,7 @@ def test_movement_heads_for_the_waypoint_when_the_formation_holds():
 def test_movement_slows_for_a_lagging_cluster_but_never_runs_back():
     # front guide 2 m ahead of a centroid it held at 1.5 m: the pull back is clamped
     u = movement_command(np.array([5.0, 0.0]), np.array([-3.5, 0.0]), 1.5, 0.0, 0.0, **LAW)
-    assert u[0] == pytest.approx(0.01 * (1 - HOLD), abs=1e-12) and u[0] > -1e-12
+    assert u[0] == pytest.approx(0.01 * (1 - HOLD), abs=1e-12) and u[0] > 0
     v = movement_command(np.array([5.0, 0.0]), np.array([-1.8, 0.0]), 1.5, 0.0, 0.0, **LAW)
     assert 0 < v[0] < 0.01
 

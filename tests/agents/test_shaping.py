@@ -38,7 +38,7 @@ def phases(vms):
 
 @pytest.fixture(scope="module")
 def shaped_run():
-    cfg, vms, swarm = build("demo")
+    cfg, vms, swarm = build("demo", robot="holonomic")  # LocalSwarm is holonomic
     n = cfg["mission"]["workers"]
     seen = []
     unshaped = None
