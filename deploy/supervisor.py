@@ -55,7 +55,7 @@ def _open_router(listen: str | None) -> tuple[str, Transport]:
     endpoint = listen or router_endpoint()
     for attempt in range(5):
         try:
-            return endpoint, Transport.router(endpoint)
+            return endpoint, Transport.router(endpoint, lowlatency=True)
         except Exception:
             if attempt == 4:
                 raise
@@ -180,7 +180,8 @@ def run(
             connect, tx = _open_router(listen)
         if announce is not None:
             announce(connect)
-        cfg["zenoh"] = {"connect": connect}
+        # Our own router: every end agrees on the low-latency transport.
+        cfg["zenoh"] = {"connect": connect, "lowlatency": not router}
         path = os.path.join(os.path.abspath(out_dir), "config.json")
         write_config(out_dir, cfg)
         prog = tx.subscribe(keys.progress(cfg["run"]))

@@ -35,13 +35,18 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
+# Low-latency transport: no batching, no tx thread hand-off (fewer context switches per lockstep
+# message). Every end of a link must agree, so it is used only with our own embedded router.
+_LOWLATENCY = {"transport/unicast/lowlatency": True, "transport/unicast/qos/enabled": False}
+
+
 def _config(mode: str, endpoints_key: str, endpoints: list[str], config_file: str | None,
-            extra: dict | None = None) -> zenoh.Config:
+            extra: dict | None = None, lowlatency: bool = False) -> zenoh.Config:
     if config_file:
         cfg = zenoh.Config.from_file(config_file)
     else:
         cfg = zenoh.Config()
-        for key, value in {**_BASE, **(extra or {})}.items():
+        for key, value in {**_BASE, **(_LOWLATENCY if lowlatency else {}), **(extra or {})}.items():
             cfg.insert_json5(key, json.dumps(value))
         cfg.insert_json5("mode", json.dumps(mode))
     if endpoints:
@@ -92,15 +97,21 @@ class Transport:
         self.closed = False
 
     @classmethod
-    def client(cls, connect: str, config_file: str | None = None) -> "Transport":
-        """A client session of the router at ``connect`` (e.g. ``tcp/127.0.0.1:7447``)."""
-        return cls(_config("client", "connect/endpoints", [connect] if connect else [], config_file))
+    def client(cls, connect: str, config_file: str | None = None,
+               lowlatency: bool = False) -> "Transport":
+        """A client session of the router at ``connect`` (e.g. ``tcp/127.0.0.1:7447``).
+
+        ``lowlatency`` must match the router's setting (true for our embedded router).
+        """
+        return cls(_config("client", "connect/endpoints", [connect] if connect else [], config_file,
+                           lowlatency=lowlatency))
 
     @classmethod
-    def router(cls, listen: str, config_file: str | None = None) -> "Transport":
+    def router(cls, listen: str, config_file: str | None = None,
+               lowlatency: bool = False) -> "Transport":
         """A router session listening on ``listen`` (admin space on)."""
         return cls(_config("router", "listen/endpoints", [listen], config_file,
-                           {"adminspace/enabled": True}))
+                           {"adminspace/enabled": True}, lowlatency=lowlatency))
 
     def __enter__(self) -> "Transport":
         return self

@@ -229,7 +229,9 @@ def main(argv: list[str] | None = None) -> int:
     from runtime.transport import Transport
 
     out_dir = os.path.dirname(os.path.abspath(args.config))
-    tx = Transport.client(args.connect or cfg["zenoh"]["connect"], args.zenoh_config)
+    zen = cfg["zenoh"]
+    tx = Transport.client(args.connect or zen["connect"], args.zenoh_config,
+                          lowlatency=bool(zen.get("lowlatency", False)))
     world = None
     try:
         tx.token(keys.alive_world(cfg["run"]))
