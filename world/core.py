@@ -180,19 +180,19 @@ class WorldCore:
 
     def finished(self) -> tuple[bool, str] | None:
         """``(completed, reason)`` once the run is over, else ``None``."""
+        if self.n and len(self.dead) == self.n:
+            return False, "lost robots"
         if self.finishers:
             alive = self.finishers - self.dead
             if not alive:
                 return False, "lost robots"
             if alive <= set(self.done):
                 return True, "done"
-        elif self.n and set(int(i) for i in self.ids) - self.dead <= set(self.done):
+        elif set(int(i) for i in self.ids) - self.dead <= set(self.done):
             return True, "done"
         if self.t >= self.max_steps:
             # Nothing to wait for (no finishing role): running to the end is the mission.
             return (not self.finishers), "max_time" if not self.finishers else "timeout"
-        if self.n and len(self.dead) == self.n:
-            return False, "lost robots"
         return None
 
     def progress(self, wall: float) -> dict:

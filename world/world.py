@@ -229,6 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     from runtime.transport import Transport
 
     out_dir = os.path.dirname(os.path.abspath(args.config))
+    parent = os.getppid()
     zen = cfg["zenoh"]
     tx = Transport.client(args.connect or zen["connect"], args.zenoh_config,
                           lowlatency=bool(zen.get("lowlatency", False)))
@@ -241,7 +242,11 @@ def main(argv: list[str] | None = None) -> int:
             stopping.set()
             world.nudge()
 
-        watch = signals.SignalWatch(on_signal)
+        def check_parent() -> None:
+            if os.getppid() != parent:  # the supervisor (and its router) is gone
+                on_signal()
+
+        watch = signals.SignalWatch(on_signal, tick=check_parent)
         watch.start()
         summary = world.loop(args.startup_timeout)
         watch.stop()

@@ -123,3 +123,24 @@ def test_external_router_carries_the_run(tmp_path):
         assert seen.recv(timeout=5) is not None  # the run's traffic went through our router
     assert json.loads((tmp_path / "config.json").read_text())["zenoh"]["connect"] == endpoint
     assert processes_mentioning(str(tmp_path)) == []
+
+
+def test_children_exit_when_the_supervisor_is_killed(tmp_path):
+    out = tmp_path / "run"
+    sup = subprocess.Popen(
+        [sys.executable, "-m", "deploy", "run", "--script", PROBE, "--workers", "4",
+         "--max-time", "100000", "--out", str(out), "--quiet"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    try:
+        traj = out / "trajectory.csv"
+        wait_for(lambda: traj.exists() and traj.stat().st_size > 5_000, 90, "the run to step")
+        sup.kill()  # SIGKILL: no cleanup by the supervisor; the children must notice
+        sup.wait(timeout=10)
+        wait_for(lambda: processes_mentioning(str(out)) == [], 30, "the orphans to exit")
+    finally:
+        if sup.poll() is None:
+            sup.kill()
+            sup.wait()
+    summary = json.loads((out / "summary.json").read_text())
+    assert not summary["completed"] and summary["reason"] in ("interrupted", "lost robots")

@@ -110,3 +110,11 @@ def test_wire_round_trip_gives_identical_values(config):
 def test_bad_config_fields_are_named(config, field, value, match):
     with pytest.raises(ConfigError, match=match):
         resolve({**config, field: value})
+
+
+def test_all_robots_lost_is_not_done(config):
+    core = WorldCore(resolve(config, pack=6))
+    core.mark_lost("h0", "test")
+    assert core.finished() is None
+    core.mark_lost("h1", "test")
+    assert core.finished() == (False, "lost robots")
