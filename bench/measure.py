@@ -7,7 +7,8 @@ and the hosts need no instrumentation:
   where a page shared by k processes counts 1/k in each, so the sum over a process tree is the
   memory the tree really costs (RSS would count numpy's and zenoh's shared pages once per
   process).
-- :func:`cpu_by_class` reads ``utime + stime`` of every thread (``/proc/<pid>/task/<tid>/stat``)
+- :func:`cpu_by_class` reads the CPU time of every thread (``/proc/<pid>/task/<tid>/schedstat``,
+  nanoseconds; ``utime + stime`` from ``stat``, in clock ticks, where schedstat is missing)
   and files it under ``main`` (the Python main thread: the world's or host's own work, plus the
   codec and the Python side of zenoh calls), ``zenoh`` (zenoh's runtime threads, named
   ``rx-N``, ``tx-N``, ``net-N``, ``app-N``, ``acc-N``: the transport) or ``other``.
@@ -79,6 +80,20 @@ def pss_kib(pid: int) -> int:
     return 0
 
 
+def _thread_cpu(base: str) -> float | None:
+    """CPU seconds of one thread: schedstat's run time (ns) is exact, where stat's clock ticks
+    (10 ms) would round a host's short bursts of work to nothing."""
+    try:
+        with open(f"{base}/schedstat") as f:
+            return int(f.read().split()[0]) * 1e-9
+    except (OSError, ValueError, IndexError):
+        pass
+    fields = _stat_fields(f"{base}/stat")
+    if fields is None:
+        return None
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime, stime
+
+
 def cpu_by_class(pid: int) -> dict[str, float]:
     """CPU seconds (user + system) of ``pid``'s threads: ``{"main", "zenoh", "other"}``."""
     out = {"main": 0.0, "zenoh": 0.0, "other": 0.0}
@@ -88,15 +103,14 @@ def cpu_by_class(pid: int) -> dict[str, float]:
         return out
     for tid in tids:
         base = f"/proc/{pid}/task/{tid}"
-        fields = _stat_fields(f"{base}/stat")
-        if fields is None:
+        cpu = _thread_cpu(base)
+        if cpu is None:
             continue
         try:
             with open(f"{base}/comm") as f:
                 comm = f.read().strip()
         except OSError:
             continue
-        cpu = (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime, stime
         if int(tid) == pid:
             out["main"] += cpu
         elif ZENOH_THREAD.match(comm):
@@ -131,6 +145,7 @@ class CpuSnapshot:
     """CPU seconds per (role, thread class) of a process tree at one instant."""
 
     wall: float
+    step: int = 0  # the lockstep step the snapshot was taken at (set by the caller)
     cpu: dict[tuple[str, str], float] = field(default_factory=dict)
     processes: dict[str, int] = field(default_factory=dict)
 
@@ -139,7 +154,7 @@ class CpuSnapshot:
         snap = cls(time.perf_counter())
         pids = ([root] if include_root else []) + descendants(root)
         for pid in pids:
-            role = "router" if pid == root else role_of(pid)
+            role = "supervisor" if pid == root else role_of(pid)
             snap.processes[role] = snap.processes.get(role, 0) + 1
             for cls_, sec in cpu_by_class(pid).items():
                 snap.cpu[(role, cls_)] = snap.cpu.get((role, cls_), 0.0) + sec

@@ -33,6 +33,7 @@ from bench import measure
 from bench.scenarios import DT, SEED, STEPS, WARMUP_STEPS, Scenario
 
 MIB = 1024.0  # KiB per MiB
+CPU_EVERY = 2.0  # s between CPU snapshots of a run's processes
 # The targets on a 2-core machine: (description, check(record) -> bool).
 TARGETS: dict[str, tuple[str, Callable[[dict], bool]]] = {
     "clover-50-process": (">= 150 steps/s", lambda r: r["steps_per_second"] >= 150),
@@ -119,6 +120,8 @@ def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log) ->
     t_start = time.perf_counter()
     started: list[float] = []
 
+    last_step = warmup + steps
+
     def progress(info: dict) -> None:
         now = time.perf_counter()
         if info.get("final"):
@@ -126,10 +129,17 @@ def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log) ->
         if not started:
             started.append(now)
         t = int(info.get("t", 0))
-        if t >= warmup:
-            marks.append((now, t))
+        if t < warmup:
+            return
+        marks.append((now, t))
+        # Reading every thread's counters of a few hundred processes costs CPU of its own:
+        # snapshot at the start of the window, every CPU_EVERY s, and when the next progress
+        # message (0.5 s on) may come after the last step.
+        rate = (t - marks[0][1]) / (now - marks[0][0]) if now > marks[0][0] else 0.0
+        near_end = t + rate * 0.75 >= last_step
+        if "first" not in cpu or near_end or now - cpu["last"].wall >= CPU_EVERY:
             snap = measure.CpuSnapshot.take(me)
-            snap.wall = now
+            snap.wall, snap.step = now, t
             cpu.setdefault("first", snap)
             cpu["last"] = snap
 
@@ -163,8 +173,10 @@ def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log) ->
         rec["note"] = (rec["note"] + "; " if rec["note"] else "") + "rate includes warm-up (run too short for two progress marks)"
     else:
         return rec
-    if "first" in cpu and cpu["last"] is not cpu["first"] and measured > 0:
+    cpu_steps = cpu["last"].step - cpu["first"].step if "first" in cpu else 0
+    if cpu_steps > 0:
         spent = cpu["last"].minus(cpu["first"])
+        measured = cpu_steps
         per = {f"{role}_{cls}": round(1e3 * sec / measured, 3) for (role, cls), sec in sorted(spent.items())}
         rec["breakdown"] = {"cpu_ms_per_step": per,
                             "cpu_cores_busy": round(sum(spent.values()) / (cpu["last"].wall - cpu["first"].wall), 2)}
