@@ -36,8 +36,11 @@ class _Timed:
             self.acc[self.key] += time.perf_counter() - t0
 
 
-def inprocess(config: dict, warmup: int, steps: int) -> dict:
-    """Drive ``warmup + steps`` steps; seconds per part over the last ``steps``."""
+def inprocess(config: dict, warmup: int, steps: int,
+              on_measure: Callable[[], None] | None = None) -> dict:
+    """Drive ``warmup + steps`` steps; seconds per part over the last ``steps``.
+
+    ``on_measure()`` (for profilers) is called when the measured steps begin."""
     from runtime import wire
     from runtime.hostcore import HostCore
     from world.config import resolve
@@ -70,6 +73,8 @@ def inprocess(config: dict, warmup: int, steps: int) -> dict:
                 world = host = codec = 0.0
                 for k in acc:
                     acc[k] = 0.0
+                if on_measure is not None:
+                    on_measure()
                 t0 = time.perf_counter()
             end = core.finished()
             if end is not None:

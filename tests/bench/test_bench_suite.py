@@ -131,3 +131,17 @@ def test_adhoc_swarm_with_a_script(tmp_path):
     (rec,) = json.loads(out.read_text())
     check_rates(rec)
     assert rec["robots"] == 3 and rec["mode"] == "inprocess" and rec["group"] == "adhoc"
+
+
+def test_profile_categories_from_collapsed_stacks(tmp_path):
+    from bench.profile import categorize, collapsed
+
+    assert categorize(["bench/child.py", "runtime/vm.py", "agents/worker.py", "runtime/neighbors.py"]) == "worker law"
+    assert categorize(["world/core.py", "runtime/medium.py", "scipy/spatial/_kdtree.py"]) == "medium routing"
+    assert categorize(["runtime/host.py", "runtime/wire.py", "msgpack/__init__.py"]) == "codec"
+    f = tmp_path / "raw.txt"
+    f.write_text("main (bench/child.py:9);apply (world/core.py:3);step (world/physics.py:7) 5\n"
+                 "main (bench/child.py:9);_find_and_load (<frozen importlib._bootstrap>:1) 7\n")
+    counts, funcs = collapsed([str(f)], loop_only=True)
+    assert counts == {"world physics": 5}  # the import sample is not part of the loop
+    assert funcs == {"world/physics.py:step": 5}
