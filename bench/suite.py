@@ -278,7 +278,14 @@ def run_scenario(sc: Scenario, *, steps: int = STEPS, warmup: int = WARMUP_STEPS
         rec = base_record(sc, steps, warmup, p)
         rec["status"] = "error"
         rec["note"] = f"{type(exc).__name__}: {exc}"
-    target = TARGETS.get(sc.name)
+    return apply_target(rec, sc.name)
+
+
+def apply_target(rec: dict, name: str) -> dict:
+    """Set ``target`` and ``target_met`` if scenario ``name`` has one of the issue's targets."""
+    rec.pop("target", None)
+    rec.pop("target_met", None)
+    target = TARGETS.get(name)
     if target is not None:
         rec["target"] = target[0]
         rec["target_met"] = bool(rec["status"] == "ok" and target[1](rec))

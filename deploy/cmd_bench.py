@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import time as _time
 
@@ -101,6 +102,18 @@ def _adhoc(args: argparse.Namespace) -> list:
     return adhoc(_ints("robots", args.robots, 1), modes, script)
 
 
+def _write(path: str, records: list[dict]) -> None:
+    from bench.suite import jsonable
+
+    with open(path, "w") as f:
+        json.dump(jsonable(records), f, indent=1)
+        f.write("\n")
+
+
+def _raise_interrupt(*_: object) -> None:
+    raise KeyboardInterrupt
+
+
 def list_lines() -> list[str]:
     from bench.scenarios import GROUPS, SCENARIOS
 
@@ -131,6 +144,19 @@ def main(args: argparse.Namespace) -> int:
             open(args.json, "a").close()  # fail now, not after minutes of benchmarking
         except OSError as exc:
             raise UsageError(f"--json: cannot write {args.json!r}: {exc.strerror}") from None
+    # SIGTERM unwinds like Ctrl-C, so the children of the scenario under way are stopped.
+    old = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        return _run(args, chosen, steps, warmup, pack, cap)
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _run(args: argparse.Namespace, chosen: list, steps: int, warmup: int, pack: int | None,
+         cap: int) -> int:
+    from bench import scenarios as scn
+    from bench import suite
+
     commit = suite.git_commit()
     print(f"smartswarm bench: {len(chosen)} scenario(s), seed {scn.SEED}, {warmup} warm-up + "
           f"{steps} measured steps, dt {scn.DT} s, {os.cpu_count()} cores"
@@ -138,22 +164,27 @@ def main(args: argparse.Namespace) -> int:
     print(suite.header(), flush=True)
     records: list[dict] = []
     done: dict[tuple, dict] = {}  # the same measurement listed in two groups runs once
-    for sc in chosen:
-        key = sc.key(pack)
-        t0 = _time.perf_counter()
-        if key in done and sc.mode not in ("realtime", "localsim"):
-            rec = {**done[key], "scenario": sc.name, "group": sc.group, "description": sc.description}
-            rec.pop("target", None)
-            rec.pop("target_met", None)
-            rec["same_as"] = done[key]["scenario"]
-            rec["note"] = "; ".join(x for x in (rec.get("note"), f"same run as {rec['same_as']}") if x)
-        else:
-            rec = suite.run_scenario(sc, steps=steps, warmup=warmup, pack=pack, max_processes=cap)
-            done[key] = rec
-        rec["commit"] = commit
-        rec["bench_seconds"] = round(_time.perf_counter() - t0, 1)
-        records.append(rec)
-        print(suite.row(rec), flush=True)
+    try:
+        for sc in chosen:
+            key = sc.key(pack)
+            t0 = _time.perf_counter()
+            if key in done and sc.mode not in ("realtime", "localsim"):
+                rec = {**done[key], "scenario": sc.name, "group": sc.group, "description": sc.description}
+                rec["same_as"] = done[key]["scenario"]
+                rec["note"] = "; ".join(x for x in (rec.get("note"), f"same run as {rec['same_as']}") if x)
+                suite.apply_target(rec, sc.name)
+            else:
+                rec = suite.run_scenario(sc, steps=steps, warmup=warmup, pack=pack, max_processes=cap)
+                done[key] = rec
+            rec["commit"] = commit
+            rec["bench_seconds"] = round(_time.perf_counter() - t0, 1)
+            records.append(rec)
+            print(suite.row(rec), flush=True)
+            if args.json:  # after every scenario: an interrupted suite keeps what it measured
+                _write(args.json, records)
+    except KeyboardInterrupt:
+        print(f"interrupted after {len(records)} of {len(chosen)} scenario(s)", file=sys.stderr)
+        return 130
     lines = [ln for r in records if "same_as" not in r
              for ln in suite.breakdown_lines(r)]
     if lines:
@@ -161,9 +192,7 @@ def main(args: argparse.Namespace) -> int:
               "threads, zenoh = zenoh runtime threads incl. the router; in-process: wall ms):")
         print("\n".join(lines))
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(suite.jsonable(records), f, indent=1)
-            f.write("\n")
+        _write(args.json, records)
         print(f"records: {args.json}")
     failed = [r["scenario"] for r in records if r["status"] == "error"]
     if failed:
