@@ -10,6 +10,7 @@ Scripts are named ``"package.module:Class"`` or ``"path/to/file.py"`` (the file'
 """
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.util
 import math
@@ -37,7 +38,8 @@ def load_script(spec: str) -> type:
     if path.endswith(".py"):
         if not os.path.isfile(path):
             raise ScriptError(f"script: file {path!r} not found")
-        mod_name = "_smartswarm_script_" + os.path.splitext(os.path.basename(path))[0]
+        # One module per file (not per basename: two users' "robot.py" must not collide).
+        mod_name = "_smartswarm_script_" + hashlib.sha1(os.path.abspath(path).encode()).hexdigest()[:12]
         if mod_name in sys.modules:
             module = sys.modules[mod_name]
         else:
