@@ -55,7 +55,7 @@ def _open_router(listen: str | None) -> tuple[str, Transport]:
     endpoint = listen or router_endpoint()
     for attempt in range(5):
         try:
-            return endpoint, Transport.router(endpoint, lowlatency=True)
+            return endpoint, Transport.router(endpoint)
         except Exception:
             if attempt == 4:
                 raise
@@ -180,8 +180,7 @@ def run(
             connect, tx = _open_router(listen)
         if announce is not None:
             announce(connect)
-        # Our own router: every end agrees on the low-latency transport.
-        cfg["zenoh"] = {"connect": connect, "lowlatency": not router}
+        cfg["zenoh"] = {"connect": connect}
         path = os.path.join(os.path.abspath(out_dir), "config.json")
         write_config(out_dir, cfg)
         prog = tx.subscribe(keys.progress(cfg["run"]))

@@ -52,9 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     parent = os.getppid()
     lock = threading.Lock()  # snapshot queries arrive on zenoh's threads
     malformed = 0
-    zen = cfg["zenoh"]
-    transport = Transport.client(args.connect or zen["connect"], args.zenoh_config,
-                                 lowlatency=bool(zen.get("lowlatency", False)))
+    transport = Transport.client(args.connect or cfg["zenoh"]["connect"], args.zenoh_config)
     try:
         ticks = transport.channel(keys.tick(run, args.host))
 

@@ -35,18 +35,13 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
-# Low-latency transport: no batching, no tx thread hand-off (fewer context switches per lockstep
-# message). Every end of a link must agree, so it is used only with our own embedded router.
-_LOWLATENCY = {"transport/unicast/lowlatency": True, "transport/unicast/qos/enabled": False}
-
-
 def _config(mode: str, endpoints_key: str, endpoints: list[str], config_file: str | None,
-            extra: dict | None = None, lowlatency: bool = False) -> zenoh.Config:
+            extra: dict | None = None) -> zenoh.Config:
     if config_file:
         cfg = zenoh.Config.from_file(config_file)
     else:
         cfg = zenoh.Config()
-        for key, value in {**_BASE, **(_LOWLATENCY if lowlatency else {}), **(extra or {})}.items():
+        for key, value in {**_BASE, **(extra or {})}.items():
             cfg.insert_json5(key, json.dumps(value))
         cfg.insert_json5("mode", json.dumps(mode))
     if endpoints:
@@ -97,21 +92,19 @@ class Transport:
         self.closed = False
 
     @classmethod
-    def client(cls, connect: str, config_file: str | None = None,
-               lowlatency: bool = False) -> "Transport":
-        """A client session of the router at ``connect`` (e.g. ``tcp/127.0.0.1:7447``).
-
-        ``lowlatency`` must match the router's setting (true for our embedded router).
-        """
-        return cls(_config("client", "connect/endpoints", [connect] if connect else [], config_file,
-                           lowlatency=lowlatency))
+    def client(cls, connect: str, config_file: str | None = None) -> "Transport":
+        """A client session of the router at ``connect`` (e.g. ``tcp/127.0.0.1:7447``)."""
+        return cls(_config("client", "connect/endpoints", [connect] if connect else [], config_file))
 
     @classmethod
-    def router(cls, listen: str, config_file: str | None = None,
-               lowlatency: bool = False) -> "Transport":
-        """A router session listening on ``listen`` (admin space on)."""
+    def router(cls, listen: str, config_file: str | None = None) -> "Transport":
+        """A router session listening on ``listen`` (admin space on).
+
+        Not zenoh's ``transport/unicast/lowlatency`` mode: it was faster for small lockstep
+        messages but cannot fragment, and a packed host's tick exceeds one batch (64 KiB).
+        """
         return cls(_config("router", "listen/endpoints", [listen], config_file,
-                           {"adminspace/enabled": True}, lowlatency=lowlatency))
+                           {"adminspace/enabled": True}))
 
     def __enter__(self) -> "Transport":
         return self

@@ -108,7 +108,6 @@ def resolve(partial: dict, *, pack: int | None = None, run: str | None = None) -
         if sorted(placed) != sorted(seen):
             raise ConfigError("hosts: every robot must be on exactly one host")
     zen = cfg.get("zenoh") or {}
-    cfg["zenoh"] = {"connect": str(zen.get("connect", DEFAULT_CONNECT)),
-                    "lowlatency": bool(zen.get("lowlatency", False))}
+    cfg["zenoh"] = {"connect": str(zen.get("connect", DEFAULT_CONNECT))}
     cfg.setdefault("mission", {})
     return cfg

@@ -230,9 +230,7 @@ def main(argv: list[str] | None = None) -> int:
 
     out_dir = os.path.dirname(os.path.abspath(args.config))
     parent = os.getppid()
-    zen = cfg["zenoh"]
-    tx = Transport.client(args.connect or zen["connect"], args.zenoh_config,
-                          lowlatency=bool(zen.get("lowlatency", False)))
+    tx = Transport.client(args.connect or cfg["zenoh"]["connect"], args.zenoh_config)
     world = None
     try:
         tx.token(keys.alive_world(cfg["run"]))

@@ -144,3 +144,13 @@ def test_children_exit_when_the_supervisor_is_killed(tmp_path):
             sup.wait()
     summary = json.loads((out / "summary.json").read_text())
     assert not summary["completed"] and summary["reason"] in ("interrupted", "lost robots")
+
+
+def test_packed_hosts_carry_megabyte_ticks(tmp_path):
+    """200 robots that all hear each other, 100 per host: each tick is about a megabyte."""
+    cfg = probe_config(n=200, max_time=0.5, rng_range=4.0)
+    cfg["world"]["record_every"] = 5
+    summary = run(cfg, str(tmp_path), pack=100)
+    assert summary["completed"] and summary["steps"] == 5 and summary["lost"] == []
+    assert summary["deadline_misses"] == 0
+    assert processes_mentioning(str(tmp_path)) == []
