@@ -142,28 +142,46 @@ def role_of(pid: int) -> str:
 
 @dataclass
 class CpuSnapshot:
-    """CPU seconds per (role, thread class) of a process tree at one instant."""
+    """CPU seconds per process and thread class of a process tree at one instant."""
 
     wall: float
     step: int = 0  # the lockstep step the snapshot was taken at (set by the caller)
-    cpu: dict[tuple[str, str], float] = field(default_factory=dict)
-    processes: dict[str, int] = field(default_factory=dict)
+    per_pid: dict[int, tuple[str, dict[str, float]]] = field(default_factory=dict)
 
     @classmethod
-    def take(cls, root: int, include_root: bool = True) -> "CpuSnapshot":
+    def take(cls, root: int, roles: dict[int, str] | None = None) -> "CpuSnapshot":
+        """Snapshot ``root`` (role ``supervisor``) and its descendants. ``roles`` caches each
+        pid's role across snapshots (a command line read once, not at every snapshot)."""
         snap = cls(time.perf_counter())
-        pids = ([root] if include_root else []) + descendants(root)
-        for pid in pids:
-            role = "supervisor" if pid == root else role_of(pid)
-            snap.processes[role] = snap.processes.get(role, 0) + 1
-            for cls_, sec in cpu_by_class(pid).items():
-                snap.cpu[(role, cls_)] = snap.cpu.get((role, cls_), 0.0) + sec
+        roles = {} if roles is None else roles
+        for pid in [root] + descendants(root):
+            role = roles.get(pid)
+            if role is None:
+                role = "supervisor" if pid == root else role_of(pid)
+                if role != "other":  # "other" may be a child caught between fork and exec
+                    roles[pid] = role
+            snap.per_pid[pid] = (role, cpu_by_class(pid))
         return snap
 
+    @property
+    def processes(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for role, _ in self.per_pid.values():
+            out[role] = out.get(role, 0) + 1
+        return out
+
     def minus(self, earlier: "CpuSnapshot") -> dict[tuple[str, str], float]:
-        """CPU seconds spent per (role, class) since ``earlier`` (processes gone meanwhile
-        drop out, so take both snapshots while the run is going)."""
-        return {k: v - earlier.cpu.get(k, 0.0) for k, v in self.cpu.items()}
+        """CPU seconds spent per (role, thread class) since ``earlier``, over the processes
+        present in both snapshots (take both while the run is going)."""
+        out: dict[tuple[str, str], float] = {}
+        for pid, (role, cpu) in self.per_pid.items():
+            before = earlier.per_pid.get(pid)
+            if before is None:
+                continue
+            for cls_, sec in cpu.items():
+                key = (role, cls_)
+                out[key] = out.get(key, 0.0) + max(0.0, sec - before[1].get(cls_, 0.0))
+        return out
 
 
 class Sampler(threading.Thread):

@@ -117,6 +117,7 @@ def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log) ->
     me = os.getpid()
     marks: list[tuple[float, int]] = []  # (arrival perf_counter, step) of progress messages
     cpu: dict[str, measure.CpuSnapshot] = {}
+    roles: dict[int, str] = {}
     t_start = time.perf_counter()
     started: list[float] = []
 
@@ -138,7 +139,7 @@ def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log) ->
         rate = (t - marks[0][1]) / (now - marks[0][0]) if now > marks[0][0] else 0.0
         near_end = t + rate * 0.75 >= last_step
         if "first" not in cpu or near_end or now - cpu["last"].wall >= CPU_EVERY:
-            snap = measure.CpuSnapshot.take(me)
+            snap = measure.CpuSnapshot.take(me, roles)
             snap.wall, snap.step = now, t
             cpu.setdefault("first", snap)
             cpu["last"] = snap
@@ -254,7 +255,7 @@ def run_cpprop(sc: Scenario, log: Log) -> dict:
 
 # ---- dispatch ---------------------------------------------------------------------------------
 def run_scenario(sc: Scenario, *, steps: int = STEPS, warmup: int = WARMUP_STEPS,
-                 pack: int | None = None, max_processes: int = 300,
+                 pack: int | None = None, max_processes: int = 400,
                  log: Log = lambda s: None) -> dict:
     """Run one scenario; always returns a record (``status`` ok, error, skipped, not available)."""
     p = sc.pack_size(pack)

@@ -47,8 +47,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "comma list of process, packed, inprocess (default process,packed)")
     p.add_argument("--script", default=None, help="script of the --robots swarms (default "
                    "the aggregation example agents.examples.aggregate:Aggregate)")
-    p.add_argument("--max-processes", default="300",
-                   help="skip one-process-per-robot scenarios above this many robots (default 300)")
+    p.add_argument("--max-processes", default="400",
+                   help="skip one-process-per-robot scenarios above this many robots (default 400)")
     p.set_defaults(func=main)
 
 
@@ -133,7 +133,7 @@ def main(args: argparse.Namespace) -> int:
     steps = _int("steps", args.steps, 10, scn.STEPS)
     warmup = _int("warmup", args.warmup, 0, scn.WARMUP_STEPS)
     pack = _int("pack", args.pack, 1, None)
-    cap = _int("max-processes", args.max_processes, 1, 300)
+    cap = _int("max-processes", args.max_processes, 1, 400)
     chosen = _adhoc(args)
     try:
         chosen += scn.select(args.scenarios) if args.scenarios or not chosen else []
