@@ -342,12 +342,17 @@ def breakdown_lines(rec: dict) -> list[str]:
 
 
 def git_commit() -> str | None:
+    """The short commit of the code measured, ``+dirty`` if the sources differ from it."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                             cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))), timeout=5)
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, cwd=root, timeout=5).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
+                                "runtime", "world", "agents", "deploy", "bench"],
+                               capture_output=True, text=True, cwd=root, timeout=5).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return None
-    return out.stdout.strip() or None
+    return (head + ("+dirty" if dirty else "")) or None
 
 
 def jsonable(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
