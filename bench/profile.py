@@ -70,14 +70,16 @@ def table(counts: Counter, title: str) -> str:
 
 
 _FRAME = re.compile(r"(.+) \(([^():]+):\d+\)$")
-LOOP_FILES = ("world/core.py", "runtime/hostcore.py", "runtime/wire.py")
+# A lockstep-loop sample has one of these frames (set-up such as WorldCore.__init__ has not).
+LOOP_FUNCS = {"WorldCore.apply", "WorldCore.tick_batches", "HostCore.step", "encode_tick",
+              "decode_tick", "encode_act", "decode_act"}
 
 
 def collapsed(paths: list[str], loop_only: bool = False) -> tuple[Counter, Counter]:
     """(category counts, innermost-function-of-ours counts) from py-spy raw stack files.
 
-    ``loop_only``: keep only samples of the lockstep loop (a frame in the world core, a host
-    core or the codec), not imports and set-up."""
+    ``loop_only``: keep only samples of the lockstep loop (a frame of ``LOOP_FUNCS``), not
+    imports and set-up."""
     counts: Counter = Counter()
     funcs: Counter = Counter()
     for path in paths:
@@ -88,7 +90,7 @@ def collapsed(paths: list[str], loop_only: bool = False) -> tuple[Counter, Count
                     continue
                 frames = [m.groups() for fr in stack.split(";") if (m := _FRAME.match(fr))]
                 files = [fl for _, fl in frames]
-                if loop_only and not any(lf in fl for fl in files for lf in LOOP_FILES):
+                if loop_only and not any(fn in LOOP_FUNCS for fn, _ in frames):
                     continue
                 counts[categorize(files)] += int(n)
                 for fn, fl in reversed(frames):

@@ -140,8 +140,9 @@ def test_profile_categories_from_collapsed_stacks(tmp_path):
     assert categorize(["world/core.py", "runtime/medium.py", "scipy/spatial/_kdtree.py"]) == "medium routing"
     assert categorize(["runtime/host.py", "runtime/wire.py", "msgpack/__init__.py"]) == "codec"
     f = tmp_path / "raw.txt"
-    f.write_text("main (bench/child.py:9);apply (world/core.py:3);step (world/physics.py:7) 5\n"
+    f.write_text("main (bench/child.py:9);WorldCore.apply (world/core.py:3);Physics.step (world/physics.py:7) 5\n"
+                 "main (bench/child.py:9);WorldCore.__init__ (world/core.py:3);<module> (runtime/medium.py:1) 4\n"
                  "main (bench/child.py:9);_find_and_load (<frozen importlib._bootstrap>:1) 7\n")
     counts, funcs = collapsed([str(f)], loop_only=True)
-    assert counts == {"world physics": 5}  # the import sample is not part of the loop
-    assert funcs == {"world/physics.py:step": 5}
+    assert counts == {"world physics": 5}  # set-up and import samples are not part of the loop
+    assert funcs == {"world/physics.py:Physics.step": 5}
