@@ -135,14 +135,22 @@ class HostCore:
         errors: list[list[Any]] = []
         poses = tick.pose.tolist()
         dead = list(tick.dead)
+        # Per robot: views of the flat neighbour arrays and the shared packet objects (one
+        # decoded copy per packet per host, so the VMs' packet cache hashes each only once).
+        no = tick.nbr_off.tolist()
+        io = tick.inbox_off.tolist()
+        heard = tick.inbox_idx.tolist()
+        pkts = tick.packets
+        nbr_ids, nbr_dist, nbr_azi = tick.nbr_ids, tick.nbr_dist, tick.nbr_azi
+        t, time = tick.t, tick.time
         for k, vm in enumerate(self.vms):
             rid = int(self.ids[k])
             p = poses[k]
             pose = None if math.isnan(p[0]) else (p[0], p[1], p[2])
-            ni, nd, na = tick.nbr[k]
+            a, b = no[k], no[k + 1]
             tin = TickIn(
-                step=tick.t, time=tick.time, pose=pose, nbr_ids=ni, nbr_dist=nd,
-                nbr_azi=na, inbox=tick.inbox[k], dead=dead,
+                step=t, time=time, pose=pose, nbr_ids=nbr_ids[a:b], nbr_dist=nbr_dist[a:b],
+                nbr_azi=nbr_azi[a:b], inbox=[pkts[j] for j in heard[io[k]:io[k + 1]]], dead=dead,
             )
             try:
                 out = vm.tick(tin)

@@ -6,6 +6,9 @@ senses (neighbour table) every robot within ``range_m``; it receives each of the
 independently with probability ``1 - loss``. Measured distances carry Gaussian noise of
 standard deviation ``range_noise`` m (clipped at 0). Deterministic for a seed: the random
 draws happen in a fixed order per call. Neighbour search uses ``scipy.spatial.cKDTree``.
+
+``Medium.routes`` gives the same as flat arrays (:class:`Routes`, one row per heard
+neighbour, no Python loop over robots or packets): the world ships those to the hosts.
 """
 from __future__ import annotations
 
@@ -28,6 +31,18 @@ class Delivery(NamedTuple):
     inbox: list              # packets (bytes), ordered by sender id
 
 
+class Routes(NamedTuple):
+    """Every robot's view of a step as flat arrays, robot i's rows ``off[i]:off[i + 1]``
+    (ordered by receiver, then by sender id): the form the world ships to hosts."""
+
+    off: np.ndarray          # int64[n + 1], row offsets per receiver
+    nbr_ids: np.ndarray      # int32[m], neighbour (sender) ids
+    nbr_dist: np.ndarray     # float32[m], m
+    nbr_azi: np.ndarray      # float32[m], rad in [-pi, pi), receiver frame
+    send: np.ndarray         # int64[m], the neighbour's index in the input
+    heard: np.ndarray        # bool[m], its packet of last step is received
+
+
 class Medium:
     """Range-limited broadcast radio with loss and range noise (see the module docs)."""
 
@@ -44,19 +59,26 @@ class Medium:
         self.range_noise = float(range_noise)
         self.rng = np.random.default_rng(seed)
 
-    def route(self, ids: np.ndarray, xy: np.ndarray, theta: np.ndarray,
-              packets: Sequence[bytes | None]) -> list[Delivery]:
-        """Deliveries for robots ``ids`` at ``xy`` (m, float64[n, 2]) heading ``theta``
-        (rad), in input order; ``packets[i]`` is what robot i sent last step (or None)."""
+    def routes(self, ids: np.ndarray, xy: np.ndarray, theta: np.ndarray,
+               sending: np.ndarray) -> Routes:
+        """Every robot's neighbour table and which neighbours it hears, as flat arrays.
+
+        ``ids``, ``xy`` (m, float64[n, 2]) and ``theta`` (rad) as in :meth:`route`;
+        ``sending`` bool[n] says who sent a packet last step. The random draws are the same,
+        in the same order, as :meth:`route`'s, so both give the same result for a seed.
+        """
         ids = np.asarray(ids)
         xy = np.asarray(xy, dtype=np.float64)
         theta = np.asarray(theta, dtype=np.float64)
+        sending = np.asarray(sending, dtype=bool)
         n = len(ids)
-        if xy.shape != (n, 2) or theta.shape != (n,) or len(packets) != n:
+        if xy.shape != (n, 2) or theta.shape != (n,) or sending.shape != (n,):
             raise ValueError(f"Medium.route: expected ids[n], xy[n, 2], theta[n], packets[n]; "
-                             f"got {ids.shape}, {xy.shape}, {theta.shape}, {len(packets)}")
+                             f"got {ids.shape}, {xy.shape}, {theta.shape}, {sending.shape}")
         if n == 0:
-            return []
+            z = np.zeros(0, np.int64)
+            return Routes(np.zeros(1, np.int64), z.astype(np.int32), z.astype(np.float32),
+                          z.astype(np.float32), z, np.zeros(0, bool))
         pairs = cKDTree(xy).query_pairs(self.range_m, output_type="ndarray")
         a, b = pairs[:, 0], pairs[:, 1]
         # Geometry once per unordered pair, in float32 (the tables are float32): b seen from
@@ -70,7 +92,7 @@ class Medium:
         dist = np.concatenate((dist_h, dist_h))
         ang = np.concatenate((ang_h, ang_h + np.float32(np.pi)))
         # one argsort of a unique int64 key: by receiver, then by sender id
-        key = recv.astype(np.int64) * (int(ids.max()) + 1 if n else 1) + ids[send]
+        key = recv.astype(np.int64) * (int(ids.max()) + 1) + ids[send]
         order = np.argsort(key)
         recv = recv[order]
         send = send[order]
@@ -80,17 +102,23 @@ class Medium:
             dist = np.maximum(dist + noise, np.float32(0.0))
         azi32 = ang[order] - theta.astype(np.float32)[recv]
         azi32 -= _TWO_PI * np.floor(azi32 * _INV_TWO_PI + np.float32(0.5))  # to [-pi, pi)
-        nbr_ids = ids[send].astype(np.int32)
-        dist32 = dist
-        bounds = np.searchsorted(recv, np.arange(n + 1)).tolist()
-
-        inboxes: list[list] = [[] for _ in range(n)]
-        has = np.fromiter((p is not None for p in packets), dtype=bool, count=n)
-        heard = has[send]
+        off = np.searchsorted(recv, np.arange(n + 1))
+        heard = sending[send]
         if self.loss > 0 and len(heard):
             heard &= self.rng.random(len(heard)) >= self.loss
-        sel = np.flatnonzero(heard)
-        for ri, si in zip(recv[sel].tolist(), send[sel].tolist()):
-            inboxes[ri].append(packets[si])
-        return [Delivery(nbr_ids[bounds[i]:bounds[i + 1]], dist32[bounds[i]:bounds[i + 1]],
-                         azi32[bounds[i]:bounds[i + 1]], inboxes[i]) for i in range(n)]
+        return Routes(off, ids[send].astype(np.int32), dist, azi32, send.astype(np.int64), heard)
+
+    def route(self, ids: np.ndarray, xy: np.ndarray, theta: np.ndarray,
+              packets: Sequence[bytes | None]) -> list[Delivery]:
+        """Deliveries for robots ``ids`` at ``xy`` (m, float64[n, 2]) heading ``theta``
+        (rad), in input order; ``packets[i]`` is what robot i sent last step (or None)."""
+        n = len(packets)
+        sending = np.fromiter((p is not None for p in packets), dtype=bool, count=n)
+        r = self.routes(ids, xy, theta, sending)
+        bounds = r.off.tolist()
+        heard = np.flatnonzero(r.heard)
+        hb = np.searchsorted(heard, r.off).tolist()  # heard edges of robot i: hb[i]:hb[i+1]
+        senders = r.send[heard].tolist()
+        return [Delivery(r.nbr_ids[bounds[i]:bounds[i + 1]], r.nbr_dist[bounds[i]:bounds[i + 1]],
+                         r.nbr_azi[bounds[i]:bounds[i + 1]],
+                         [packets[s] for s in senders[hb[i]:hb[i + 1]]]) for i in range(n)]

@@ -29,23 +29,73 @@ class WireError(ValueError):
     """A malformed lockstep message."""
 
 
-@dataclass
 class TickBatch:
     """One host's tick: what the world tells its robots at step ``t``.
 
     ``pose`` is float32 (n, 3) x, y (m), theta (rad); a NaN row means no localization.
-    ``nbr`` holds per robot (ids int32, dist float32 m, azi float32 rad), ``inbox`` per robot
-    the raw packets heard (ordered by sender id).
+    Neighbour tables are flat: robot k's rows are ``nbr_off[k]:nbr_off[k + 1]`` of
+    ``nbr_ids`` (int32), ``nbr_dist`` (float32 m) and ``nbr_azi`` (float32 rad). Each packet
+    heard by any robot of the host is in ``packets`` once (ordered by sender id); robot k
+    hears ``packets[j]`` for ``j`` in ``inbox_idx[inbox_off[k]:inbox_off[k + 1]]`` (ordered by
+    sender id). So a tick costs one copy of each packet, not one per receiver.
+
+    ``nbr`` (per robot ``(ids, dist, azi)``) and ``inbox`` (per robot a list of packets) may
+    be given instead of the flat fields, and read back as properties.
     """
 
-    t: int
-    time: float
-    ids: np.ndarray
-    pose: np.ndarray
-    nbr: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
-    inbox: list[list[bytes]]
-    dead: list[int] = field(default_factory=list)
-    stop: bool = False
+    def __init__(self, t: int, time: float, ids: np.ndarray, pose: np.ndarray,
+                 nbr: list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None,
+                 inbox: list[list[bytes]] | None = None, dead: list[int] | None = None,
+                 stop: bool = False, *, nbr_off: np.ndarray | None = None,
+                 nbr_ids: np.ndarray | None = None, nbr_dist: np.ndarray | None = None,
+                 nbr_azi: np.ndarray | None = None, packets: list[bytes] | None = None,
+                 inbox_off: np.ndarray | None = None, inbox_idx: np.ndarray | None = None) -> None:
+        self.t = t
+        self.time = time
+        self.ids = ids
+        self.pose = pose
+        if nbr is not None:
+            lens = [len(i) for i, _, _ in nbr]
+            nbr_off = np.concatenate(([0], np.cumsum(lens, dtype=np.int64)))
+            cat = (lambda k, dt: np.concatenate([np.asarray(e[k], dt) for e in nbr])
+                   if nbr else np.zeros(0, dt))
+            nbr_ids, nbr_dist, nbr_azi = cat(0, _I32), cat(1, _F32), cat(2, _F32)
+        if inbox is not None:
+            index: dict[bytes, int] = {}
+            flat = [index.setdefault(p, len(index)) for pk in inbox for p in pk]
+            packets = list(index)
+            inbox_off = np.concatenate(([0], np.cumsum([len(pk) for pk in inbox], dtype=np.int64)))
+            inbox_idx = np.array(flat, dtype=_I32)
+        n = len(ids)
+        zero = np.zeros(n + 1, np.int64)
+        self.nbr_off = zero if nbr_off is None else nbr_off
+        self.nbr_ids = np.zeros(0, _I32) if nbr_ids is None else nbr_ids
+        self.nbr_dist = np.zeros(0, _F32) if nbr_dist is None else nbr_dist
+        self.nbr_azi = np.zeros(0, _F32) if nbr_azi is None else nbr_azi
+        self.packets = [] if packets is None else packets
+        self.inbox_off = zero if inbox_off is None else inbox_off
+        self.inbox_idx = np.zeros(0, _I32) if inbox_idx is None else inbox_idx
+        self.dead = [] if dead is None else dead
+        self.stop = stop
+
+    @property
+    def nbr(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Per robot ``(ids int32, dist float32, azi float32)`` (views of the flat arrays)."""
+        o = self.nbr_off.tolist()
+        return [(self.nbr_ids[a:b], self.nbr_dist[a:b], self.nbr_azi[a:b])
+                for a, b in zip(o[:-1], o[1:])]
+
+    @property
+    def inbox(self) -> list[list[bytes]]:
+        """Per robot the packets it hears, ordered by sender id."""
+        o = self.inbox_off.tolist()
+        idx = self.inbox_idx.tolist()
+        pk = self.packets
+        return [[pk[j] for j in idx[a:b]] for a, b in zip(o[:-1], o[1:])]
+
+    def __repr__(self) -> str:
+        return (f"TickBatch(t={self.t}, robots={len(self.ids)}, neighbours={len(self.nbr_ids)}, "
+                f"packets={len(self.packets)}, heard={len(self.inbox_idx)}, stop={self.stop})")
 
 
 @dataclass
@@ -118,20 +168,34 @@ def encode_tick(b: TickBatch) -> bytes:
             "time": float(b.time),
             "ids": np.ascontiguousarray(b.ids, dtype=_I32).tobytes(),
             "pose": np.ascontiguousarray(b.pose, dtype=_F32).tobytes(),
-            "nbr": [
-                [
-                    np.ascontiguousarray(i, dtype=_I32).tobytes(),
-                    np.ascontiguousarray(d, dtype=_F32).tobytes(),
-                    np.ascontiguousarray(a, dtype=_F32).tobytes(),
-                ]
-                for i, d, a in b.nbr
-            ],
-            "inbox": [list(pk) for pk in b.inbox],
+            "nbr_off": np.ascontiguousarray(b.nbr_off, dtype=_I32).tobytes(),
+            "nbr_ids": np.ascontiguousarray(b.nbr_ids, dtype=_I32).tobytes(),
+            "nbr_dist": np.ascontiguousarray(b.nbr_dist, dtype=_F32).tobytes(),
+            "nbr_azi": np.ascontiguousarray(b.nbr_azi, dtype=_F32).tobytes(),
+            "pkts": b.packets if type(b.packets) is list else list(b.packets),
+            "inbox_off": np.ascontiguousarray(b.inbox_off, dtype=_I32).tobytes(),
+            "inbox": np.ascontiguousarray(b.inbox_idx, dtype=_I32).tobytes(),
             "dead": [int(d) for d in b.dead],
             "stop": bool(b.stop),
         },
         use_bin_type=True,
     )
+
+
+def _offsets(msg: dict, key: str, n: int, total: int, what: str) -> np.ndarray:
+    """int32[n + 1] row offsets: from 0, non-decreasing, to ``total``."""
+    off = _array(msg, key, _I32, (n + 1,), what)
+    o = off.tolist()
+    if o[0] != 0 or o[-1] != total or any(a > b for a, b in zip(o, o[1:])):
+        raise WireError(f"{what}.{key}: expected offsets from 0 up to {total}")
+    return off
+
+
+def _flat(msg: dict, key: str, dtype: np.dtype, what: str) -> np.ndarray:
+    raw = msg.get(key)
+    if not isinstance(raw, bytes) or len(raw) % dtype.itemsize:
+        raise WireError(f"{what}.{key}: expected {dtype.name} bytes")
+    return np.frombuffer(raw, dtype=dtype)
 
 
 def decode_tick(data: bytes) -> TickBatch:
@@ -143,25 +207,27 @@ def decode_tick(data: bytes) -> TickBatch:
     if not isinstance(tm, float):
         raise WireError(f"{w}.time: expected a float (s)")
     pose = _array(msg, "pose", _F32, (n, 3), w)
-    nbr = []
-    for entry in _list(msg, "nbr", n, w):
-        if not (isinstance(entry, list) and len(entry) == 3):
-            raise WireError(f"{w}.nbr: expected [ids, dist, azi] per robot")
-        i, d, a = entry
-        if not all(isinstance(x, bytes) for x in entry) or len(i) % 4 or not len(i) == len(d) == len(a):
-            raise WireError(f"{w}.nbr: arrays of unequal or odd length")
-        nbr.append((np.frombuffer(i, _I32), np.frombuffer(d, _F32), np.frombuffer(a, _F32)))
-    inbox = _list(msg, "inbox", n, w)
-    for pk in inbox:
-        if not isinstance(pk, list) or not all(isinstance(p, bytes) for p in pk):
-            raise WireError(f"{w}.inbox: expected a list of packets (bytes) per robot")
+    nbr_ids = _flat(msg, "nbr_ids", _I32, w)
+    m = len(nbr_ids)
+    nbr_dist = _array(msg, "nbr_dist", _F32, (m,), w)
+    nbr_azi = _array(msg, "nbr_azi", _F32, (m,), w)
+    nbr_off = _offsets(msg, "nbr_off", n, m, w)
+    pkts = _list(msg, "pkts", None, w)
+    if not all(type(p) is bytes for p in pkts):
+        raise WireError(f"{w}.pkts: expected a list of packets (bytes)")
+    inbox_idx = _flat(msg, "inbox", _I32, w)
+    inbox_off = _offsets(msg, "inbox_off", n, len(inbox_idx), w)
+    if len(inbox_idx) and (int(inbox_idx.min()) < 0 or int(inbox_idx.max()) >= len(pkts)):
+        raise WireError(f"{w}.inbox: packet index out of range 0..{len(pkts) - 1}")
     dead = _list(msg, "dead", None, w)
     if not all(isinstance(d, int) for d in dead):
         raise WireError(f"{w}.dead: expected robot ids")
     stop = msg.get("stop")
     if not isinstance(stop, bool):
         raise WireError(f"{w}.stop: expected true or false")
-    return TickBatch(t, tm, ids, pose, nbr, inbox, dead, stop)
+    return TickBatch(t, tm, ids, pose, dead=dead, stop=stop, nbr_off=nbr_off, nbr_ids=nbr_ids,
+                     nbr_dist=nbr_dist, nbr_azi=nbr_azi, packets=pkts, inbox_off=inbox_off,
+                     inbox_idx=inbox_idx)
 
 
 def encode_act(b: ActBatch) -> bytes:

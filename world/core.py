@@ -14,7 +14,7 @@ nor perceived, and are listed in every later tick's ``dead``.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import NamedTuple
 
 import numpy as np
 
@@ -82,13 +82,49 @@ class WorldCore:
         """The tick of the current step for every host that still has live robots."""
         pose = self.poses()
         dead = sorted(self.dead)
+        r = self._routes
+        packets = self._packets
         out = {}
+        singles = None  # per-step lists for one-robot hosts (the per-process default)
         for name in self._live:
             idx = self.hosts[name]
+            if len(idx) == 1:
+                if singles is None:
+                    singles = (r.off.tolist(), r.heard_cum.tolist(), r.send[r.heard].tolist(),
+                               np.arange(max(self.n, 1), dtype=np.int32))
+                offl, hcl, heard_send, count = singles
+                k = int(idx[0])
+                lo, hi = offl[k], offl[k + 1]
+                senders = heard_send[hcl[lo]:hcl[hi]]  # distinct, in id order
+                out[name] = TickBatch(
+                    t=self.t, time=self.time, ids=self.ids[k:k + 1], pose=pose[k:k + 1],
+                    dead=dead, stop=stop, nbr_off=np.array([0, hi - lo], np.int64),
+                    nbr_ids=r.nbr_ids[lo:hi], nbr_dist=r.nbr_dist[lo:hi], nbr_azi=r.nbr_azi[lo:hi],
+                    packets=[packets[j] for j in senders],
+                    inbox_off=np.array([0, len(senders)], np.int64), inbox_idx=count[:len(senders)],
+                )
+                continue
+            first, last = int(idx[0]), int(idx[-1])
+            if last - first + 1 == len(idx):  # the usual case: a host's robots are consecutive
+                lo, hi = int(r.off[first]), int(r.off[last + 1])
+                rows = slice(lo, hi)
+                nbr_off = r.off[first:last + 2] - lo
+                hc = r.heard_cum[lo:hi + 1]
+            else:
+                starts = r.off[idx]
+                lens = r.off[idx + 1] - starts
+                nbr_off = np.zeros(len(idx) + 1, np.int64)
+                np.cumsum(lens, out=nbr_off[1:])
+                rows = np.repeat(starts - nbr_off[:-1], lens) + np.arange(nbr_off[-1])
+                hc = np.concatenate(([0], np.cumsum(r.heard[rows])))
+            # Each packet this host's robots hear, once; per robot indices into that list.
+            heard_senders = r.send[rows][r.heard[rows]]
+            uniq, inbox_idx = np.unique(heard_senders, return_inverse=True)
             out[name] = TickBatch(
-                t=self.t, time=self.time, ids=self.ids[idx], pose=pose[idx],
-                nbr=[self._delivery[k][:3] for k in idx],
-                inbox=[self._delivery[k][3] for k in idx], dead=dead, stop=stop,
+                t=self.t, time=self.time, ids=self.ids[idx], pose=pose[idx], dead=dead, stop=stop,
+                nbr_off=nbr_off, nbr_ids=r.nbr_ids[rows], nbr_dist=r.nbr_dist[rows],
+                nbr_azi=r.nbr_azi[rows], packets=[packets[k] for k in uniq.tolist()],
+                inbox_off=hc[nbr_off] - hc[0], inbox_idx=inbox_idx.astype(np.int32),
             )
         return out
 
@@ -157,21 +193,27 @@ class WorldCore:
         return lost
 
     def _route(self, packets: list[bytes | None]) -> None:
-        alive = np.flatnonzero(~self._dead_mask).tolist()
-        empty = (np.zeros(0, np.int32), np.zeros(0, np.float32), np.zeros(0, np.float32), [])
-        self._delivery: list[Any] = [empty] * self.n
-        if not alive:
-            return
-        sel = np.array(alive)
-        got = self.medium.route(
-            self.ids[sel], self.physics.xy[sel], self.physics.theta[sel], [packets[k] for k in alive]
-        )
-        for k, d in zip(alive, got):
-            ni, nd, na, inbox = d
-            self._delivery[k] = (
-                np.asarray(ni, dtype=np.int32), np.asarray(nd, dtype=np.float32),
-                np.asarray(na, dtype=np.float32), list(inbox),
-            )
+        """Who hears whom with the current poses, as flat arrays over all n robots (rows of
+        lost robots empty; ``send`` as robot indices; ``heard_cum`` the running count of
+        heard rows, so a host's inbox offsets are two lookups)."""
+        self._packets = packets
+        alive = ~self._dead_mask
+        sel = np.flatnonzero(alive)
+        sending = np.fromiter((p is not None for p in packets), dtype=bool, count=self.n)
+        got = self.medium.routes(self.ids[sel], self.physics.xy[sel], self.physics.theta[sel],
+                                 sending[sel])
+        if len(sel) == self.n:
+            off, send = got.off, got.send
+        else:  # lost robots: no rows of their own, and never among the senders
+            lens = np.zeros(self.n, np.int64)
+            lens[sel] = np.diff(got.off)
+            off = np.zeros(self.n + 1, np.int64)
+            np.cumsum(lens, out=off[1:])
+            send = sel[got.send]
+        heard_cum = np.zeros(len(got.heard) + 1, np.int64)
+        np.cumsum(got.heard, out=heard_cum[1:])
+        self._routes = _Routes(off, got.nbr_ids, got.nbr_dist, got.nbr_azi, send, got.heard,
+                               heard_cum)
 
     # ---- end of run ------------------------------------------------------------------------
     def record(self) -> None:
@@ -221,3 +263,15 @@ class WorldCore:
 
 
 _MISSING = object()
+
+
+class _Routes(NamedTuple):
+    """:class:`runtime.medium.Routes` over every robot of the world (see ``_route``)."""
+
+    off: np.ndarray
+    nbr_ids: np.ndarray
+    nbr_dist: np.ndarray
+    nbr_azi: np.ndarray
+    send: np.ndarray
+    heard: np.ndarray
+    heard_cum: np.ndarray

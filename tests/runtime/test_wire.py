@@ -30,6 +30,21 @@ def test_tick_round_trip():
     assert b.inbox[1] == [b"a", b"bc"] and b.dead == [9] and b.stop is False
 
 
+def test_tick_carries_each_packet_once_with_per_robot_indices():
+    b = wire.TickBatch(t=1, time=0.1, ids=np.arange(3, dtype=np.int32),
+                       pose=np.full((3, 3), np.nan, np.float32),
+                       nbr=[(np.array([1, 2], np.int32), np.ones(2, np.float32), np.zeros(2, np.float32)),
+                            (np.array([0], np.int32), np.ones(1, np.float32), np.zeros(1, np.float32)),
+                            (np.zeros(0, np.int32), np.zeros(0, np.float32), np.zeros(0, np.float32))],
+                       inbox=[[b"p1", b"p2"], [b"p0", b"p2"], []])
+    msg = msgpack.unpackb(wire.encode_tick(b))
+    assert sorted(msg["pkts"]) == [b"p0", b"p1", b"p2"]  # each once, not once per receiver
+    t = wire.decode_tick(wire.encode_tick(b))
+    assert t.inbox == [[b"p1", b"p2"], [b"p0", b"p2"], []]
+    assert [n[0].tolist() for n in t.nbr] == [[1, 2], [0], []]
+    assert t.nbr_off.tolist() == [0, 2, 3, 3] and t.inbox_off.tolist() == [0, 2, 4, 4]
+
+
 def test_act_round_trip():
     a = wire.decode_act(wire.encode_act(act()))
     assert a.host == "h0" and a.cmd.shape == (2, 2) and a.pkt == [b"x", None]
@@ -39,8 +54,13 @@ def test_act_round_trip():
 @pytest.mark.parametrize("mutate,match", [
     (lambda m: m.update(v=2), r"tick\.v"),
     (lambda m: m.update(pose=b"\x00" * 5), r"tick\.pose"),
-    (lambda m: m.update(nbr=[]), r"tick\.nbr"),
-    (lambda m: m.update(inbox=[[1]] * 3), r"tick\.inbox"),
+    (lambda m: m.update(nbr_off=b"\x00" * 4), r"tick\.nbr_off"),
+    (lambda m: m.update(nbr_off=np.array([0, 2, 1, 3], np.int32).tobytes()), r"tick\.nbr_off"),
+    (lambda m: m.update(nbr_dist=b"\x00" * 4), r"tick\.nbr_dist"),
+    (lambda m: m.update(nbr_ids=b"\x00" * 5), r"tick\.nbr_ids"),
+    (lambda m: m.update(pkts=[1]), r"tick\.pkts"),
+    (lambda m: m.update(inbox=np.array([0, 1, 2, 0, 1, 0], np.int32).tobytes()), r"tick\.inbox"),
+    (lambda m: m.update(inbox_off=np.array([0, 2, 4, 7], np.int32).tobytes()), r"tick\.inbox_off"),
     (lambda m: m.update(stop="yes"), r"tick\.stop"),
     (lambda m: m.pop("t"), r"tick\.t"),
 ])
