@@ -191,6 +191,8 @@ def run(
             children.spawn(h["name"], [py, "-m", "runtime.host", "--config", path,
                                        "--host", h["name"], *extra])
         started = False
+        failed: str | None = None
+        sent = -1e9
         try:
             while world.poll() is None:
                 msg = prog.recv(timeout=0.25)
@@ -204,10 +206,13 @@ def run(
                         progress(info)
                 children.alive()  # reaps hosts that exited (a killed robot is no zombie)
                 if not started:
-                    failed = _failed_host(children, cfg)
-                    if failed:  # the world would wait for it until its startup timeout
+                    failed = failed or _failed_host(children, cfg)
+                    now = _time.monotonic()
+                    if failed and now - sent >= 1.0:  # the world would wait until its timeout
+                        # Repeated until the world ends: a host can fail before the world
+                        # has subscribed to control, and a put nobody hears is lost.
                         tx.put(keys.control(cfg["run"]), wire.pack({"cmd": "stop", "reason": failed}))
-                        started = True
+                        sent = now
         except KeyboardInterrupt:
             interrupted = True
             tx.put(keys.control(cfg["run"]), wire.pack({"cmd": "stop"}))
