@@ -58,7 +58,10 @@ def inprocess(config: dict, warmup: int, steps: int,
         acc = dict.fromkeys(("physics", "medium", "vm"), 0.0)
         # Instance attributes shadow the methods: the world core and VMs are not modified.
         core.physics.step = _Timed(core.physics.step, acc, "physics")
-        core.medium.route = _Timed(core.medium.route, acc, "medium")
+        # The world core calls ``routes`` (flat tables); older cores called ``route``, which
+        # now calls ``routes`` itself: wrap one only, or the time would count twice.
+        name = "routes" if hasattr(core.medium, "routes") else "route"
+        setattr(core.medium, name, _Timed(getattr(core.medium, name), acc, "medium"))
         for h in hosts.values():
             for vm in h.vms:
                 vm.tick = _Timed(vm.tick, acc, "vm")

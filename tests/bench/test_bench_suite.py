@@ -57,6 +57,7 @@ def test_inprocess_record_and_breakdown():
     assert parts["world"] == pytest.approx(parts["world_physics"] + parts["world_medium"]
                                            + parts["world_rest"], abs=1e-2)
     assert parts["host_vm"] > 0 and parts["world_physics"] > 0 and parts["codec"] > 0
+    assert parts["world_medium"] > 0  # the timer wraps what the world core really calls
 
 
 def test_realtime_reported_not_available():
