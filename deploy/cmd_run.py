@@ -126,7 +126,7 @@ def build_config(args: argparse.Namespace) -> tuple[dict, int]:
     workers = _int("workers", args.workers, 0)
     guides = _int("guides", args.guides, 0)
     seed = _int("seed", args.seed, 0)
-    pack = _int("pack", args.pack, 1) or 1
+    pack = _int("pack", args.pack, 1)
     loss = _float("loss", args.loss, 0.0, 1.0)
     max_time = _float("max-time", args.max_time, 0.0, open_lo=True)
     scripts = _scripts(args.script)
@@ -154,6 +154,13 @@ def build_config(args: argparse.Namespace) -> tuple[dict, int]:
             elif not r.get("script"):
                 raise UsageError(f"--script: no script for role {r['role']!r}; accepted: SPEC or "
                                  f"{r['role']}=SPEC")
+    if pack is None:
+        from deploy.supervisor import default_pack
+
+        pack = default_pack(len(cfg["robots"]))
+        if pack > 1 and not getattr(args, "inprocess", False):
+            print(f"packing {pack} robots per host process ({len(cfg['robots'])} robots on "
+                  f"{os.cpu_count()} cores; --pack 1 for one process per robot)", flush=True)
     try:
         resolve(cfg, pack=pack)  # full validation now, before any process starts
     except ConfigError as exc:

@@ -27,10 +27,26 @@ from world.config import resolve
 from world.recording import write_config
 
 DEFAULT_PORT = 7447
+PROCESSES_PER_CORE = 128  # robots per core that still get one process each by default
+HOSTS_PER_CORE = 2  # host processes per core when packing by default
 STOP_GRACE = 10.0  # s the world gets to flush after a stop request
 KILL_GRACE = 3.0  # s between SIGTERM and SIGKILL
 
 Progress = Callable[[dict], None]
+
+
+def default_pack(robots: int, cores: int | None = None) -> int:
+    """VMs per host process when the caller gives none: 1 (one process per robot) up to
+    ``PROCESSES_PER_CORE`` robots per core, else ``HOSTS_PER_CORE`` host processes per core.
+
+    Why: a robot process costs about 20 MiB and a wake-up per step, so a few hundred of them
+    saturate a small machine; packed hosts step in parallel (one per core is busy while the
+    other waits for its tick), and more hosts than that only add messages and switches.
+    """
+    cores = cores or os.cpu_count() or 1
+    if robots <= PROCESSES_PER_CORE * cores:
+        return 1
+    return -(-robots // (HOSTS_PER_CORE * cores))
 
 
 def router_endpoint(port: int | None = None) -> str:
@@ -159,12 +175,14 @@ def run(
 ) -> dict:
     """Run ``config`` (partial or full run config) as processes; returns the summary dict.
 
-    ``pack`` VMs per host (default: the config's hosts, else 1); ``router`` an external router
+    ``pack`` VMs per host (default: the config's hosts, else :func:`default_pack`); ``router`` an external router
     endpoint (default: an embedded router on loopback at ``listen``, by default port 7447 if
     free, else any free port); ``progress(info)`` gets the world's
     progress messages (about 2 Hz); ``announce(endpoint)`` is called once the router is known.
     The summary's ``reason`` is ``"interrupted"`` after Ctrl-C.
     """
+    if pack is None and "hosts" not in config:
+        pack = default_pack(len(config.get("robots") or ()))
     cfg = resolve(config, pack=pack)
     py = python or sys.executable
     os.makedirs(out_dir, exist_ok=True)
