@@ -79,28 +79,39 @@ class Medium:
             z = np.zeros(0, np.int64)
             return Routes(np.zeros(1, np.int64), z.astype(np.int32), z.astype(np.float32),
                           z.astype(np.float32), z, np.zeros(0, bool))
-        pairs = cKDTree(xy).query_pairs(self.range_m, output_type="ndarray")
+        pairs = cKDTree(xy).query_pairs(self.range_m, output_type="ndarray")  # i < j
         a, b = pairs[:, 0], pairs[:, 1]
-        # Geometry once per unordered pair, in float32 (the tables are float32): b seen from
-        # a; a seen from b is the same distance and the opposite direction.
-        dx = (xy[b, 0] - xy[a, 0]).astype(np.float32)
-        dy = (xy[b, 1] - xy[a, 1]).astype(np.float32)
-        dist_h = np.sqrt(dx * dx + dy * dy)
-        ang_h = np.arctan2(dy, dx)
         recv = np.concatenate((a, b))
         send = np.concatenate((b, a))
-        dist = np.concatenate((dist_h, dist_h))
-        ang = np.concatenate((ang_h, ang_h + np.float32(np.pi)))
-        # one argsort of a unique int64 key: by receiver, then by sender id
-        key = recv.astype(np.int64) * (int(ids.max()) + 1) + ids[send]
-        order = np.argsort(key)
-        recv = recv[order]
-        send = send[order]
-        dist = dist[order]
+        if n < 2 or bool((ids[1:] > ids[:-1]).all()):
+            # Ids ascending with the index (the world's order): sort the directed edges by a
+            # key that encodes both ends, and read them back from it (no permutation to
+            # gather by: the gathers from edge-sized arrays were the cost).
+            dtype = np.int32 if n * n < 2**31 else np.int64
+            key = recv.astype(dtype) * dtype(n) + send.astype(dtype)
+            key.sort()
+            recv = key // dtype(n)
+            send = key - recv * dtype(n)
+        else:  # one argsort of a unique int64 key: by receiver, then by sender id
+            key = recv.astype(np.int64) * (int(ids.max()) + 1) + ids[send]
+            order = np.argsort(key)
+            recv = recv[order]
+            send = send[order]
+        # Geometry in float32 (the tables are float32) as for the unordered pair: the higher
+        # index seen from the lower; the other way round is the same distance and the
+        # opposite direction (+pi, rounded in float32).
+        lo = np.minimum(recv, send)
+        hi = np.maximum(recv, send)
+        dx = (xy[hi, 0] - xy[lo, 0]).astype(np.float32)
+        dy = (xy[hi, 1] - xy[lo, 1]).astype(np.float32)
+        dist = np.sqrt(dx * dx + dy * dy)
+        ang = np.arctan2(dy, dx)
+        rev = recv > send
+        ang[rev] += np.float32(np.pi)
         if self.range_noise > 0 and len(dist):
             noise = self.rng.normal(0.0, self.range_noise, len(dist)).astype(np.float32)
             dist = np.maximum(dist + noise, np.float32(0.0))
-        azi32 = ang[order] - theta.astype(np.float32)[recv]
+        azi32 = ang - theta.astype(np.float32)[recv]
         azi32 -= _TWO_PI * np.floor(azi32 * _INV_TWO_PI + np.float32(0.5))  # to [-pi, pi)
         off = np.searchsorted(recv, np.arange(n + 1))
         heard = sending[send]

@@ -123,3 +123,23 @@ def test_medium_with_unsorted_ids_sorts_each_table_by_sender_id():
         assert d[i].inbox == [b"%d" % j for j in expect]
         az = np.arctan2(*(xy[[int(np.flatnonzero(ids == j)[0]) for j in expect]] - xy[i]).T[::-1])
         assert np.allclose(d[i].nbr_azi, az, atol=1e-5)
+
+
+def test_medium_sorted_and_unsorted_id_paths_agree_bit_for_bit():
+    """Ids ascending take a sort-by-key path, others an argsort: the same numbers either way
+    (only the order of each table, by sender id, differs)."""
+    rng = np.random.default_rng(4)
+    xy = rng.uniform(0, 8, (60, 2))
+    th = rng.uniform(-np.pi, np.pi, 60)
+    up = np.arange(60, dtype=np.int32) * 3
+    down = up[::-1].copy()
+    pk = [b"%d" % i if i % 4 else None for i in range(60)]
+    fast = Medium(range_m=3.0).route(up, xy, th, pk)
+    slow = Medium(range_m=3.0).route(down, xy, th, pk)
+    index_up = {int(v): k for k, v in enumerate(up)}
+    index_down = {int(v): k for k, v in enumerate(down)}
+    for f, s in zip(fast, slow):
+        a = {index_up[int(i)]: (d.tobytes(), z.tobytes()) for i, d, z in zip(f.nbr_ids, f.nbr_dist, f.nbr_azi)}
+        b = {index_down[int(i)]: (d.tobytes(), z.tobytes()) for i, d, z in zip(s.nbr_ids, s.nbr_dist, s.nbr_azi)}
+        assert a == b and sorted(f.inbox) == sorted(s.inbox)
+    assert sum(len(f.nbr_ids) for f in fast) > 100  # the swarm is dense enough to test much
