@@ -33,14 +33,13 @@ def guides_for(workers: int) -> int:
 
 
 def default_pack(robots: int, cores: int | None = None) -> int:
-    """VMs per host process in packed mode: two host processes per core.
+    """VMs per host process in packed mode: the supervisor's packed default, its
+    ``HOSTS_PER_CORE`` host processes per core, whatever the robot count (the supervisor packs
+    only big swarms by itself; a packed scenario packs always)."""
+    from deploy.supervisor import HOSTS_PER_CORE
 
-    The world steps alone while every host waits, then every host steps at once, so more
-    hosts than cores only adds context switches and zenoh sessions; two per core keep both
-    cores busy while one host is between ticks.
-    """
     cores = cores or os.cpu_count() or 1
-    return max(1, math.ceil(robots / (2 * cores)))
+    return max(1, math.ceil(robots / (HOSTS_PER_CORE * cores)))
 
 
 @dataclass(frozen=True)
