@@ -27,6 +27,22 @@ class UsageError(Exception):
     """Bad user input: printed as one line, exit code 2."""
 
 
+def int_arg(name: str, raw: str | None, lo: int, default: int | None = None) -> int | None:
+    """Parse the integer flag ``--name`` (``raw`` as typed; ``None`` = not given -> ``default``).
+
+    Raises UsageError naming the flag and the accepted values.
+    """
+    if raw is None:
+        return default
+    try:
+        v = int(raw)
+    except ValueError:
+        raise UsageError(f"--{name}: {raw!r} is not an integer; accepted: integers >= {lo}") from None
+    if v < lo:
+        raise UsageError(f"--{name}: {v}; accepted: integers >= {lo}")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="smartswarm",

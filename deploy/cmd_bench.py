@@ -22,7 +22,7 @@ import signal
 import sys
 import time as _time
 
-from deploy.cli import UsageError
+from deploy.cli import UsageError, int_arg
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -50,18 +50,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--max-processes", default="400",
                    help="skip one-process-per-robot scenarios above this many robots (default 400)")
     p.set_defaults(func=main)
-
-
-def _int(name: str, raw: str | None, lo: int, default: int | None) -> int | None:
-    if raw is None:
-        return default
-    try:
-        v = int(raw)
-    except ValueError:
-        raise UsageError(f"--{name}: {raw!r} is not an integer; accepted: integers >= {lo}") from None
-    if v < lo:
-        raise UsageError(f"--{name}: {v}; accepted: integers >= {lo}")
-    return v
 
 
 ADHOC_MODES = ("process", "packed", "inprocess")
@@ -130,10 +118,10 @@ def main(args: argparse.Namespace) -> int:
     if args.list:
         print("\n".join(list_lines()))
         return 0
-    steps = _int("steps", args.steps, 10, scn.STEPS)
-    warmup = _int("warmup", args.warmup, 0, scn.WARMUP_STEPS)
-    pack = _int("pack", args.pack, 1, None)
-    cap = _int("max-processes", args.max_processes, 1, 400)
+    steps = int_arg("steps", args.steps, 10, scn.STEPS)
+    warmup = int_arg("warmup", args.warmup, 0, scn.WARMUP_STEPS)
+    pack = int_arg("pack", args.pack, 1, None)
+    cap = int_arg("max-processes", args.max_processes, 1, 400)
     chosen = _adhoc(args)
     try:
         chosen += scn.select(args.scenarios) if args.scenarios or not chosen else []

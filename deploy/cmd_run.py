@@ -16,7 +16,7 @@ import os
 import sys
 import time as _time
 
-from deploy.cli import UsageError
+from deploy.cli import UsageError, int_arg
 
 SHAPES = ("clover", "dumbbell", "circle")
 ROBOTS = ("khepera", "holonomic")
@@ -48,18 +48,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="run every robot inside this process, without zenoh (same results)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=main)
-
-
-def _int(name: str, raw: str | None, lo: int) -> int | None:
-    if raw is None:
-        return None
-    try:
-        v = int(raw)
-    except ValueError:
-        raise UsageError(f"--{name}: {raw!r} is not an integer; accepted: integers >= {lo}") from None
-    if v < lo:
-        raise UsageError(f"--{name}: {v}; accepted: integers >= {lo}")
-    return v
 
 
 def _float(name: str, raw: str | None, lo: float, hi: float | None = None, open_lo: bool = False) -> float | None:
@@ -123,10 +111,10 @@ def build_config(args: argparse.Namespace) -> tuple[dict, int]:
 
     shape = _choice("shape", args.shape, SHAPES)
     robot = _choice("robot", args.robot, ROBOTS)
-    workers = _int("workers", args.workers, 0)
-    guides = _int("guides", args.guides, 0)
-    seed = _int("seed", args.seed, 0)
-    pack = _int("pack", args.pack, 1)
+    workers = int_arg("workers", args.workers, 0)
+    guides = int_arg("guides", args.guides, 0)
+    seed = int_arg("seed", args.seed, 0)
+    pack = int_arg("pack", args.pack, 1)
     loss = _float("loss", args.loss, 0.0, 1.0)
     max_time = _float("max-time", args.max_time, 0.0, open_lo=True)
     scripts = _scripts(args.script)
