@@ -86,9 +86,7 @@ def test_overrun_is_counted_and_logged_once_per_100_steps():
     import time
 
     def step(r):
-        t = time.perf_counter()
-        while time.perf_counter() - t < 0.003:
-            pass
+        time.sleep(0.003)  # a step longer than its 1 ms budget (the budget is wall-clock)
     vm = VM(0, FnScript(step=step), role="w", seed=0, params={}, localization=False,
             config=VMConfig(step_budget=0.001))
     vm.start()
