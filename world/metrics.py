@@ -205,18 +205,19 @@ def _union_length(intervals: list[tuple[float, float]]) -> float:
     return total
 
 
-def state_seconds(rec: Recording) -> dict[str, float]:
+def state_seconds(rec: Recording) -> dict[str, float | None]:
     """Seconds of simulated time spent in each guide state (see the module docs).
 
-    Always holds the four states of SPEC.md section 4 (0.0 when never entered), plus any other
-    non-terminal state a guide reported.
+    Always holds the four states of SPEC.md section 4 (None when no robot ever entered it, so
+    a script without guide states, or a run that stopped early, is not read as "took 0 s"),
+    plus any other non-terminal state a robot reported.
     """
     per_state: dict[str, list[tuple[float, float]]] = {s: [] for s in GUIDE_STATES}
     for intervals in state_intervals(rec).values():
         for state, a, b in intervals:
             if state != DONE_STATE:
                 per_state.setdefault(state, []).append((a, b))
-    return {s: round(_union_length(iv), 9) for s, iv in per_state.items()}
+    return {s: round(_union_length(iv), 9) if iv else None for s, iv in per_state.items()}
 
 
 def all_in_state_time(rec: Recording, state: str) -> float | None:
@@ -342,7 +343,7 @@ def run_metrics(out_dir: str | Path) -> dict[str, Any]:
         "wall_seconds": _float_or_nan(summary.get("wall_seconds")),
     }
     for state, secs in state_seconds(rec).items():
-        row[f"time_{state}"] = secs
+        row[f"time_{state}"] = _float_or_nan(secs)
     dist = distortion_of(rec)
     row["distortion"] = _float_or_nan(dist["raw"])
     row["t_s"] = _float_or_nan(dist["t_s"])

@@ -89,6 +89,10 @@ def test_no_movement_phase_gives_no_distortion(tmp_path):
     row = metrics.run_metrics(out)
     assert math.isnan(row["distortion"]) and math.isnan(row["speed"])
     assert (row["completed"], row["reason"]) == (False, "timeout")
+    # never-entered states are "no value", not "took 0 s"
+    states = metrics.summarize(out)["states"]
+    assert states["task_allocation"] == pytest.approx(10.0) and states["movement"] is None
+    assert math.isnan(row["time_movement"]) and row["time_task_allocation"] == pytest.approx(10.0)
 
 
 def test_completion_inferred_without_summary(tmp_path):
