@@ -8,7 +8,8 @@ group. Modes:
   command line gives one);
 - ``inprocess``: the whole swarm in one process, no zenoh (``world.inprocess``);
 - ``localsim``: the CP propagation experiment on ``runtime.localsim`` (stigmergy only);
-- ``realtime``: every robot on its own 10 Hz clock (not implemented by the platform yet).
+- ``realtime``: every robot process on its own 10 Hz wall clock (``"clock": "realtime"``),
+  for ``REALTIME_STEPS`` periods (60 s) unless ``--steps`` says otherwise.
 
 Groups: ``main`` (the issue's scenarios) and ``scale`` (steps/s and memory against the robot
 count, per mode). Selecting a group name selects all its scenarios; ``all`` selects both.
@@ -23,6 +24,7 @@ SEED = 1
 DT = 0.1  # s per control step (the run config's default)
 WARMUP_STEPS = 20  # steps run before the measured window (caches, first allocation round)
 STEPS = 200  # measured steps per scenario, unless --steps says otherwise
+REALTIME_STEPS = 600  # periods of the real-time scenario (60 s at dt), unless --steps says otherwise
 SCALE_COUNTS = (50, 100, 300, 1000, 2000)
 MODES = ("process", "packed", "inprocess", "localsim", "realtime")
 
@@ -91,7 +93,8 @@ def _main() -> list[Scenario]:
         Scenario("cpprop-5000", "localsim", 5000, 4, mission="",
                  description="CP propagation experiment, 5000 workers + 4 guides, whole run"),
         Scenario("realtime-300", "realtime", 300, 0, mission="",
-                 description="300 robot processes, each on its own 10 Hz clock"),
+                 script="agents.examples.aggregate:Aggregate",
+                 description="300 robot processes, each on its own 10 Hz clock (aggregation)"),
     ]
 
 

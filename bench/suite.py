@@ -15,7 +15,14 @@ counted (start-up is reported on its own, ``startup_seconds``).
   memory is measured alone; the driver times the world core (physics, medium, the rest), the
   hosts (VM steps, the rest) and the codec directly.
 - ``localsim``: the CP propagation experiment (``deploy.experiments.cpprop``), whole, in a child.
-- ``realtime``: reported as not available until the platform has a real-time clock.
+- ``realtime``: :func:`deploy.supervisor.run` with ``"clock": "realtime"``: every robot process
+  on its own 10 Hz clock for the whole run (no warm-up is cut: start transients count). The
+  record adds ``missed_deadline_pct`` (robot periods without a step done by its deadline, from
+  the run's summary), ``deadline_misses``, ``robot_periods``, ``world_late_periods`` and
+  ``ready_seconds`` (from the command to every host up and the world's first period, the same
+  as ``startup_seconds``); ``steps_per_second`` is the world's periods per wall second
+  (10 when it keeps up) and ``robot_steps_done_per_second`` the robot steps done in time or
+  late, per wall second.
 
 Units in records: seconds, MiB (2**20 bytes), milliseconds per step (``*_ms_per_step``).
 """
@@ -30,7 +37,7 @@ import time
 from typing import Any, Callable
 
 from bench import measure
-from bench.scenarios import DT, SEED, STEPS, WARMUP_STEPS, Scenario
+from bench.scenarios import DT, REALTIME_STEPS, SEED, STEPS, WARMUP_STEPS, Scenario
 
 MIB = 1024.0  # KiB per MiB
 CPU_EVERY = 2.0  # s between CPU snapshots of a run's processes
@@ -41,10 +48,9 @@ TARGETS: dict[str, tuple[str, Callable[[dict], bool]]] = {
     "clover-1000-packed": (">= 10 steps/s and < 4 GiB",
                            lambda r: r["steps_per_second"] >= 10 and r["pss_mb_total"] < 4096),
     "cpprop-5000": ("whole experiment < 60 s", lambda r: r["wall_seconds"] < 60),
-    "realtime-300": ("< 1 % missed deadlines, ready < 10 s", lambda r: False),
+    "realtime-300": ("< 1 % missed deadlines, ready < 10 s",
+                     lambda r: r["missed_deadline_pct"] < 1.0 and r["ready_seconds"] < 10.0),
 }
-REALTIME_MISSING = ("not available: the platform has no real-time mode yet (the world runs "
-                    "lockstep only; DESIGN.md 'Two clocks' describes the 10 Hz mode)")
 
 Log = Callable[[str], None]
 
@@ -187,6 +193,73 @@ def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log) ->
     return rec
 
 
+# ---- real-time mode ----------------------------------------------------------------------------
+def run_realtime(sc: Scenario, steps: int, log: Log) -> dict:
+    """The scenario with every robot process on its own 10 Hz clock for ``steps`` periods."""
+    from deploy.supervisor import run
+
+    rec = base_record(sc, steps, 0, 1)
+    rec.update({"missed_deadline_pct": None, "ready_seconds": None, "deadline_misses": None,
+                "robot_periods": None, "world_late_periods": None})
+    cfg = mission_config(sc, steps, 0)
+    cfg["clock"] = "realtime"
+    me = os.getpid()
+    cpu: dict[str, measure.CpuSnapshot] = {}
+    roles: dict[int, str] = {}
+    t_start = time.perf_counter()
+    started: list[float] = []
+
+    def progress(info: dict) -> None:
+        now = time.perf_counter()
+        if not started:
+            started.append(now)
+        if info.get("final") or int(info.get("t", 0)) < 10:
+            return  # the window: from 1 s after the start to the last progress message
+        if "first" not in cpu or now - cpu["last"].wall >= CPU_EVERY:
+            snap = measure.CpuSnapshot.take(me, roles)
+            snap.wall, snap.step = now, int(info["t"])
+            cpu.setdefault("first", snap)
+            cpu["last"] = snap
+
+    n_proc = sc.robots + 2  # hosts, the launcher, the world
+    sampler = measure.Sampler(lambda: measure.descendants(me), period=_sample_period(n_proc))
+    sampler.start()
+    try:
+        with tempfile.TemporaryDirectory(prefix="smartswarm-bench-") as out:
+            summary = run(cfg, out, pack=1, progress=progress,
+                          startup_timeout=max(120.0, 0.5 * n_proc))
+            world_log = _tail(os.path.join(out, "logs", "world.log"))
+    finally:
+        peak = sampler.stop()
+    rec["hosts"] = sc.robots
+    rec["wall_seconds"] = round(time.perf_counter() - t_start, 3)
+    if started:
+        rec["startup_seconds"] = rec["ready_seconds"] = round(started[0] - t_start, 3)
+    if summary.get("steps", 0) < steps or summary.get("reason") not in ("max_time", "done"):
+        rec["status"] = "error"
+        rec["note"] = (f"run ended early: {summary.get('reason')} after {summary.get('steps', 0)} "
+                       "periods" + (f"; world log: {world_log}" if world_log else ""))
+    _memory(rec, peak)
+    wall = float(summary.get("wall_seconds") or 0.0)
+    if wall > 0:
+        _rates(rec, int(summary.get("steps", 0)) / wall)
+        rec["robot_steps_done_per_second"] = round(int(summary.get("robot_steps", 0)) / wall, 1)
+    for key in ("missed_deadline_pct", "deadline_misses", "robot_periods", "world_late_periods"):
+        rec[key] = summary.get(key)
+    if "first" in cpu and cpu["last"].step > cpu["first"].step:
+        spent = cpu["last"].minus(cpu["first"])
+        n = cpu["last"].step - cpu["first"].step
+        per = {f"{role}_{cls}": round(1e3 * sec / n, 3) for (role, cls), sec in sorted(spent.items())}
+        rec["breakdown"] = {"cpu_ms_per_step": per,
+                            "cpu_cores_busy": round(sum(spent.values()) / (cpu["last"].wall - cpu["first"].wall), 2)}
+        rec["world_ms_per_step"] = per.get("world_main", 0.0)
+        rec["host_ms_per_step"] = round(per.get("host_main", 0.0), 3)
+        rec["transport_ms_per_step"] = round(sum(v for k, v in per.items() if k.endswith("_zenoh")), 3)
+    rec["note"] = "; ".join(x for x in (rec["note"], f"missed deadlines {rec['missed_deadline_pct']} %, "
+                                        f"ready in {rec['ready_seconds']} s") if x)
+    return rec
+
+
 # ---- child-process modes ---------------------------------------------------------------------
 def run_child(kind: str, payload: dict, log: Log) -> tuple[dict, int, float]:
     """Run ``python -m bench.child`` for ``kind``; returns (its result, peak PSS KiB, wall s)."""
@@ -256,14 +329,12 @@ def run_cpprop(sc: Scenario, log: Log) -> dict:
 # ---- dispatch ---------------------------------------------------------------------------------
 def run_scenario(sc: Scenario, *, steps: int = STEPS, warmup: int = WARMUP_STEPS,
                  pack: int | None = None, max_processes: int = 400,
-                 log: Log = lambda s: None) -> dict:
+                 log: Log = lambda s: None, realtime_steps: int = REALTIME_STEPS) -> dict:
     """Run one scenario; always returns a record (``status`` ok, error, skipped, not available)."""
     p = sc.pack_size(pack)
     try:
         if sc.mode == "realtime":
-            rec = base_record(sc, 0, 0, 1)
-            rec["status"] = "not available"
-            rec["note"] = REALTIME_MISSING
+            rec = run_realtime(sc, realtime_steps, log)
         elif sc.mode == "localsim":
             rec = run_cpprop(sc, log)
         elif sc.mode == "inprocess":

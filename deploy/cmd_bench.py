@@ -36,7 +36,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--list", action="store_true", help="name the scenarios and groups, then exit")
     p.add_argument("--json", metavar="FILE", help="write the records (a JSON list) to FILE")
     p.add_argument("--steps", default=None, help="measured steps per mission scenario "
-                   "(integer >= 10, default 200)")
+                   "(integer >= 10, default 200); periods of the real-time scenario (default "
+                   "600: 60 s)")
     p.add_argument("--warmup", default=None, help="steps before the measured ones (integer >= 0, "
                    "default 20)")
     p.add_argument("--pack", default=None, help="VMs per host in packed mode (integer >= 1; "
@@ -119,6 +120,7 @@ def main(args: argparse.Namespace) -> int:
         print("\n".join(list_lines()))
         return 0
     steps = int_arg("steps", args.steps, 10, scn.STEPS)
+    rt_steps = int_arg("steps", args.steps, 10, scn.REALTIME_STEPS)
     warmup = int_arg("warmup", args.warmup, 0, scn.WARMUP_STEPS)
     pack = int_arg("pack", args.pack, 1, None)
     cap = int_arg("max-processes", args.max_processes, 1, 400)
@@ -135,13 +137,13 @@ def main(args: argparse.Namespace) -> int:
     # SIGTERM unwinds like Ctrl-C, so the children of the scenario under way are stopped.
     old = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
-        return _run(args, chosen, steps, warmup, pack, cap)
+        return _run(args, chosen, steps, warmup, pack, cap, rt_steps)
     finally:
         signal.signal(signal.SIGTERM, old)
 
 
 def _run(args: argparse.Namespace, chosen: list, steps: int, warmup: int, pack: int | None,
-         cap: int) -> int:
+         cap: int, rt_steps: int = 600) -> int:
     from bench import scenarios as scn
     from bench import suite
 
@@ -162,7 +164,8 @@ def _run(args: argparse.Namespace, chosen: list, steps: int, warmup: int, pack: 
                 rec["note"] = "; ".join(x for x in (rec.get("note"), f"same run as {rec['same_as']}") if x)
                 suite.apply_target(rec, sc.name)
             else:
-                rec = suite.run_scenario(sc, steps=steps, warmup=warmup, pack=pack, max_processes=cap)
+                rec = suite.run_scenario(sc, steps=steps, warmup=warmup, pack=pack, max_processes=cap,
+                                         realtime_steps=rt_steps)
                 done[key] = rec
             rec["commit"] = commit
             rec["bench_seconds"] = round(_time.perf_counter() - t0, 1)

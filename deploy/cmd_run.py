@@ -38,6 +38,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--loss", help="packet drop probability per receiver, 0..1")
     p.add_argument("--max-time", help="simulated seconds before the run times out (> 0)")
     p.add_argument("--pack", help="robot VMs per host process (integer >= 1, default 1)")
+    p.add_argument("--clock", help="lockstep (default: every robot steps on the world's tick, "
+                   "deterministic) or realtime (every robot on its own 10 Hz wall clock)")
     p.add_argument("--out", help="output directory (default runs/<run id>)")
     p.add_argument("--script", action="append", default=[], metavar="[ROLE=]SPEC",
                    help="script 'module:Class' or file.py to run on every robot, or on ROLE's "
@@ -117,6 +119,11 @@ def build_config(args: argparse.Namespace) -> tuple[dict, int]:
     pack = int_arg("pack", args.pack, 1)
     loss = _float("loss", args.loss, 0.0, 1.0)
     max_time = _float("max-time", args.max_time, 0.0, open_lo=True)
+    from world.config import CLOCKS
+
+    clock = _choice("clock", getattr(args, "clock", None), CLOCKS)
+    if clock == "realtime" and getattr(args, "inprocess", False):
+        raise UsageError("--clock realtime: not with --inprocess; accepted: --clock lockstep")
     scripts = _scripts(args.script)
     seed = 1 if seed is None else seed
     if scripts and args.mission is None:
@@ -142,6 +149,8 @@ def build_config(args: argparse.Namespace) -> tuple[dict, int]:
             elif not r.get("script"):
                 raise UsageError(f"--script: no script for role {r['role']!r}; accepted: SPEC or "
                                  f"{r['role']}=SPEC")
+    if clock is not None:
+        cfg["clock"] = clock
     if pack is None:
         from deploy.supervisor import default_pack
 
@@ -163,8 +172,9 @@ def progress_line(info: dict) -> str:
 
 
 def print_summary(summary: dict, out_dir: str) -> None:
-    keys = ("completed", "reason", "sim_seconds", "steps", "wall_seconds", "robots",
-            "robot_steps_per_second", "trajectory_sha256", "states", "distortion")
+    keys = ("completed", "reason", "clock", "sim_seconds", "steps", "wall_seconds", "robots",
+            "robot_steps_per_second", "missed_deadline_pct", "deadline_misses",
+            "trajectory_sha256", "states", "distortion")
     print("summary:")
     for k in keys:
         if k in summary:

@@ -2,11 +2,14 @@
 
 ``run(config, out_dir, ...)`` resolves the run config, opens the embedded zenoh router on
 loopback (or uses an external one), writes ``config.json``, spawns the world
-(``python -m world``) and every robot host (``python -m runtime.host``) with ``subprocess``
-(each in its own session, so a terminal's Ctrl-C reaches only the supervisor, which then stops
-the run in order), relays progress, and on the end, on Ctrl-C or on SIGTERM stops and reaps
-every child. Children's output goes to ``OUT/logs/<name>.log``. Hosts and the world also exit on
-their own if the supervisor dies (they watch their parent).
+(``python -m world``) and the robot hosts with ``subprocess`` (each child in its own session,
+so a terminal's Ctrl-C reaches only the supervisor, which then stops the run in order), relays
+progress, and on the end, on Ctrl-C or on SIGTERM stops and reaps every child. By default
+(``launch="fork"``) one ``python -m deploy.launcher`` imports everything once and forks the
+hosts (start-up of hundreds of robot processes in seconds, not tens of seconds);
+``launch="spawn"`` starts one ``python -m runtime.host`` per host instead. Children's output goes
+to ``OUT/logs/<name>.log``. Hosts, the launcher and the world also exit on their own if the
+supervisor dies (they watch their parent).
 
 The sweep runner calls :func:`run` from worker processes; ``smartswarm run`` is a thin CLI on it.
 """
@@ -31,6 +34,7 @@ PROCESSES_PER_CORE = 128  # robots per core that still get one process each by d
 HOSTS_PER_CORE = 2  # host processes per core when packing by default
 STOP_GRACE = 10.0  # s the world gets to flush after a stop request
 KILL_GRACE = 3.0  # s between SIGTERM and SIGKILL
+LAUNCH_MODES = ("fork", "spawn")
 
 Progress = Callable[[dict], None]
 
@@ -113,10 +117,7 @@ class _Children:
             if not left:
                 break
             for n in left:
-                try:
-                    self.procs[n].send_signal(sig)
-                except ProcessLookupError:
-                    pass
+                _signal_group(self.procs[n], sig)
             end = _time.monotonic() + wait
             while self.alive() and _time.monotonic() < end:
                 _time.sleep(0.05)
@@ -125,14 +126,41 @@ class _Children:
                 p.wait(timeout=KILL_GRACE)
             except subprocess.TimeoutExpired:
                 pass
+            # A launcher's forked hosts share its process group: none may outlive the run.
+            if p.returncode is not None:
+                _signal_group(p, signal.SIGKILL)
+
+
+def _signal_group(p: subprocess.Popen, sig: int) -> None:
+    """``sig`` to the process group of child ``p`` (it leads its own session)."""
+    try:
+        if p.returncode is None:
+            p.send_signal(sig)
+        os.killpg(p.pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
 
 
 def _failed_host(children: _Children, cfg: dict) -> str | None:
-    """Why the run cannot start: a host process that already exited, else None."""
+    """Why the run cannot start: a host process (or the launcher) that already exited, else
+    None."""
     for h in cfg["hosts"]:
         p = children.procs.get(h["name"])
         if p is not None and p.poll() is not None:
             return f"host {h['name']} exited with code {p.returncode} at startup (see logs/{h['name']}.log)"
+    launcher = children.procs.get("launcher")
+    if launcher is not None:
+        try:
+            with open(os.path.join(children.logs, "exits.jsonl")) as f:
+                first = f.readline()
+            if first.endswith("\n"):
+                ex = json.loads(first)
+                return (f"host {ex['host']} exited with code {ex['code']} at startup "
+                        f"(see logs/{ex['host']}.log)")
+        except (OSError, ValueError, KeyError):
+            pass
+        if launcher.poll() is not None:
+            return f"the launcher exited with code {launcher.returncode} at startup (see logs/launcher.log)"
     return None
 
 
@@ -172,6 +200,7 @@ def run(
     announce: Callable[[str], None] | None = None,
     startup_timeout: float = 120.0,
     python: str | None = None,
+    launch: str = "fork",
 ) -> dict:
     """Run ``config`` (partial or full run config) as processes; returns the summary dict.
 
@@ -179,8 +208,11 @@ def run(
     endpoint (default: an embedded router on loopback at ``listen``, by default port 7447 if
     free, else any free port); ``progress(info)`` gets the world's
     progress messages (about 2 Hz); ``announce(endpoint)`` is called once the router is known.
-    The summary's ``reason`` is ``"interrupted"`` after Ctrl-C.
+    The summary's ``reason`` is ``"interrupted"`` after Ctrl-C. ``launch``: ``"fork"`` (one
+    launcher process forks the hosts) or ``"spawn"`` (one fresh interpreter per host).
     """
+    if launch not in LAUNCH_MODES:
+        raise ValueError(f"launch: {launch!r}; accepted: {', '.join(LAUNCH_MODES)}")
     if pack is None and "hosts" not in config:
         pack = default_pack(len(config.get("robots") or ()))
     cfg = resolve(config, pack=pack)
@@ -205,9 +237,13 @@ def run(
         extra = ["--zenoh-config", zenoh_config] if zenoh_config else []
         world = children.spawn("world", [py, "-m", "world", "--config", path,
                                          "--startup-timeout", str(startup_timeout), *extra])
-        for h in cfg["hosts"]:
-            children.spawn(h["name"], [py, "-m", "runtime.host", "--config", path,
-                                       "--host", h["name"], *extra])
+        if launch == "fork":
+            children.spawn("launcher", [py, "-m", "deploy.launcher", "--config", path, "--hosts",
+                                        ",".join(h["name"] for h in cfg["hosts"]), *extra])
+        else:
+            for h in cfg["hosts"]:
+                children.spawn(h["name"], [py, "-m", "runtime.host", "--config", path,
+                                           "--host", h["name"], *extra])
         started = False
         failed: str | None = None
         sent = -1e9

@@ -1,11 +1,14 @@
 """Robot host process: ``python -m runtime.host --config OUT/config.json --host h0``.
 
-Runs the VMs of one host of the run config (one robot by default, K with ``--pack K``) in
-lockstep with the world: it waits for ``tick/<host>``, steps every VM (``runtime.hostcore``) and
-answers with one ``act/<host>`` message. It declares liveliness tokens for itself and for each of
-its robots, serves ``robot/<id>/state`` (the VM snapshot, msgpack) and exits cleanly, closing
-its zenoh session, when the world sends ``stop``, when the world's token disappears, when its
-parent process dies, or on SIGINT/SIGTERM. Malformed ticks are counted and dropped.
+Runs the VMs of one host of the run config (one robot by default, K with ``--pack K``). In
+lockstep (the default clock) it waits for ``tick/<host>``, steps every VM
+(``runtime.hostcore``) and answers with one ``act/<host>`` message. In real time (config
+``"clock": "realtime"``) it steps every ``dt`` s of wall time on its own clock, on the latest
+``tick/<host>`` deliveries (``runtime.realtime``), and sends one ``act/<host>`` per step.
+It declares liveliness tokens for itself and for each of its robots, serves
+``robot/<id>/state`` (the VM snapshot, msgpack) and exits cleanly, closing its zenoh session,
+when the world sends ``stop``, when the world's token disappears, when its parent process
+dies, or on SIGINT/SIGTERM. Malformed ticks are counted and dropped.
 """
 from __future__ import annotations
 
@@ -14,9 +17,11 @@ import json
 import os
 import sys
 import threading
+import time as _time
 
 from runtime import keys, signals, wire
 from runtime.hostcore import HostCore, ScriptError
+from runtime.realtime import PeriodClock, merge_ticks, quiet
 
 POLL = 0.5  # s: how often the host checks that its parent and the world are still there
 
@@ -35,26 +40,41 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with open(args.config) as f:
             cfg = json.load(f)
-        hosts = {h["name"]: h for h in cfg["hosts"]}
-        if args.host not in hosts:
-            print(f"host: --host {args.host!r} not in config; accepted: {', '.join(hosts)}", file=sys.stderr)
-            return 2
-        mine = set(int(i) for i in hosts[args.host]["robots"])
-        core = HostCore(args.host, [r for r in cfg["robots"] if int(r["id"]) in mine], seed=int(cfg["seed"]))
-    except (OSError, ValueError, KeyError, ScriptError) as exc:
+    except (OSError, ValueError) as exc:
         print(f"host {args.host}: error: {exc}", file=sys.stderr)
+        return 2
+    return run_host(cfg, args.host, connect=args.connect, zenoh_config=args.zenoh_config)
+
+
+def run_host(cfg: dict, host: str, *, connect: str | None = None,
+             zenoh_config: str | None = None) -> int:
+    """Serve ``host`` of the run config ``cfg`` until the run ends; the exit code.
+
+    ``python -m runtime.host`` and the forking launcher (``runtime.launch``) both end here.
+    The clock is the config's ``clock``: ``lockstep`` (the world's ticks) or ``realtime``
+    (every host on its own ``dt`` period, :mod:`runtime.realtime`).
+    """
+    try:
+        hosts = {h["name"]: h for h in cfg["hosts"]}
+        if host not in hosts:
+            print(f"host: --host {host!r} not in config; accepted: {', '.join(hosts)}", file=sys.stderr)
+            return 2
+        mine = set(int(i) for i in hosts[host]["robots"])
+        core = HostCore(host, [r for r in cfg["robots"] if int(r["id"]) in mine], seed=int(cfg["seed"]))
+    except (OSError, ValueError, KeyError, ScriptError) as exc:
+        print(f"host {host}: error: {exc}", file=sys.stderr)
         return 2
     stopping = threading.Event()
     signals.block()  # the main thread blocks in zenoh: signals go to a watch thread
     from runtime.transport import Transport  # after the imports of scripts: no fork after zenoh
 
     run = cfg["run"]
+    realtime = cfg.get("clock", "lockstep") == "realtime"
     parent = os.getppid()
     lock = threading.Lock()  # snapshot queries arrive on zenoh's threads
-    malformed = 0
-    transport = Transport.client(args.connect or cfg["zenoh"]["connect"], args.zenoh_config)
+    transport = Transport.client(connect or cfg["zenoh"]["connect"], zenoh_config)
     try:
-        ticks = transport.channel(keys.tick(run, args.host))
+        ticks = transport.channel(keys.tick(run, host))
 
         def stop() -> None:
             stopping.set()
@@ -80,28 +100,98 @@ def main(argv: list[str] | None = None) -> int:
         core.start()
         watch = signals.SignalWatch(on_signal=stop, tick=check, poll=POLL)
         watch.start()
-        transport.token(keys.alive_host(run, args.host))  # last: the world starts on it
-        while not stopping.is_set():
-            data = ticks.recv()
-            if stopping.is_set():
-                break
-            try:
-                tick = wire.decode_tick(data)
-            except wire.WireError as exc:
-                malformed += 1
-                print(f"host {args.host}: dropped malformed tick ({malformed}): {exc}", file=sys.stderr)
-                continue
-            if tick.stop:
-                break
-            with lock:
-                act = core.step(tick)
-            transport.put(keys.act(run, args.host), wire.encode_act(act))
+        transport.token(keys.alive_host(run, host))  # last: the world starts on it
+        put = lambda data: transport.put(keys.act(run, host), data)  # noqa: E731
+        if realtime:
+            _realtime_loop(core, ticks, put, stopping, lock, float(cfg["dt"]))
+        else:
+            _lockstep_loop(core, ticks, put, stopping, lock)
         watch.stop()
     finally:
         with lock:
             core.stop()
         transport.close()
     return 0
+
+
+def _decode(host: str, data: bytes, bad: list[int]) -> wire.TickBatch | None:
+    """A tick, or None for a malformed one (counted in ``bad[0]`` and said on stderr)."""
+    try:
+        return wire.decode_tick(data)
+    except wire.WireError as exc:
+        bad[0] += 1
+        print(f"host {host}: dropped malformed tick ({bad[0]}): {exc}", file=sys.stderr)
+        return None
+
+
+def _lockstep_loop(core: HostCore, ticks, put, stopping: threading.Event,  # noqa: ANN001
+                   lock: threading.Lock) -> None:
+    """One step per world tick, answered at once."""
+    bad = [0]
+    while not stopping.is_set():
+        data = ticks.recv()
+        if stopping.is_set():
+            break
+        tick = _decode(core.name, data, bad)
+        if tick is None:
+            continue
+        if tick.stop:
+            break
+        with lock:
+            act = core.step(tick)
+        put(wire.encode_act(act))
+
+
+def _realtime_loop(core: HostCore, ticks, put, stopping: threading.Event,  # noqa: ANN001
+                   lock: threading.Lock, period: float) -> None:
+    """Step every ``period`` s of wall time on whatever the world delivered meanwhile.
+
+    The clock starts when the world's first delivery arrives (the world starts when every
+    host is up). A step ends when its act is encoded; a late one is reported to the world as
+    ``deadline_missed`` events of each robot of this host (``missed`` this time, ``total``).
+    """
+    bad = [0]
+    first = None
+    while first is None and not stopping.is_set():
+        data = ticks.recv()
+        if data and not stopping.is_set():
+            first = _decode(core.name, data, bad)
+    if first is None or first.stop:
+        return
+    clock = PeriodClock(period, _time.monotonic())
+    last = first
+    pending = [first]
+    ids = core.ids.tolist()
+    while not stopping.is_set():
+        wait = clock.start_time() - _time.monotonic()
+        if wait > 0 and stopping.wait(wait):
+            break
+        while (data := ticks.try_recv()) is not None:
+            if not data:
+                continue  # a wake (stop) or an empty sample
+            tick = _decode(core.name, data, bad)
+            if tick is not None:
+                pending.append(tick)
+        if any(tk.stop for tk in pending) or stopping.is_set():
+            break
+        tick = merge_ticks(pending) if pending else quiet(last)
+        if pending:
+            last = pending[-1]
+            pending = []
+        k = clock.k
+        tick.t, tick.time = k, round(k * period, 9)
+        with lock:
+            act = core.step(tick)
+        data = wire.encode_act(act)
+        deadline = clock.deadline()
+        missed = clock.finish(_time.monotonic())
+        if missed:
+            late = round(_time.monotonic() - deadline, 6)
+            events = [[rid, "deadline_missed", {"missed": missed, "total": clock.missed,
+                                                "late": late, "period": k}] for rid in ids]
+            act.events.extend(events)
+            data = wire.encode_act(act)
+        put(data)
 
 
 if __name__ == "__main__":

@@ -76,6 +76,11 @@ class Channel:
         """The next payload (blocking)."""
         return self._sub.recv().payload.to_bytes()  # type: ignore[attr-defined]
 
+    def try_recv(self) -> bytes | None:
+        """The next payload if one is queued, else ``None`` (never blocks)."""
+        s = self._sub.try_recv()  # type: ignore[attr-defined]
+        return None if s is None else s.payload.to_bytes()
+
     def wake(self) -> None:
         """Deliver an empty payload to this (local) subscriber, to unblock :meth:`recv`."""
         if not self._tx.closed:
@@ -136,15 +141,16 @@ class Transport:
         self._resources.append(sub)
         return Subscription(q, sub)
 
-    def channel(self, key: str, wake_key: str | None = None) -> "Channel":
+    def channel(self, key: str, wake_key: str | None = None, capacity: int = 1024) -> "Channel":
         """Samples of ``key`` received by a blocking :meth:`Channel.recv` in the caller's thread.
 
         Cheaper than :meth:`subscribe` (no Python callback on zenoh's threads, no queue): for
         the one hot subscriber of a host or of the world. :meth:`Channel.wake` unblocks the
         receiver with an empty payload put on ``wake_key`` (default ``key``, which must then be
-        concrete; a wildcard ``key`` needs a concrete ``wake_key`` it matches).
+        concrete; a wildcard ``key`` needs a concrete ``wake_key`` it matches). ``capacity``
+        samples wait at most (a full queue holds zenoh back: back-pressure, no loss).
         """
-        sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(1024))
+        sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
         self._resources.append(sub)
         return Channel(self, wake_key or key, sub)
 

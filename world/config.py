@@ -21,6 +21,7 @@ WORLD_DEFAULTS: dict[str, Any] = {
     "range_noise": 0.0, "record_every": 10, "deadline": 10.0,
 }
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+CLOCKS = ("lockstep", "realtime")  # DESIGN.md "Two clocks"; lockstep is the default
 
 
 class ConfigError(ValueError):
@@ -62,6 +63,9 @@ def resolve(partial: dict, *, pack: int | None = None, run: str | None = None) -
     cfg["seed"] = _int("seed", cfg.get("seed", 1), 0)
     cfg["dt"] = _num("dt", cfg.get("dt", DT), 0.0, lo_open=True)
     cfg["max_time"] = _num("max_time", cfg.get("max_time", 60.0), 0.0, lo_open=True)
+    cfg["clock"] = cfg.get("clock", CLOCKS[0])
+    if cfg["clock"] not in CLOCKS:
+        raise ConfigError(f"clock: {cfg['clock']!r}; accepted: {', '.join(CLOCKS)}")
     world = {**WORLD_DEFAULTS, **(cfg.get("world") or {})}
     unknown = sorted(set(world) - set(WORLD_DEFAULTS))
     if unknown:

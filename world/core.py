@@ -154,23 +154,7 @@ class WorldCore:
             cmd[idx] = act.cmd
             for j, k in enumerate(idx):
                 packets[k] = act.pkt[j]
-                st = act.status[j]
-                if st:
-                    changed = {key: v for key, v in st.items() if self.status[k].get(key, _MISSING) != v}
-                    if changed:
-                        self.status[k].update(changed)
-                        status_changed = True
-                        rows.append({"step": t, "time": time, "robot": int(self.ids[k]),
-                                     "kind": "status", **changed})
-            for robot, kind, fields in act.events:
-                rows.append({"step": t, "time": time, "robot": robot, "kind": kind, **fields})
-            for robot, reason in act.done:
-                if robot not in self.done:
-                    self.done[int(robot)] = str(reason)
-                    rows.append({"step": t, "time": time, "robot": robot, "kind": "done", "reason": reason})
-            for robot, text in act.errors:
-                self.errors += 1
-                rows.append({"step": t, "time": time, "robot": robot, "kind": "error", "text": text})
+            status_changed |= self._absorb(act, idx, rows)
         if self.dead:
             cmd[self._dead_mask] = 0.0
         if self.recorder is not None:
@@ -180,6 +164,31 @@ class WorldCore:
         self.physics.step(cmd)
         self.t += 1
         self._route(packets)
+
+    def _absorb(self, act: ActBatch, idx: np.ndarray, rows: list[dict]) -> bool:
+        """Status changes, events, done and errors of ``act`` (robots ``idx``) as event rows
+        of the current step; True if some status changed."""
+        t, time = self.t, self.time
+        status_changed = False
+        for j, k in enumerate(idx):
+            st = act.status[j]
+            if st:
+                changed = {key: v for key, v in st.items() if self.status[k].get(key, _MISSING) != v}
+                if changed:
+                    self.status[k].update(changed)
+                    status_changed = True
+                    rows.append({"step": t, "time": time, "robot": int(self.ids[k]),
+                                 "kind": "status", **changed})
+        for robot, kind, fields in act.events:
+            rows.append({"step": t, "time": time, "robot": robot, "kind": kind, **fields})
+        for robot, reason in act.done:
+            if robot not in self.done:
+                self.done[int(robot)] = str(reason)
+                rows.append({"step": t, "time": time, "robot": robot, "kind": "done", "reason": reason})
+        for robot, text in act.errors:
+            self.errors += 1
+            rows.append({"step": t, "time": time, "robot": robot, "kind": "error", "text": text})
+        return status_changed
 
     def mark_lost(self, host: str, why: str) -> list[int]:
         """Declare every robot of ``host`` lost (its process is gone); returns their ids."""

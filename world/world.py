@@ -1,5 +1,8 @@
 """The world process: ``python -m world --config OUT/config.json``.
 
+(This doc describes the lockstep clock; with ``"clock": "realtime"`` in the config the loop
+is ``world.realtime.RealtimeWorld``'s.)
+
 Owns simulated time: a :class:`world.core.WorldCore` (physics, radio medium, recording) driven
 over zenoh (through ``runtime.transport``). It waits until every host's liveliness token is up,
 then per step publishes ``tick/<host>`` to every host and waits for every ``act/<host>`` up to
@@ -76,17 +79,20 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 class WorldProcess:
     """The lockstep loop over a transport (see the module doc)."""
 
+    ACT_QUEUE = 1024  # acts waiting in the channel at most
+
     def __init__(self, cfg: dict, out_dir: str, transport: object, stopping: threading.Event) -> None:
         self.cfg = cfg
         self.run = cfg["run"]
         self.tx = transport
         self.stopping = stopping
         self.deadline = float(cfg["world"]["deadline"])
-        self.core = WorldCore(cfg, Recorder(out_dir, cfg, config_written=True))
+        self.core = self.make_core(cfg, Recorder(out_dir, cfg, config_written=True))
         self.stop_reason = "interrupted"
         # The hot path: a channel read in this thread. Anything that must interrupt the wait
         # for acts (deadline, lost host, stop) wakes it with an empty payload.
-        self.acts = transport.channel(keys.acts(self.run), wake_key=keys.act(self.run, "_wake"))
+        self.acts = transport.channel(keys.acts(self.run), wake_key=keys.act(self.run, "_wake"),
+                                      capacity=self.ACT_QUEUE)
         self.waiting = False
         self.hosts_alive = transport.watch(keys.alive_host(self.run, "*"), notify=self.nudge)
         self.control = transport.subscribe(keys.control(self.run), notify=self.nudge)
@@ -94,6 +100,9 @@ class WorldProcess:
         self.up: set[str] = set()
         self.misses: dict[str, int] = {}
         self.malformed = 0
+
+    def make_core(self, cfg: dict, recorder: Recorder) -> WorldCore:
+        return WorldCore(cfg, recorder)
 
     def nudge(self) -> None:
         """Wake the wait for acts (only while waiting: wakes must not pile up in the channel)."""
@@ -234,7 +243,12 @@ def main(argv: list[str] | None = None) -> int:
     world = None
     try:
         tx.token(keys.alive_world(cfg["run"]))
-        world = WorldProcess(cfg, out_dir, tx, stopping)
+        if cfg.get("clock", "lockstep") == "realtime":
+            from world.realtime import RealtimeWorld
+
+            world = RealtimeWorld(cfg, out_dir, tx, stopping)
+        else:
+            world = WorldProcess(cfg, out_dir, tx, stopping)
 
         def on_signal() -> None:
             stopping.set()

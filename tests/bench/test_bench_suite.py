@@ -60,10 +60,17 @@ def test_inprocess_record_and_breakdown():
     assert parts["world_medium"] > 0  # the timer wraps what the world core really calls
 
 
-def test_realtime_reported_not_available():
-    rec = run_scenario(scenarios.SCENARIOS["realtime-300"])
-    assert rec["status"] == "not available" and "real-time" in rec["note"]
-    assert rec["target_met"] is False
+def test_realtime_record():
+    """A small real-time swarm (each robot process on its own 10 Hz clock) for 2 s."""
+    tiny = Scenario("realtime-300", "realtime", 6, 0, mission="",
+                    script="agents.examples.aggregate:Aggregate")
+    rec = run_scenario(tiny, realtime_steps=20)
+    check_rates(rec)
+    assert rec["steps"] == 20 and rec["mode"] == "realtime"
+    assert rec["steps_per_second"] == pytest.approx(10.0, rel=0.2)  # the world keeps real time
+    assert rec["ready_seconds"] == rec["startup_seconds"] > 0
+    assert 0.0 <= rec["missed_deadline_pct"] <= 100.0 and rec["robot_periods"] >= 6 * 15
+    assert rec["target"].startswith("< 1 % missed") and isinstance(rec["target_met"], bool)
 
 
 def test_process_cap_skips():

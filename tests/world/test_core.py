@@ -106,6 +106,7 @@ def test_wire_round_trip_gives_identical_values(config):
     ("world", {"speed": 1}, "world.speed"),
     ("max_time", -1, "max_time"),
     ("robots", [], "robots"),
+    ("clock", "wallclock", "clock: 'wallclock'; accepted: lockstep, realtime"),
 ])
 def test_bad_config_fields_are_named(config, field, value, match):
     with pytest.raises(ConfigError, match=match):
