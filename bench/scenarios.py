@@ -9,7 +9,9 @@ group. Modes:
 - ``inprocess``: the whole swarm in one process, no zenoh (``world.inprocess``);
 - ``localsim``: the CP propagation experiment on ``runtime.localsim`` (stigmergy only);
 - ``realtime``: every robot process on its own 10 Hz wall clock (``"clock": "realtime"``),
-  for ``REALTIME_STEPS`` periods (60 s) unless ``--steps`` says otherwise.
+  for ``REALTIME_STEPS`` periods (60 s) unless ``--steps`` says otherwise;
+- ``realtime-packed``: the same with K VMs per host process (K as for ``packed``), each host
+  on its own 10 Hz clock.
 
 Groups: ``main`` (the issue's scenarios) and ``scale`` (steps/s and memory against the robot
 count, per mode). Selecting a group name selects all its scenarios; ``all`` selects both.
@@ -26,7 +28,7 @@ WARMUP_STEPS = 20  # steps run before the measured window (caches, first allocat
 STEPS = 200  # measured steps per scenario, unless --steps says otherwise
 REALTIME_STEPS = 600  # periods of the real-time scenario (60 s at dt), unless --steps says otherwise
 SCALE_COUNTS = (50, 100, 300, 1000, 2000)
-MODES = ("process", "packed", "inprocess", "localsim", "realtime")
+MODES = ("process", "packed", "inprocess", "localsim", "realtime", "realtime-packed")
 
 
 def guides_for(workers: int) -> int:
@@ -57,13 +59,14 @@ class Scenario:
     pack: int | None = None  # packed mode: None = default_pack(robots)
     description: str = ""
     script: str | None = None  # set: every robot runs this script, no mission (ad-hoc swarms)
+    world: tuple[tuple[str, object], ...] = ()  # run config "world" fields to override
 
     @property
     def robots(self) -> int:
         return self.workers + self.guides
 
     def pack_size(self, override: int | None = None) -> int:
-        if self.mode != "packed":
+        if self.mode not in ("packed", "realtime-packed"):
             return 1
         return override or self.pack or default_pack(self.robots)
 
@@ -95,6 +98,9 @@ def _main() -> list[Scenario]:
         Scenario("realtime-300", "realtime", 300, 0, mission="",
                  script="agents.examples.aggregate:Aggregate",
                  description="300 robot processes, each on its own 10 Hz clock (aggregation)"),
+        Scenario("realtime-300-packed", "realtime-packed", 300, 0, mission="",
+                 script="agents.examples.aggregate:Aggregate",
+                 description="300 robots in packed host processes, each host on its own 10 Hz clock"),
     ]
 
 

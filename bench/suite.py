@@ -50,6 +50,7 @@ TARGETS: dict[str, tuple[str, Callable[[dict], bool]]] = {
     "cpprop-5000": ("whole experiment < 60 s", lambda r: r["wall_seconds"] < 60),
     "realtime-300": ("< 1 % missed deadlines, ready < 10 s",
                      lambda r: r["missed_deadline_pct"] < 1.0 and r["ready_seconds"] < 10.0),
+    "realtime-300-packed": ("< 1 % missed deadlines", lambda r: r["missed_deadline_pct"] < 1.0),
 }
 
 Log = Callable[[str], None]
@@ -69,6 +70,8 @@ def mission_config(sc: Scenario, steps: int, warmup: int) -> dict:
 
         cfg = load_mission(sc.mission, workers=sc.workers, guides=sc.guides).run_config(SEED)
     cfg["max_time"] = round((warmup + steps) * DT, 6)
+    if sc.world:
+        cfg["world"] = {**(cfg.get("world") or {}), **dict(sc.world)}
     return cfg
 
 
@@ -194,11 +197,12 @@ def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log) ->
 
 
 # ---- real-time mode ----------------------------------------------------------------------------
-def run_realtime(sc: Scenario, steps: int, log: Log) -> dict:
-    """The scenario with every robot process on its own 10 Hz clock for ``steps`` periods."""
+def run_realtime(sc: Scenario, steps: int, pack: int, log: Log) -> dict:
+    """The scenario with every host process (``pack`` VMs) on its own 10 Hz clock for
+    ``steps`` periods."""
     from deploy.supervisor import run
 
-    rec = base_record(sc, steps, 0, 1)
+    rec = base_record(sc, steps, 0, pack)
     rec.update({"missed_deadline_pct": None, "ready_seconds": None, "deadline_misses": None,
                 "robot_periods": None, "world_late_periods": None})
     cfg = mission_config(sc, steps, 0)
@@ -221,17 +225,18 @@ def run_realtime(sc: Scenario, steps: int, log: Log) -> dict:
             cpu.setdefault("first", snap)
             cpu["last"] = snap
 
-    n_proc = sc.robots + 2  # hosts, the launcher, the world
+    hosts = -(-sc.robots // pack)
+    n_proc = hosts + 2  # hosts, the launcher, the world
     sampler = measure.Sampler(lambda: measure.descendants(me), period=_sample_period(n_proc))
     sampler.start()
     try:
         with tempfile.TemporaryDirectory(prefix="smartswarm-bench-") as out:
-            summary = run(cfg, out, pack=1, progress=progress,
+            summary = run(cfg, out, pack=pack, progress=progress,
                           startup_timeout=max(120.0, 0.5 * n_proc))
             world_log = _tail(os.path.join(out, "logs", "world.log"))
     finally:
         peak = sampler.stop()
-    rec["hosts"] = sc.robots
+    rec["hosts"] = hosts
     rec["wall_seconds"] = round(time.perf_counter() - t_start, 3)
     if started:
         rec["startup_seconds"] = rec["ready_seconds"] = round(started[0] - t_start, 3)
@@ -333,8 +338,8 @@ def run_scenario(sc: Scenario, *, steps: int = STEPS, warmup: int = WARMUP_STEPS
     """Run one scenario; always returns a record (``status`` ok, error, skipped, not available)."""
     p = sc.pack_size(pack)
     try:
-        if sc.mode == "realtime":
-            rec = run_realtime(sc, realtime_steps, log)
+        if sc.mode.startswith("realtime"):
+            rec = run_realtime(sc, realtime_steps, p, log)
         elif sc.mode == "localsim":
             rec = run_cpprop(sc, log)
         elif sc.mode == "inprocess":
@@ -367,7 +372,7 @@ def apply_target(rec: dict, name: str) -> dict:
 # ---- output -----------------------------------------------------------------------------------
 COLUMNS: list[tuple[str, str, int, str]] = [
     # (record key, header, width, format)
-    ("scenario", "scenario", 22, "s"), ("robots", "robots", 6, "d"), ("mode", "mode", 9, "s"),
+    ("scenario", "scenario", 22, "s"), ("robots", "robots", 6, "d"), ("mode", "mode", 15, "s"),
     ("pack", "pack", 4, "d"), ("steps_per_second", "steps/s", 8, ".1f"),
     ("robot_steps_per_second", "rsteps/s", 9, ".0f"), ("realtime_factor", "x real", 6, ".2f"),
     ("pss_mb_per_robot", "MiB/rob", 7, ".2f"), ("pss_mb_total", "MiB", 7, ".0f"),

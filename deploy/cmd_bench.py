@@ -158,7 +158,7 @@ def _run(args: argparse.Namespace, chosen: list, steps: int, warmup: int, pack: 
         for sc in chosen:
             key = sc.key(pack)
             t0 = _time.perf_counter()
-            if key in done and sc.mode not in ("realtime", "localsim"):
+            if key in done and sc.mode != "localsim" and not sc.mode.startswith("realtime"):
                 rec = {**done[key], "scenario": sc.name, "group": sc.group, "description": sc.description}
                 rec["same_as"] = done[key]["scenario"]
                 rec["note"] = "; ".join(x for x in (rec.get("note"), f"same run as {rec['same_as']}") if x)

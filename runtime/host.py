@@ -164,8 +164,8 @@ def _realtime_loop(core: HostCore, ticks, put, stopping: threading.Event,  # noq
     ids = core.ids.tolist()
     while not stopping.is_set():
         wait = clock.start_time() - _time.monotonic()
-        if wait > 0 and stopping.wait(wait):
-            break
+        if wait > 0:
+            _time.sleep(wait)  # cheaper than an Event wait; a stop waits at most one period
         while (data := ticks.try_recv()) is not None:
             if not data:
                 continue  # a wake (stop) or an empty sample

@@ -43,7 +43,7 @@ def test_range_determinism_and_packing(tmp_path):
             heard += 1
     assert heard > 1000  # robots did hear each other
 
-    b = run(cfg, str(tmp_path / "b"))
+    b = run(cfg, str(tmp_path / "b"), launch="spawn")  # one interpreter per host, no fork
     packed = run(cfg, str(tmp_path / "c"), pack=4)
     local = run_inprocess(cfg, str(tmp_path / "d"))
     assert a["trajectory_sha256"] == b["trajectory_sha256"]
