@@ -9,7 +9,10 @@ the launcher opens none) and runs :func:`runtime.host.run_host`, exactly as
 ``python -m runtime.host --config ... --host NAME`` (rewritten in place, for ``ps`` and the
 bench's process roles) and its output goes to ``OUT/logs/NAME.log``.
 
-The launcher stays as the children's parent: it reaps them and appends one line per exit to
+At most ``STARTING_PER_CORE`` hosts per core are starting at any time (a child says it is
+up, liveliness token declared, with one byte on a pipe): hundreds of processes starting at
+once only thrash the caches and starve the fork loop. The launcher stays as the children's
+parent: it reaps them and appends one line per exit to
 ``OUT/logs/exits.jsonl`` (``{"host", "code"}``; the supervisor reads it to notice a host that
 failed at start-up), forwards SIGTERM/SIGINT to them, and when its own parent (the supervisor)
 dies it terminates them and exits. The children watch their parent (this launcher) as every
@@ -23,15 +26,19 @@ import ctypes
 import gc
 import json
 import os
+import select
 import signal
 import sys
 import time
 import traceback
+from typing import TextIO
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # no BLAS thread pool to fork with
 
 POLL = 0.1  # s between reaps and parent checks
 TERM_GRACE = 3.0  # s the children get after SIGTERM before SIGKILL
+STARTING_PER_CORE = 16  # hosts starting at once, per core
+STALL = 2.0  # s without a host coming up after which the next ones start anyway
 REALTIME_HOST_NICE = 5  # real-time hosts run this much nicer than the world and the router
 
 
@@ -73,7 +80,8 @@ def preload(cfg: dict, hosts: set[str]) -> None:
             pass  # the host child reports it itself (exit code 2, in its log)
 
 
-def _child(cfg: dict, name: str, config_path: str, zenoh_config: str | None, logs: str) -> int:
+def _child(cfg: dict, name: str, config_path: str, zenoh_config: str | None, logs: str,
+           up: int) -> int:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGINT, signal.SIG_DFL)
     if cfg.get("clock") == "realtime":
@@ -88,7 +96,14 @@ def _child(cfg: dict, name: str, config_path: str, zenoh_config: str | None, log
     os.close(fd)
     from runtime.host import run_host
 
-    return run_host(cfg, name, zenoh_config=zenoh_config)
+    def ready() -> None:
+        try:
+            os.write(up, b".")  # one byte to the launcher: this host is up
+        except OSError:
+            pass  # the launcher has forked every host already and closed its end
+        os.close(up)
+
+    return run_host(cfg, name, zenoh_config=zenoh_config, ready=ready)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -117,16 +132,30 @@ def main(argv: list[str] | None = None) -> int:
     t_import = time.perf_counter() - t0
     gc.freeze()  # the imported objects stay out of the children's collections: fewer copied pages
     kids: dict[int, str] = {}
+    # At most STARTING hosts start at a time (each says when it is up through the pipe): a
+    # few hundred starting at once only thrash the caches and starve this loop.
+    up_r, up_w = os.pipe()
+    starting = 0
+    limit = STARTING_PER_CORE * (os.cpu_count() or 1)
     for name in names:
         if stop or os.getppid() != parent:
             break
+        waited = time.monotonic()
+        while starting >= limit and not stop and os.getppid() == parent:
+            got = _wait_up(up_r, kids, exits)
+            starting -= got
+            if got:
+                waited = time.monotonic()
+            elif time.monotonic() - waited > STALL:
+                starting = 0  # hosts slow to come up (or hung in a script's init): go on
         sys.stdout.flush()
         sys.stderr.flush()
         pid = os.fork()
         if pid == 0:
             code = 1
+            os.close(up_r)
             try:
-                code = _child(cfg, name, os.path.abspath(args.config), args.zenoh_config, logs)
+                code = _child(cfg, name, os.path.abspath(args.config), args.zenoh_config, logs, up_w)
             except BaseException:  # noqa: BLE001  (a child never returns into the launcher)
                 traceback.print_exc()
             finally:
@@ -136,22 +165,14 @@ def main(argv: list[str] | None = None) -> int:
                 finally:
                     os._exit(code)
         kids[pid] = name
+        starting += 1
+    os.close(up_w)
+    os.close(up_r)
     print(f"launcher: imports {t_import:.3f} s, {len(kids)} hosts forked in "
           f"{time.perf_counter() - t0 - t_import:.3f} s", flush=True)
     term_at = None
     while kids:
-        while kids:
-            try:
-                pid, status = os.waitpid(-1, os.WNOHANG)
-            except ChildProcessError:
-                kids.clear()
-                break
-            if pid == 0:
-                break
-            name = kids.pop(pid, None)
-            if name is not None:
-                exits.write(json.dumps({"host": name, "code": os.waitstatus_to_exitcode(status)}) + "\n")
-                exits.flush()
+        _reap(kids, exits)
         if not kids:
             break
         if term_at is None and (stop or os.getppid() != parent):
@@ -163,6 +184,33 @@ def main(argv: list[str] | None = None) -> int:
         time.sleep(POLL)
     exits.close()
     return 0
+
+
+def _wait_up(up_r: int, kids: dict[int, str], exits: TextIO) -> int:
+    """Hosts that came up or exited within ``POLL`` s (exited ones reaped)."""
+    got = 0
+    if select.select([up_r], [], [], POLL)[0]:
+        got += len(os.read(up_r, 4096))
+    return got + _reap(kids, exits)  # an exited host no longer starts (if it said up: harmless)
+
+
+def _reap(kids: dict[int, str], exits: TextIO) -> int:
+    """Reap every child that exited, one line each in ``exits``; how many."""
+    n = 0
+    while kids:
+        try:
+            pid, status = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            kids.clear()
+            break
+        if pid == 0:
+            break
+        name = kids.pop(pid, None)
+        if name is not None:
+            exits.write(json.dumps({"host": name, "code": os.waitstatus_to_exitcode(status)}) + "\n")
+            exits.flush()
+            n += 1
+    return n
 
 
 def _signal_all(kids: dict[int, str], sig: int) -> None:

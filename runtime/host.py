@@ -18,6 +18,7 @@ import os
 import sys
 import threading
 import time as _time
+from typing import Callable
 
 from runtime import keys, signals, wire
 from runtime.hostcore import HostCore, ScriptError
@@ -47,12 +48,13 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def run_host(cfg: dict, host: str, *, connect: str | None = None,
-             zenoh_config: str | None = None) -> int:
+             zenoh_config: str | None = None, ready: Callable[[], None] | None = None) -> int:
     """Serve ``host`` of the run config ``cfg`` until the run ends; the exit code.
 
     ``python -m runtime.host`` and the forking launcher (``runtime.launch``) both end here.
     The clock is the config's ``clock``: ``lockstep`` (the world's ticks) or ``realtime``
-    (every host on its own ``dt`` period, :mod:`runtime.realtime`).
+    (every host on its own ``dt`` period, :mod:`runtime.realtime`). ``ready()`` is called
+    once the host is up (its liveliness token declared).
     """
     try:
         hosts = {h["name"]: h for h in cfg["hosts"]}
@@ -101,6 +103,8 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
         watch = signals.SignalWatch(on_signal=stop, tick=check, poll=POLL)
         watch.start()
         transport.token(keys.alive_host(run, host))  # last: the world starts on it
+        if ready is not None:
+            ready()
         put = lambda data: transport.put(keys.act(run, host), data)  # noqa: E731
         if realtime:
             _realtime_loop(core, ticks, put, stopping, lock, float(cfg["dt"]))
