@@ -68,6 +68,7 @@ SECTIONS: dict[str, dict[str, tuple]] = {
         "k": ("num", 2.0, _POS), "alpha": ("num", 0.1, _NONNEG), "beta": ("num", 0.9, _NONNEG),
         "safety": ("num", 0.30, _NONNEG), "rigid_gain": ("num", 5.0, _POS),
         "fov_margin": ("num", 0.20, _NONNEG), "shape_table": ("str", "grow", ("grow", "fixed")),
+        "steering": ("str", "turn_first", ("turn_first", "plain")),
     },
     # Guide behaviour (SPEC.md section 4): distances m, speeds m/s, angles rad, times s.
     "guide": {
@@ -192,7 +193,7 @@ class Mission:
         wpose, gpose = place(n, g, seed, **m["placement"])
         centroid = [float(wpose[:, 0].mean()), float(wpose[:, 1].mean())]
         guide_ids = list(range(n, n + g))
-        worker_params = {"worker": dict(m["worker"])}
+        worker_params = {"worker": dict(m["worker"]), "drive": m["robot"]}
         guide_params = {
             "guide_ids": guide_ids, "workers": n, "centroid_mode": m["centroid"],
             "drive": m["robot"],

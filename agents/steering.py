@@ -7,11 +7,21 @@ controller's small speeds (a few cm/s) a robot drives for many seconds in the di
 happens to face. When the command is at least ``min_speed`` and more than ``turn_first`` off
 the robot's heading, :func:`steer` asks for a turn on the spot toward it instead (a vector
 behind the robot on the same side), and gives the command back once the robot faces it.
-It needs only the command itself (robot frame). Guides use it when the mission asks
-(``[guide] steering = "turn_first"``); by default they, like the workers, keep the plain drive
-of the reference, because in the runs measured so far turning on the spot at every change of
-direction slowed the formation down more than the arcs misled it. Holonomic robots get their
-command unchanged.
+It needs only the command itself (robot frame).
+
+Who uses it (measured on the 50-worker clover, Khepera, seed 1, in-process):
+
+- **Workers, by default** (``[worker] steering = "turn_first"``). With the plain drive a
+  worker answering a small bond force drives for seconds along its old heading, the rigid
+  formation flows like a liquid and, around 450 s into the run, leaks between two guides; the
+  guides then follow the leaked centroid and the clover was 3 m south of its course at 700 s,
+  a guide inside the cluster by 1100 s. Turning first, the guides' distances to the centroid
+  stayed within 0.1 m of their values at the start of movement from 450 s to 1750 s and the
+  course stayed within 0.6 m of the x axis over 2.7 m. ``"plain"`` gives the reference drive.
+- **Guides, on request** (``[guide] steering = "turn_first"``): measured, a turning rear
+  guide ends up inside the cluster within 300 s, so by default guides keep the plain drive.
+
+Holonomic robots get their command unchanged.
 """
 from __future__ import annotations
 

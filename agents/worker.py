@@ -15,7 +15,9 @@ heard on the guides' beacon (agents.roles):
   rest = its stored distance, no fov check, output × ``rigid_gain``.
 
 Params (``robot.params["worker"]``, from the mission): k, alpha, beta, safety, rigid_gain,
-fov_margin, shape_table.
+fov_margin, shape_table, steering (``"turn_first"``, the default, or ``"plain"``: how a
+differential-drive worker, ``robot.params["drive"] == "khepera"``, follows its command; see
+agents.steering).
 """
 from __future__ import annotations
 
@@ -25,10 +27,11 @@ from agents import WORKERS
 from agents.cp import CP_STIGMERGY, read_cp
 from agents.potential import worker_command
 from agents.roles import GuideTracker
+from agents.steering import steer
 from runtime import Robot, Script
 
 DEFAULTS = {"k": 2.0, "alpha": 0.1, "beta": 0.9, "safety": 0.30, "rigid_gain": 5.0,
-            "fov_margin": 0.20, "shape_table": "grow"}
+            "fov_margin": 0.20, "shape_table": "grow", "steering": "turn_first"}
 
 
 class Worker(Script):
@@ -36,6 +39,10 @@ class Worker(Script):
 
     def init(self, robot: Robot) -> None:
         self.p = {**DEFAULTS, **robot.params.get("worker", {})}
+        # turn on the spot before driving (agents.steering): without it a Khepera worker arcs
+        # for seconds along its old heading, the rigid formation flows and leaks between guides
+        self.differential = robot.params.get("drive") == "khepera" and \
+            self.p["steering"] == "turn_first"
         self.cp_stig = robot.stigmergy(CP_STIGMERGY)
         self.guides = GuideTracker(robot)
         robot.swarm(WORKERS).join()
@@ -88,4 +95,4 @@ class Worker(Script):
         u = worker_command(wxy[sel], rest, xy[~is_w], xy, k=p["k"], alpha=p["alpha"],
                            beta=p["beta"], rfov=float(cp["rfov"]), density=float(cp["density"]),
                            safety=p["safety"], gain=gain)
-        robot.goto(float(u[0]), float(u[1]))
+        robot.goto(*steer(float(u[0]), float(u[1]), self.differential))

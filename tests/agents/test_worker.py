@@ -90,3 +90,22 @@ def test_rigid_keeps_the_stored_distance_and_shape_the_density():
     vms, swarm = _pair(0.5, {"0": {**LOOSE, "mode": "shape"}})
     swarm.run(400)
     assert _gap(swarm) == pytest.approx(0.7, abs=0.03)
+
+
+@pytest.mark.parametrize("drive, steering, turns", [
+    ("khepera", "turn_first", True), ("khepera", "plain", False), ("holonomic", "turn_first", False)])
+def test_khepera_workers_turn_on_the_spot_before_backing_away(drive, steering, turns):
+    # Worker 0 faces +x with a worker 0.5 m ahead (closer than the density): the wanted command
+    # points straight behind it. Turning first, it asks for a spin (a vector 100 deg off its
+    # heading), the reference drive and holonomic robots get the raw command (180 deg).
+    params = {"drive": drive, "worker": {"steering": steering}}
+    vms = [VM(i, Worker(), role="worker", seed=1, params=params, localization=False) for i in (0, 1)]
+    vms.append(VM(9, CPWriter(), role="guide", seed=1, params={"schedule": {"0": LOOSE}},
+                  localization=True))
+    swarm = LocalSwarm(vms, np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 3.5]]), np.zeros(3),
+                       Medium(range_m=4.0), kinematics="static")
+    swarm.run(5)
+    vx, vy = swarm.cmd[0]
+    assert np.hypot(vx, vy) > 0.002  # it does want to move
+    angle = abs(np.degrees(np.arctan2(vy, vx)))
+    assert angle == pytest.approx(100.0 if turns else 180.0, abs=1.0)
