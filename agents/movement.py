@@ -16,6 +16,15 @@ formation drifts away from the goal. Clamped to a full stop (HOLD = 1), a waitin
 holds back the workers a waiting rear guide should push, and a 50-worker clover deadlocked
 8 m along the way; much lower (0.75), rear guides plough into a cluster that does not follow
 and split it. 0.9 leaves every guide creeping forward at 0.1·v at least.
+
+What sets the formation's speed. Workers are overdamped (velocity = command) and their bond
+terms roughly cancel over the swarm, so the centroid moves at about (Σ speeds of the workers
+that are fleeing a guide) / N, each at most vmax = 0.1 m/s: only workers within rfov of a
+guide that is behind them push the swarm forward. Measured on Khepera, 50 workers, seed 1,
+``v`` = 0.02: the clover (one guide behind) moves at 0.0019 m/s, the dumbbell (two guides
+behind) at 0.0054 m/s; raising ``v`` to 0.04 gave the clover only 0.0025 m/s, with its rear
+guide 0.6 m deep in the cluster. So a 10 m clover run on Khepera lasts about 5,500 s
+(the shipped clover missions allow 8,000 s), against the paper's 1,500-2,200 s.
 """
 from __future__ import annotations
 
