@@ -6,8 +6,6 @@ import sys
 from pathlib import Path
 
 from deploy.cli import UsageError
-from deploy.experiments.replay import ReplayError, render
-from world.metrics import RecordingError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -23,6 +21,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from deploy.experiments.replay import ReplayError, render  # not at registration (start-up)
+    from world.metrics import RecordingError
+
     run_dir = Path(args.dir)
     if not (run_dir / "trajectory.csv").is_file():
         raise UsageError(f"DIR: {run_dir} holds no trajectory.csv (a run's out dir is expected)")

@@ -6,7 +6,6 @@ import sys
 from pathlib import Path
 
 from deploy.cli import UsageError
-from deploy.experiments.report import ReportError, write_report
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -21,6 +20,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    # Imported here, not at module level: every `smartswarm` command imports this module to
+    # register its parser, and pandas + matplotlib cost seconds of start-up.
+    from deploy.experiments.report import ReportError, write_report
+
     out = Path(args.dir)
     if not out.is_dir():
         raise UsageError(f"DIR: {out} is not a directory")

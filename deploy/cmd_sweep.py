@@ -12,7 +12,6 @@ import tomllib
 from pathlib import Path
 
 from deploy.cli import UsageError
-from deploy.experiments import runner, sweepspec, table
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -60,6 +59,7 @@ def _assignment(text: str) -> tuple[str, object]:
 
 def select(sweep: sweepspec.Sweep, only: list[str]) -> sweepspec.Sweep:
     """The runs of ``sweep`` matching every ``FIELD=V1,V2`` filter (values compared as text)."""
+    from deploy.experiments import sweepspec
     runs = sweep.runs
     for spec in only:
         field, sep, values = spec.partition("=")
@@ -76,6 +76,10 @@ def select(sweep: sweepspec.Sweep, only: list[str]) -> sweepspec.Sweep:
 
 
 def main(args: argparse.Namespace) -> int:
+    # Imported here, not at module level: every `smartswarm` command imports this module to
+    # register its parser, and the sweep tables pull in pandas.
+    from deploy.experiments import runner, sweepspec, table
+
     if args.jobs < 1 or args.jobs > 4 * (os.cpu_count() or 1):
         raise UsageError(f"--jobs: expected 1..{4 * (os.cpu_count() or 1)}, got {args.jobs}")
     path = shipped_sweep(args.sweep)
