@@ -119,8 +119,6 @@ def _tail(path: str) -> str:
 
 def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log) -> dict:
     """A mission scenario as processes over zenoh (supervisor in this process)."""
-    from deploy.supervisor import run
-
     rec = base_record(sc, steps, warmup, pack)
     cfg = mission_config(sc, steps, warmup)
     me = os.getpid()
@@ -154,15 +152,7 @@ def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log) ->
             cpu["last"] = snap
 
     n_proc = -(-sc.robots // pack) + 1
-    sampler = measure.Sampler(lambda: measure.descendants(me), period=_sample_period(n_proc))
-    sampler.start()
-    try:
-        with tempfile.TemporaryDirectory(prefix="smartswarm-bench-") as out:
-            summary = run(cfg, out, pack=pack, progress=progress,
-                          startup_timeout=max(120.0, 0.5 * n_proc))
-            world_log = _tail(os.path.join(out, "logs", "world.log"))
-    finally:
-        peak = sampler.stop()
+    summary, world_log, peak = _supervised(cfg, pack, n_proc, progress)
     rec["hosts"] = n_proc - 1
     rec["wall_seconds"] = round(time.perf_counter() - t_start, 3)
     if started:
@@ -183,25 +173,47 @@ def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log) ->
         rec["note"] = (rec["note"] + "; " if rec["note"] else "") + "rate includes warm-up (run too short for two progress marks)"
     else:
         return rec
-    cpu_steps = cpu["last"].step - cpu["first"].step if "first" in cpu else 0
-    if cpu_steps > 0:
-        spent = cpu["last"].minus(cpu["first"])
-        measured = cpu_steps
-        per = {f"{role}_{cls}": round(1e3 * sec / measured, 3) for (role, cls), sec in sorted(spent.items())}
-        rec["breakdown"] = {"cpu_ms_per_step": per,
-                            "cpu_cores_busy": round(sum(spent.values()) / (cpu["last"].wall - cpu["first"].wall), 2)}
-        rec["world_ms_per_step"] = per.get("world_main", 0.0)
-        rec["host_ms_per_step"] = round(per.get("host_main", 0.0), 3)
-        rec["transport_ms_per_step"] = round(sum(v for k, v in per.items() if k.endswith("_zenoh")), 3)
+    _cpu_split(rec, cpu)
     return rec
+
+
+def _supervised(cfg: dict, pack: int, n_proc: int, progress: Callable[[dict], None]
+                ) -> tuple[dict, str, int]:
+    """Run ``cfg`` under the supervisor in this process, PSS sampled: (summary, the world
+    log's last line, peak PSS KiB)."""
+    from deploy.supervisor import run
+
+    me = os.getpid()
+    sampler = measure.Sampler(lambda: measure.descendants(me), period=_sample_period(n_proc))
+    sampler.start()
+    try:
+        with tempfile.TemporaryDirectory(prefix="smartswarm-bench-") as out:
+            summary = run(cfg, out, pack=pack, progress=progress,
+                          startup_timeout=max(120.0, 0.5 * n_proc))
+            world_log = _tail(os.path.join(out, "logs", "world.log"))
+    finally:
+        peak = sampler.stop()
+    return summary, world_log, peak
+
+
+def _cpu_split(rec: dict, cpu: dict[str, measure.CpuSnapshot]) -> None:
+    """CPU ms per step by (process role, thread class) between the first and last snapshot."""
+    cpu_steps = cpu["last"].step - cpu["first"].step if "first" in cpu else 0
+    if cpu_steps <= 0:
+        return
+    spent = cpu["last"].minus(cpu["first"])
+    per = {f"{role}_{cls}": round(1e3 * sec / cpu_steps, 3) for (role, cls), sec in sorted(spent.items())}
+    rec["breakdown"] = {"cpu_ms_per_step": per,
+                        "cpu_cores_busy": round(sum(spent.values()) / (cpu["last"].wall - cpu["first"].wall), 2)}
+    rec["world_ms_per_step"] = per.get("world_main", 0.0)
+    rec["host_ms_per_step"] = round(per.get("host_main", 0.0), 3)
+    rec["transport_ms_per_step"] = round(sum(v for k, v in per.items() if k.endswith("_zenoh")), 3)
 
 
 # ---- real-time mode ----------------------------------------------------------------------------
 def run_realtime(sc: Scenario, steps: int, pack: int, log: Log) -> dict:
     """The scenario with every host process (``pack`` VMs) on its own 10 Hz clock for
     ``steps`` periods."""
-    from deploy.supervisor import run
-
     rec = base_record(sc, steps, 0, pack)
     rec.update({"missed_deadline_pct": None, "ready_seconds": None, "deadline_misses": None,
                 "robot_periods": None, "world_late_periods": None})
@@ -226,16 +238,7 @@ def run_realtime(sc: Scenario, steps: int, pack: int, log: Log) -> dict:
             cpu["last"] = snap
 
     hosts = -(-sc.robots // pack)
-    n_proc = hosts + 2  # hosts, the launcher, the world
-    sampler = measure.Sampler(lambda: measure.descendants(me), period=_sample_period(n_proc))
-    sampler.start()
-    try:
-        with tempfile.TemporaryDirectory(prefix="smartswarm-bench-") as out:
-            summary = run(cfg, out, pack=pack, progress=progress,
-                          startup_timeout=max(120.0, 0.5 * n_proc))
-            world_log = _tail(os.path.join(out, "logs", "world.log"))
-    finally:
-        peak = sampler.stop()
+    summary, world_log, peak = _supervised(cfg, pack, hosts + 2, progress)  # + launcher, world
     rec["hosts"] = hosts
     rec["wall_seconds"] = round(time.perf_counter() - t_start, 3)
     if started:
@@ -251,15 +254,7 @@ def run_realtime(sc: Scenario, steps: int, pack: int, log: Log) -> dict:
         rec["robot_steps_done_per_second"] = round(int(summary.get("robot_steps", 0)) / wall, 1)
     for key in ("missed_deadline_pct", "deadline_misses", "robot_periods", "world_late_periods"):
         rec[key] = summary.get(key)
-    if "first" in cpu and cpu["last"].step > cpu["first"].step:
-        spent = cpu["last"].minus(cpu["first"])
-        n = cpu["last"].step - cpu["first"].step
-        per = {f"{role}_{cls}": round(1e3 * sec / n, 3) for (role, cls), sec in sorted(spent.items())}
-        rec["breakdown"] = {"cpu_ms_per_step": per,
-                            "cpu_cores_busy": round(sum(spent.values()) / (cpu["last"].wall - cpu["first"].wall), 2)}
-        rec["world_ms_per_step"] = per.get("world_main", 0.0)
-        rec["host_ms_per_step"] = round(per.get("host_main", 0.0), 3)
-        rec["transport_ms_per_step"] = round(sum(v for k, v in per.items() if k.endswith("_zenoh")), 3)
+    _cpu_split(rec, cpu)
     rec["note"] = "; ".join(x for x in (rec["note"], f"missed deadlines {rec['missed_deadline_pct']} %, "
                                         f"ready in {rec['ready_seconds']} s") if x)
     return rec

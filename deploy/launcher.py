@@ -108,11 +108,10 @@ def _child(cfg: dict, name: str, config_path: str, zenoh_config: str | None, log
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    try:
-        with open(args.config) as f:
-            cfg = json.load(f)
-    except (OSError, ValueError) as exc:
-        print(f"launcher: error: --config: {exc}", file=sys.stderr)
+    from runtime.host import read_config
+
+    cfg = read_config(args.config, "launcher: --config")
+    if cfg is None:
         return 2
     names = [h for h in args.hosts.split(",") if h]
     known = {h["name"] for h in cfg["hosts"]}

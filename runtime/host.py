@@ -36,13 +36,20 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+def read_config(path: str, who: str) -> dict | None:
+    """The run config at ``path``, or None after a one-line error on stderr naming ``who``."""
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, ValueError) as exc:
+        print(f"{who}: error: {exc}", file=sys.stderr)
+        return None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    try:
-        with open(args.config) as f:
-            cfg = json.load(f)
-    except (OSError, ValueError) as exc:
-        print(f"host {args.host}: error: {exc}", file=sys.stderr)
+    cfg = read_config(args.config, f"host {args.host}")
+    if cfg is None:
         return 2
     return run_host(cfg, args.host, connect=args.connect, zenoh_config=args.zenoh_config)
 

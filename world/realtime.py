@@ -29,7 +29,7 @@ from runtime import keys, wire
 from runtime.realtime import PeriodClock
 from runtime.wire import ActBatch
 from world.core import WorldCore
-from world.world import PROGRESS_EVERY, WorldProcess
+from world.world import WorldProcess
 
 STALE = 1.0  # s without an act after which a robot's command is zero
 PACKET_BACKLOG = 8  # packets of one robot waiting to be relayed at most (then the oldest goes)
@@ -132,8 +132,8 @@ class RealtimeWorld(WorldProcess):
                 self.malformed += 1
                 print(f"world: dropped malformed act ({self.malformed}): {exc}", file=sys.stderr)
 
-    def _publish(self, stop: bool = False) -> None:
-        for host, batch in self.core.tick_batches(stop=stop).items():
+    def _publish(self) -> None:
+        for host, batch in self.core.tick_batches().items():
             self.tx.put(keys.tick(self.run, host), wire.encode_tick(batch))
 
     def loop(self, startup_timeout: float) -> dict:
@@ -179,19 +179,10 @@ class RealtimeWorld(WorldProcess):
                         break
                     self._publish()
                     clock.finish(_time.monotonic())
-                    pnow = _time.perf_counter()
-                    if pnow - last >= PROGRESS_EVERY:
-                        last = pnow
-                        self.tx.put(keys.progress(self.run), wire.pack(core.progress(pnow - t0)))
+                    last = self.progress_due(last, t0)
             if self.stopping.is_set() and reason == "interrupted":
                 reason = self.stop_reason
         finally:
-            self._publish(stop=True)
-            core.record()
-            wall = _time.perf_counter() - t0
-            base = core.summary(completed, reason, wall)
-            base["malformed_acts"] = self.malformed
-            base["world_late_periods"] = clock.missed if clock is not None else 0
-            summary = core.recorder.finish(base)
-            self.tx.put(keys.progress(self.run), wire.pack({**core.progress(wall), "final": True}))
+            summary = self.end(completed, reason, t0,
+                               {"world_late_periods": clock.missed if clock is not None else 0})
         return summary

@@ -207,21 +207,34 @@ class WorldProcess:
                         completed, reason = end
                         break
                     self.step()
-                    now = _time.perf_counter()
-                    if now - last >= PROGRESS_EVERY:
-                        last = now
-                        self.tx.put(keys.progress(self.run), wire.pack(core.progress(now - t0)))
+                    last = self.progress_due(last, t0)
             if self.stopping.is_set() and reason == "interrupted":
                 reason = self.stop_reason
         finally:
-            for host, batch in core.tick_batches(stop=True).items():
-                self.tx.put(keys.tick(self.run, host), wire.encode_tick(batch))
-            core.record()
-            wall = _time.perf_counter() - t0
-            base = core.summary(completed, reason, wall)
-            base["malformed_acts"] = self.malformed
-            summary = core.recorder.finish(base)
-            self.tx.put(keys.progress(self.run), wire.pack({**core.progress(wall), "final": True}))
+            summary = self.end(completed, reason, t0)
+        return summary
+
+    def progress_due(self, last: float, t0: float) -> float:
+        """Publish progress if ``PROGRESS_EVERY`` s passed since ``last``; the new ``last``."""
+        now = _time.perf_counter()
+        if now - last < PROGRESS_EVERY:
+            return last
+        self.tx.put(keys.progress(self.run), wire.pack(self.core.progress(now - t0)))
+        return now
+
+    def end(self, completed: bool, reason: str, t0: float, extra: dict | None = None) -> dict:
+        """Stop every host, record the last step, write ``summary.json`` (plus ``extra``
+        fields) and publish the final progress; the summary."""
+        core = self.core
+        for host, batch in core.tick_batches(stop=True).items():
+            self.tx.put(keys.tick(self.run, host), wire.encode_tick(batch))
+        core.record()
+        wall = _time.perf_counter() - t0
+        base = core.summary(completed, reason, wall)
+        base["malformed_acts"] = self.malformed
+        base.update(extra or {})
+        summary = core.recorder.finish(base)
+        self.tx.put(keys.progress(self.run), wire.pack({**core.progress(wall), "final": True}))
         return summary
 
 
