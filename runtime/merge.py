@@ -22,7 +22,8 @@ _MISSING = object()
 class Entry:
     """One version of a key: ``value``, ``robot`` (writer id), ``stamp``, ``deleted``."""
 
-    __slots__ = ("key", "stamp", "writer", "base", "dtime", "raw", "_value", "hash", "_wire")
+    __slots__ = ("key", "stamp", "writer", "base", "dtime", "raw", "_value", "hash", "_wire",
+                 "sent")
 
     def __init__(self, key: Key, stamp: int, writer: int, base: int, dtime: float | None,
                  raw: bytes) -> None:
@@ -35,6 +36,7 @@ class Entry:
         self._value: Any = _MISSING
         self._wire: tuple[Key, str | None, bytes] | None = None
         self.hash = 0             # set when stored (see _version_hash)
+        self.sent = -(1 << 62)    # step this robot last queued it for sending
 
     @property
     def value(self) -> Any:

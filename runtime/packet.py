@@ -231,6 +231,7 @@ def decode(data: bytes) -> dict[str, Any]:
             _check(type(base) is int and 0 <= base < 2**63, "'g' base not in [0, 2**63)")
             _check(dtime is None or isinstance(dtime, (int, float)), "'g' dtime not a number")
             _check(isinstance(raw, bytes), "'g' raw value not bytes")
+        msg["g"] = Items(g)
     d = msg.get("d")
     if d is not None:
         _check(isinstance(d, list), "'d' is not a list")
@@ -246,6 +247,20 @@ def decode(data: bytes) -> dict[str, Any]:
             _check(isinstance(it, list) and len(it) == 2 and isinstance(it[0], _KEY_TYPES)
                    and isinstance(it[1], _KEY_TYPES), "'q' item malformed")
     return msg
+
+
+class Items(list):
+    """A decoded packet's "g" list, with ``ids``: the frozenset of its versions' identities
+    ``(sid, key, stamp, writer)``, so a receiver holding all of them (a dense swarm's common
+    case: the same versions relayed by every neighbour) skips the packet's entries with one
+    set comparison (``StigmergyHub.on_entries``)."""
+
+    __slots__ = ("idl", "ids")
+
+    def __init__(self, items: list) -> None:
+        super().__init__(items)
+        self.idl = [(it[0], it[2], it[3], it[4]) for it in items]   # in item order
+        self.ids = frozenset(self.idl)
 
 
 # One broadcast packet reaches every neighbour: in a process that runs many VMs (a packed

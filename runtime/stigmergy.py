@@ -30,6 +30,12 @@ Semantics:
   if fewer than ``VMConfig.digest_redundancy`` neighbours echo a new version within
   ``VMConfig.echo_delay`` steps it resends it (twice at most): cheap insurance on lossy,
   sparse links, silent in dense swarms.
+- In a dense swarm every version is heard from every neighbour that relayed it: a packet
+  holding only versions this robot already has costs one set comparison (the decoded
+  packet carries its items' identities, see ``packet.Items``), a loser heard again is
+  answered without running the merge rule again, and a version queued in this step or the
+  last is not queued again however many neighbours' digests ask for it (their packets were
+  built before our copy reached them: ``StigmergyHub.send``).
 - Anti-entropy: robots exchange small digests (entry count, hash and Lamport clock per
   replica, and a summary over all replicas) on a Trickle timer, between ``VMConfig.digest_period`` and
   ``digest_period_max`` steps apart; on a mismatch both sides re-send their entries, so late
@@ -149,16 +155,21 @@ class Stigmergy:
             return False
         wire = e.wire(self.id, self.rule.name)
         self._hub.outbox.push(self.cls, ("g", self.id, key), "g", wire, what)  # may raise
+        e.sent = self._hub.step
         self.clock = stamp
         self._store(key, e, cur)
         return True
 
     def _store(self, key: Key, e: Entry, cur: Entry | None) -> None:
-        self._hub.changed(self)
-        self._hub.echo_later(self, key, e)
+        hub = self._hub
+        hub.changed(self)
+        hub.echo_later(self, key, e)
+        held = hub.held
         if cur is not None:
             self.digest_hash ^= cur.hash
             self.live -= cur.dtime is None
+            held.discard((self.id, key, cur.stamp, cur.writer))
+        held.add((self.id, key, e.stamp, e.writer))
         self.entries[key] = e
         e.hash = version_hash(e)
         self.digest_hash ^= e.hash
@@ -179,20 +190,26 @@ class Stigmergy:
             self.clock = stamp
         if dtime is not None and hub.time - dtime > hub.tombstone_ttl:
             return False  # an expired tombstone: already collected elsewhere
+        rule = self.rule
+        if cur is not None and rule is LWW and (stamp, writer) < (cur.stamp, cur.writer):
+            hub.send(self, key, cur)   # the sender is behind (the case below, without an Entry)
+            return False
         e = Entry(key, stamp, writer, base, dtime, raw)
         try:
-            keep_ours = cur is not None and not self.rule.wins(key, e, cur)
+            keep_ours = cur is not None and not rule.wins(key, e, cur)
         except Exception:
             hub.on_error()  # a script's merge rule raised: keep what we hold
             return False
         if keep_ours:
             # The sender is behind: send it (and everyone around) the version we hold.
-            hub.outbox.relay(self.cls, ("g", self.id, key), "g",
-                             cur.wire(self.id, self.rule.name))
+            # Remember the loser: the neighbours that relayed it are heard again (and
+            # ``on_entries`` then answers without decoding its value for the rule).
+            hub.beaten_by(self, key, stamp, writer, cur)
+            hub.send(self, key, cur)
             return False
         hub.stats["merges"] += 1
         self._store(key, e, cur)
-        hub.outbox.relay(self.cls, ("g", self.id, key), "g", e.wire(self.id, self.rule.name))
+        hub.send(self, key, e)
         if cur is not None and cur.writer == hub.robot_id and writer != hub.robot_id \
                 and self._lost is not None:
             try:
@@ -203,25 +220,30 @@ class Stigmergy:
 
     def repair(self, their_clock: int, step: int, period: int) -> None:
         """A neighbour's digest differs: send what it cannot have seen (stamps above its
-        clock); if that is nothing, re-send every entry, at most once per ``period`` steps."""
+        clock); if that is nothing, re-send every entry, at most once per ``period`` steps.
+        Versions sent in this step or the last are on their way already (``StigmergyHub.send``):
+        a digest heard while a flood passes does not send the replica again."""
         hub = self._hub
-        sent = False
+        send = hub.send
+        newer = False
         for k, e in self.entries.items():
             if e.stamp > their_clock:
-                hub.outbox.relay(self.cls, ("g", self.id, k), "g",
-                                 e.wire(self.id, self.rule.name))
-                sent = True
-        if sent or step - self._last_repair < period:
+                send(self, k, e)
+                newer = True
+        if newer or step - self._last_repair < period:
             return
         self._last_repair = step
         for k, e in self.entries.items():
-            hub.outbox.relay(self.cls, ("g", self.id, k), "g", e.wire(self.id, self.rule.name))
+            send(self, k, e)
 
     def collect(self, now: float, ttl: float) -> None:
         """Drop tombstones older than ``ttl`` seconds."""
         dead = [k for k, e in self.entries.items() if e.dtime is not None and now - e.dtime > ttl]
+        held = self._hub.held
         for k in dead:
-            self.digest_hash ^= self.entries.pop(k).hash
+            e = self.entries.pop(k)
+            self.digest_hash ^= e.hash
+            held.discard((self.id, k, e.stamp, e.writer))
         if dead:
             self._hub.changed(self, news=False)
 
@@ -283,6 +305,12 @@ class StigmergyHub:
         self.echo_delay = echo_delay
         self._nbr_count = 0
         self._echoes: deque[tuple[int, Stigmergy, Key]] = deque()   # (due step, replica, key)
+        self._open = 0      # echo checks still waiting for echoes (records in the _echo dicts)
+        # identities (sid, key, stamp, writer) of every version held, for on_entries
+        self.held: set[tuple] = set()
+        # versions lately refused by the merge rule: identity -> (replica, key, the version
+        # that beat it, rule); valid while that version is held under that rule
+        self._beaten: dict[tuple, tuple] = {}
         self.stats = {"merges": 0, "duplicates": 0, "digest_mismatch": 0,
                       "summary_mismatch": 0, "queries": 0, "resends": 0}
 
@@ -325,6 +353,8 @@ class StigmergyHub:
         Alone, there is nobody to resend to: the digests serve whoever comes."""
         if self.echo_delay <= 0 or not self._nbr_count:
             return
+        if key not in s._echo:
+            self._open += 1
         s._echo[key] = [e.stamp, e.writer, 0, ECHO_ROUNDS]
         self._echoes.append((self.step + self.echo_delay, s, key))
 
@@ -336,16 +366,44 @@ class StigmergyHub:
         while echoes and echoes[0][0] <= step:
             _, s, key = echoes.popleft()
             ec = s._echo.get(key)
+            if ec is None:
+                continue  # echoed enough already
             e = s.entries.get(key)
-            if ec is None or e is None or e.stamp != ec[0] or e.writer != ec[1]:
+            if e is None:   # collected since
+                del s._echo[key]
+                self._open -= 1
+                continue
+            if e.stamp != ec[0] or e.writer != ec[1]:
                 continue  # superseded since; its own check is queued
             if ec[2] >= self.trickle.k or ec[3] <= 0:
                 del s._echo[key]
+                self._open -= 1
                 continue
             ec[3] -= 1
             self.stats["resends"] += 1
+            e.sent = step
             self.outbox.relay(s.cls, ("g", s.id, key), "g", e.wire(s.id, s.rule.name))
             echoes.append((step + self.echo_delay, s, key))
+
+    def send(self, s: Stigmergy, key: Key, e: Entry) -> None:
+        """Queue version ``e`` of ``s[key]`` for the neighbours, unless it was queued in this
+        step or the last. One hop per step: whatever a neighbour's packet heard now says, it
+        was built before our copy of that step reached it, so that copy (or the one still
+        queued) already answers it; a version this robot holds is sent at most once per two
+        steps however many neighbours ask. If a copy is lost, the echo check and the next
+        digest exchange send it again."""
+        step = self.step
+        if e.sent >= step - 1:
+            return
+        e.sent = step
+        self.outbox.relay(s.cls, ("g", s.id, key), "g", e.wire(s.id, s.rule.name))
+
+    def beaten_by(self, s: Stigmergy, key: Key, stamp: int, writer: int, cur: Entry) -> None:
+        """Remember that version (stamp, writer) of ``s[key]`` lost to ``cur``."""
+        beaten = self._beaten
+        if len(beaten) >= 256:   # a few live conflicts at a time; bounded memory
+            beaten.clear()
+        beaten[(s.id, key, stamp, writer)] = (s, key, cur, s.rule)
 
     def summary(self) -> tuple[int, int]:
         """(number of non-empty replicas, xor of their ``part()``)."""
@@ -361,8 +419,46 @@ class StigmergyHub:
     # -- incoming --
 
     def on_entries(self, items: list[list]) -> None:
-        for sid, rule, key, stamp, writer, base, dtime, raw in items:
-            self._replica(sid, rule).merge(key, stamp, writer, base, dtime, raw)
+        """Merge a packet's "g" items. In a dense swarm most are versions already held,
+        relayed by every neighbour: a packet holding only those (and no echo check waiting
+        for copies) costs one set comparison, and each of the others one set lookup
+        (``packet.Items``: the items' identities, computed once per process)."""
+        held = self.held
+        idl = getattr(items, "idl", None)
+        if idl is None:
+            idl = [(it[0], it[2], it[3], it[4]) for it in items]
+        elif not self._open and items.ids <= held:
+            self.stats["duplicates"] += len(idl)
+            return
+        stigs = self.stigs
+        beaten = self._beaten
+        dups = 0
+        for it, ident in zip(items, idl):
+            if ident in held:
+                # a version held, relayed by another neighbour: an echo
+                dups += 1
+                if self._open:
+                    s = stigs[ident[0]]
+                    ec = s._echo.get(ident[1])
+                    if ec is not None and ec[0] == ident[2] and ec[1] == ident[3]:
+                        ec[2] += 1
+                        if ec[2] >= self.trickle.k:   # echoed enough: no resend will be due
+                            del s._echo[ident[1]]
+                            self._open -= 1
+                continue
+            b = beaten.get(ident)
+            if b is not None:
+                s, key, cur, rule = b
+                if s.entries.get(key) is cur and s.rule is rule:
+                    self.send(s, key, cur)   # a loser heard again: the answer of merge
+                    continue
+            sid, rule, key, stamp, writer, base, dtime, raw = it
+            s = stigs.get(sid)
+            if s is None:
+                s = self._replica(sid, rule)
+            s.merge(key, stamp, writer, base, dtime, raw)
+        if dups:
+            self.stats["duplicates"] += dups
 
     def on_sync(self, z: list[int] | None, d: list[list] | None) -> None:
         """A neighbour's summary ``z`` and digests ``d`` (either may be missing)."""
@@ -408,7 +504,8 @@ class StigmergyHub:
         for sid, key in items:
             s = self.stigs.get(sid)
             e = s.entries.get(key) if s is not None else None
-            if e is not None:
+            if e is not None:   # queries are rare: answered whatever was sent lately
+                e.sent = self.step
                 self.outbox.relay(s.cls, ("g", sid, key), "g", e.wire(sid, s.rule.name))
 
     def query(self, s: Stigmergy, key: Key) -> None:

@@ -51,7 +51,7 @@ class SwarmTable:
 
     def heard(self, rid: int, swarms: frozenset, step: int) -> None:
         old = self._entries.get(rid)
-        if old is None or old[0] != swarms:
+        if old is None or (old[0] is not swarms and old[0] != swarms):
             self._set(rid, swarms)
         self._entries[rid] = (swarms, step)
 

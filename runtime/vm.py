@@ -252,25 +252,28 @@ class VM:
             sender = msg["s"]
             if sender == self.id:
                 continue
+            rest = len(msg) - 2      # fields besides v and s
             w = msg.get("w")
             if w is not None:
                 table.heard(sender, w, step)
-                if len(msg) == 3:
-                    continue  # the common packet: v, s and a swarm list only
-            try:
-                g = msg.get("g")
-                if g:
-                    hub.on_entries(g)
-                q = msg.get("q")
-                if q:
-                    hub.on_queries(q)
-                z = msg.get("z")
-                d = msg.get("d")
-                if z is not None or d:
-                    hub.on_sync(z, d)
-            except Exception:
-                self._fail()  # a runtime bug must not take the robot down; next packet
+                rest -= 1
             b = msg.get("b")
+            if b is not None:
+                rest -= 1
+            if rest:                 # stigmergy traffic (the common packet has w and b only)
+                try:
+                    g = msg.get("g")
+                    if g:
+                        hub.on_entries(g)
+                    q = msg.get("q")
+                    if q:
+                        hub.on_queries(q)
+                    z = msg.get("z")
+                    d = msg.get("d")
+                    if z is not None or d:
+                        hub.on_sync(z, d)
+                except Exception:
+                    self._fail()  # a runtime bug must not take the robot down; next packet
             if b:
                 for topic, value in b:
                     try:
