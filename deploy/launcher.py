@@ -12,7 +12,7 @@ bench's process roles) and its output goes to ``OUT/logs/NAME.log``.
 At most ``STARTING_PER_CORE`` hosts per core are starting at any time (a child says it is
 up, liveliness token declared, with one byte on a pipe): hundreds of processes starting at
 once only thrash the caches and starve the fork loop. The launcher stays as the children's
-parent: it reaps them and appends one line per exit to
+parent (each child in a session of its own, as a spawned host): it reaps them and appends one line per exit to
 ``OUT/logs/exits.jsonl`` (``{"host", "code"}``; the supervisor reads it to notice a host that
 failed at start-up), forwards SIGTERM/SIGINT to them, and when its own parent (the supervisor)
 dies it terminates them and exits. The children watch their parent (this launcher) as every
@@ -84,10 +84,14 @@ def _child(cfg: dict, name: str, config_path: str, zenoh_config: str | None, log
            up: int) -> int:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+    # A session of its own, as a host spawned by the supervisor has: with the scheduler's
+    # autogroups (Linux default) a session shares the CPU as one, so hosts left in the
+    # launcher's session would together get one process's share on a busy machine.
+    os.setsid()
     if cfg.get("clock") == "realtime":
         # Hundreds of hosts each wake ten times a second; the world (physics, every tick)
         # and the router carry all of them, so they must not wait behind the hosts.
-        os.nice(REALTIME_HOST_NICE)
+        _be_nicer(REALTIME_HOST_NICE)
     extra = ["--zenoh-config", zenoh_config] if zenoh_config else []
     set_cmdline([sys.executable, "-m", "runtime.host", "--config", config_path, "--host", name, *extra])
     fd = os.open(os.path.join(logs, f"{name}.log"), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
@@ -104,6 +108,19 @@ def _child(cfg: dict, name: str, config_path: str, zenoh_config: str | None, log
         os.close(up)
 
     return run_host(cfg, name, zenoh_config=zenoh_config, ready=ready)
+
+
+def _be_nicer(inc: int) -> None:
+    """Lower this process's priority by ``inc``: its autogroup's (what counts between
+    sessions where autogroups are on) and its own nice value."""
+    try:
+        with open("/proc/self/autogroup") as f:
+            now = int(f.read().split("nice")[1])
+        with open("/proc/self/autogroup", "w") as f:
+            f.write(str(min(19, now + inc)))
+    except (OSError, ValueError, IndexError):
+        pass  # no autogroups here: the nice value alone decides
+    os.nice(inc)
 
 
 def main(argv: list[str] | None = None) -> int:
