@@ -84,14 +84,17 @@ def _child(cfg: dict, name: str, config_path: str, zenoh_config: str | None, log
            up: int) -> int:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGINT, signal.SIG_DFL)
-    # A session of its own, as a host spawned by the supervisor has: with the scheduler's
-    # autogroups (Linux default) a session shares the CPU as one, so hosts left in the
-    # launcher's session would together get one process's share on a busy machine.
-    os.setsid()
+    # With the scheduler's autogroups (the Linux default) a session gets one share of the
+    # CPU, whatever its number of processes. Lockstep: each host in a session of its own,
+    # as a host spawned by the supervisor is (left in the launcher's session, the hosts
+    # together got one process's share on a busy machine). Real time: the hosts stay in the
+    # launcher's session, so that the world and the router (each a session of its own),
+    # which carry every host, keep their share however many hosts wake ten times a second;
+    # the nice value does the same where autogroups are off.
     if cfg.get("clock") == "realtime":
-        # Hundreds of hosts each wake ten times a second; the world (physics, every tick)
-        # and the router carry all of them, so they must not wait behind the hosts.
-        _be_nicer(REALTIME_HOST_NICE)
+        os.nice(REALTIME_HOST_NICE)
+    else:
+        os.setsid()
     extra = ["--zenoh-config", zenoh_config] if zenoh_config else []
     set_cmdline([sys.executable, "-m", "runtime.host", "--config", config_path, "--host", name, *extra])
     fd = os.open(os.path.join(logs, f"{name}.log"), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
@@ -108,19 +111,6 @@ def _child(cfg: dict, name: str, config_path: str, zenoh_config: str | None, log
         os.close(up)
 
     return run_host(cfg, name, zenoh_config=zenoh_config, ready=ready)
-
-
-def _be_nicer(inc: int) -> None:
-    """Lower this process's priority by ``inc``: its autogroup's (what counts between
-    sessions where autogroups are on) and its own nice value."""
-    try:
-        with open("/proc/self/autogroup") as f:
-            now = int(f.read().split("nice")[1])
-        with open("/proc/self/autogroup", "w") as f:
-            f.write(str(min(19, now + inc)))
-    except (OSError, ValueError, IndexError):
-        pass  # no autogroups here: the nice value alone decides
-    os.nice(inc)
 
 
 def main(argv: list[str] | None = None) -> int:

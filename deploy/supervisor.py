@@ -126,7 +126,7 @@ class _Children:
                 p.wait(timeout=KILL_GRACE)
             except subprocess.TimeoutExpired:
                 pass
-            # A launcher's forked hosts share its process group: none may outlive the run.
+            # Anything left in a child's process group (it leads its own) goes too.
             if p.returncode is not None:
                 _signal_group(p, signal.SIGKILL)
 
