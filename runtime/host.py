@@ -199,7 +199,8 @@ def _realtime_loop(core: HostCore, ticks, put, stopping: threading.Event,  # noq
         if missed:
             late = round(_time.monotonic() - deadline, 6)
             events = [[rid, "deadline_missed", {"missed": missed, "total": clock.missed,
-                                                "late": late, "period": k}] for rid in ids]
+                                                "periods": clock.periods, "late": late,
+                                                "period": k}] for rid in ids]
             act.events.extend(events)
             data = wire.encode_act(act)
         put(data)

@@ -74,8 +74,10 @@ class RealtimeCore(WorldCore):
                 q.append(p)
         for robot, kind, fields in act.events:
             if kind == "deadline_missed" and robot in self.index:
+                # The periods the late step ran into count as elapsed (missed) periods.
                 k = self.index[robot]
                 self.missed[k] = max(int(self.missed[k]), int(fields.get("total", 0)))
+                self.periods[k] = max(int(self.periods[k]), int(fields.get("periods", 0)))
         self.status_changed |= self._absorb(act, idx, self.rows)
 
     def advance(self, now: float) -> None:

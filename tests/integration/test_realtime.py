@@ -79,6 +79,7 @@ def test_realtime_missed_deadlines_are_counted_and_reported(tmp_path):
     assert s["deadline_misses"] >= by_robot["2"] and s["missed_deadline_pct"] > 0
     missed = [e for e in _events(tmp_path / "events.jsonl", "deadline_missed") if e["robot"] == 2]
     assert missed and max(e["total"] for e in missed) == by_robot["2"]
+    assert 0 < s["missed_deadline_pct"] <= 100 and s["deadline_misses"] <= s["robot_periods"]
     assert max(e["late"] for e in missed) >= 0.8  # s past the deadline of the hung step
     wait_for(lambda: processes_mentioning(str(tmp_path)) == [], 10, "every child to exit")
 
