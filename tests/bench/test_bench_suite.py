@@ -26,7 +26,9 @@ def check_rates(rec: dict) -> None:
         assert key in rec, key
     assert rec["status"] == "ok", rec["note"]
     assert rec["steps_per_second"] > 0
-    assert rec["robot_steps_per_second"] == pytest.approx(rec["steps_per_second"] * rec["robots"], rel=1e-3)
+    # robot-steps/s is rounded to 0.1: a slow run (a loaded machine) is off by up to 0.05
+    assert rec["robot_steps_per_second"] == pytest.approx(rec["steps_per_second"] * rec["robots"],
+                                                          rel=1e-3, abs=0.051)
     assert rec["realtime_factor"] == pytest.approx(rec["steps_per_second"] * scenarios.DT, rel=1e-3)
     assert rec["pss_mb_per_robot"] > 0
     assert rec["pss_mb_total"] == pytest.approx(rec["pss_mb_per_robot"] * rec["robots"], rel=1e-2)
