@@ -21,11 +21,14 @@ class GuideTracker:
         self.robot = robot
         self.max_age = max_age
         self.heard: dict[int, tuple[str, int]] = {}   # id -> (phase, step heard)
+        self._fresh = np.zeros(0, dtype=np.int64)      # guides heard lately, as of _fresh_step
+        self._fresh_step: int | None = None
         robot.neighbors.listen(TOPIC, self._on)
 
     def _on(self, _topic: object, value: Any, sender: int) -> None:
         if isinstance(value, str):
             self.heard[int(sender)] = (value, self.robot.step_count)
+            self._fresh_step = None
 
     def announce(self, phase: str) -> None:
         """Broadcast this guide's phase (call once per step)."""
@@ -38,7 +41,12 @@ class GuideTracker:
 
     def mask(self, ids: np.ndarray) -> np.ndarray:
         """Boolean mask of ``ids`` that are guides heard lately."""
-        now, age = self.robot.step_count, self.max_age
-        h = self.heard
-        return np.fromiter(((e := h.get(i)) is not None and now - e[1] <= age
-                            for i in ids.tolist()), bool, len(ids))
+        # a few dozen guides against hundreds of neighbours: one isin, not a Python loop
+        now = self.robot.step_count
+        if self._fresh_step != now:
+            self._fresh = np.fromiter((i for i, (_, s) in self.heard.items()
+                                       if now - s <= self.max_age), np.int64)
+            self._fresh_step = now
+        if not len(self._fresh):
+            return np.zeros(len(ids), dtype=bool)
+        return np.isin(ids, self._fresh)

@@ -17,7 +17,9 @@ Who uses it (measured on the 50-worker clover, Khepera, seed 1, in-process):
   guides then follow the leaked centroid and the clover was 3 m south of its course at 700 s,
   a guide inside the cluster by 1100 s. Turning first, the guides' distances to the centroid
   stayed within 0.1 m of their values at the start of movement from 450 s to 1750 s and the
-  course stayed within 0.6 m of the x axis over 2.7 m. ``"plain"`` gives the reference drive.
+  course stayed within 0.6 m of the x axis over 2.7 m. ``"plain"`` gives the reference drive;
+  the demo mission keeps it: over its short 2 m move the reference drive is faster and keeps
+  the shape better (30 workers: 482 s and distortion 4.6 m, against 1133 s and 8.5 m).
 - **Guides, on request** (``[guide] steering = "turn_first"``): measured, a turning rear
   guide ends up inside the cluster within 300 s, so by default guides keep the plain drive.
 
