@@ -21,14 +21,14 @@ class GuideTracker:
         self.robot = robot
         self.max_age = max_age
         self.heard: dict[int, tuple[str, int]] = {}   # id -> (phase, step heard)
-        self._fresh = np.zeros(0, dtype=np.int64)      # guides heard lately, as of _fresh_step
-        self._fresh_step: int | None = None
+        self._lut = np.zeros(0, dtype=bool)  # lut[id]: a guide heard lately, as of _lut_step
+        self._lut_step: int | None = None
         robot.neighbors.listen(TOPIC, self._on)
 
     def _on(self, _topic: object, value: Any, sender: int) -> None:
         if isinstance(value, str):
             self.heard[int(sender)] = (value, self.robot.step_count)
-            self._fresh_step = None
+            self._lut_step = None
 
     def announce(self, phase: str) -> None:
         """Broadcast this guide's phase (call once per step)."""
@@ -41,12 +41,17 @@ class GuideTracker:
 
     def mask(self, ids: np.ndarray) -> np.ndarray:
         """Boolean mask of ``ids`` that are guides heard lately."""
-        # a few dozen guides against hundreds of neighbours: one isin, not a Python loop
+        # a few dozen guides against hundreds of neighbours: one table lookup, no Python loop
         now = self.robot.step_count
-        if self._fresh_step != now:
-            self._fresh = np.fromiter((i for i, (_, s) in self.heard.items()
-                                       if now - s <= self.max_age), np.int64)
-            self._fresh_step = now
-        if not len(self._fresh):
-            return np.zeros(len(ids), dtype=bool)
-        return np.isin(ids, self._fresh)
+        if self._lut_step != now:
+            fresh = [i for i, (_, s) in self.heard.items() if now - s <= self.max_age and i >= 0]
+            self._lut = np.zeros(max(fresh) + 1 if fresh else 0, dtype=bool)
+            self._lut[fresh] = True
+            self._lut_step = now
+        ids = np.asarray(ids)
+        out = np.zeros(len(ids), dtype=bool)
+        lut = self._lut
+        if len(lut):
+            inside = (ids >= 0) & (ids < len(lut))
+            out[inside] = lut[ids[inside]]
+        return out
