@@ -31,13 +31,16 @@ class SwarmTable:
     """Swarm lists gossiped by other robots: ``robot id -> (frozenset, step last heard)``,
     with per-swarm member id arrays for vectorised neighbour masks."""
 
-    __slots__ = ("_entries", "_members", "_arrays", "max_age")
+    __slots__ = ("_entries", "_members", "_arrays", "max_age", "_next_scan")
 
     def __init__(self, max_age: int) -> None:
         self._entries: dict[int, tuple[frozenset, int]] = {}
         self._members: dict[int, set[int]] = {}
         self._arrays: dict[int, np.ndarray] = {}
         self.max_age = max_age
+        # no entry can be stale before this step (oldest "heard" step + max_age + 1), so
+        # age() skips its scan of every neighbour until then
+        self._next_scan = 0
 
     def _set(self, rid: int, new: frozenset) -> None:
         old = self._entries.get(rid)
@@ -54,6 +57,8 @@ class SwarmTable:
         if old is None or (old[0] is not swarms and old[0] != swarms):
             self._set(rid, swarms)
         self._entries[rid] = (swarms, step)
+        if step + self.max_age + 1 < self._next_scan:
+            self._next_scan = step + self.max_age + 1
 
     def swarms_of(self, rid: int) -> frozenset:
         e = self._entries.get(rid)
@@ -61,10 +66,20 @@ class SwarmTable:
 
     def age(self, step: int) -> None:
         """Drop entries not refreshed for more than ``max_age`` steps."""
+        if step < self._next_scan:
+            return
         limit = step - self.max_age
-        stale = [r for r, (_, t) in self._entries.items() if t < limit]
+        stale = []
+        oldest = None
+        for r, (_, t) in self._entries.items():
+            if t < limit:
+                stale.append(r)
+            elif oldest is None or t < oldest:
+                oldest = t
         for r in stale:
             self.forget(r)
+        # with no entries left, the next heard() sets the next scan
+        self._next_scan = (oldest + self.max_age + 1) if oldest is not None else 1 << 62
 
     def forget(self, rid: int) -> None:
         if rid in self._entries:
