@@ -118,6 +118,7 @@ class RealtimeWorld(WorldProcess):
     """The real-time loop over a transport (see the module doc)."""
 
     ACT_QUEUE = 1 << 16  # acts of a few hundred hosts for several periods, never dropped
+    clock: PeriodClock | None = None  # set when the periods start
 
     def make_core(self, cfg: dict, recorder: object) -> WorldCore:
         return RealtimeCore(cfg, recorder)
@@ -138,53 +139,41 @@ class RealtimeWorld(WorldProcess):
         for host, batch in self.core.tick_batches().items():
             self.tx.put(keys.tick(self.run, host), wire.encode_tick(batch))
 
-    def loop(self, startup_timeout: float) -> dict:
+    def run_clock(self, t0: float) -> tuple[bool, str] | None:
+        """Real time: one period per dt of wall time until the run ends or a stop (None)."""
         core = self.core
         dt = float(self.cfg["dt"])
-        t0 = _time.perf_counter()
-        completed, reason = False, "interrupted"
-        clock = None
-        try:
-            if not self.wait_hosts(startup_timeout):
-                reason = self.stop_reason if self.stopping.is_set() else "hosts did not start"
-            else:
-                t0 = _time.perf_counter()
-                last = t0
-                start = _time.monotonic()
-                clock = PeriodClock(dt, start)
-                silent = max(1, int(round(self.deadline / dt)))  # periods
-                for host in core.live_hosts():
-                    core.last_act[host] = core.t  # type: ignore[attr-defined]
-                self.tx.put(keys.progress(self.run), wire.pack(core.progress(0.0)))  # started
-                self._publish()
-                clock.finish(_time.monotonic())  # period 0: the first tick is out
-                while not self.stopping.is_set():
-                    # Period k starts with step k: physics to t = k dt, ticks out; done
-                    # before period k + 1 starts, or it is a late period.
-                    wait = clock.start_time() - _time.monotonic()
-                    if wait > 0 and self.stopping.wait(wait):
-                        break
-                    now = _time.monotonic()
-                    self._events()
-                    self._drain(now)
-                    if self.stopping.is_set():
-                        break
-                    core.advance(now)  # type: ignore[attr-defined]
-                    for host in core.live_hosts():
-                        # Counted in the world's periods, so a world that fell behind (no
-                        # drain for a while) does not take every host for silent.
-                        if core.t - core.last_act.get(host, core.t) > silent:  # type: ignore[attr-defined]
-                            core.mark_lost(host, f"no act for {self.deadline} s")
-                    end = core.finished()
-                    if end is not None:
-                        completed, reason = end
-                        break
-                    self._publish()
-                    clock.finish(_time.monotonic())
-                    last = self.progress_due(last, t0)
-            if self.stopping.is_set() and reason == "interrupted":
-                reason = self.stop_reason
-        finally:
-            summary = self.end(completed, reason, t0,
-                               {"world_late_periods": clock.missed if clock is not None else 0})
-        return summary
+        last = t0
+        clock = self.clock = PeriodClock(dt, _time.monotonic())
+        silent = max(1, int(round(self.deadline / dt)))  # periods
+        for host in core.live_hosts():
+            core.last_act[host] = core.t  # type: ignore[attr-defined]
+        self._publish()
+        clock.finish(_time.monotonic())  # period 0: the first tick is out
+        while not self.stopping.is_set():
+            # Period k starts with step k: physics to t = k dt, ticks out; done
+            # before period k + 1 starts, or it is a late period.
+            wait = clock.start_time() - _time.monotonic()
+            if wait > 0 and self.stopping.wait(wait):
+                break
+            now = _time.monotonic()
+            self._events()
+            self._drain(now)
+            if self.stopping.is_set():
+                break
+            core.advance(now)  # type: ignore[attr-defined]
+            for host in core.live_hosts():
+                # Counted in the world's periods, so a world that fell behind (no
+                # drain for a while) does not take every host for silent.
+                if core.t - core.last_act.get(host, core.t) > silent:  # type: ignore[attr-defined]
+                    core.mark_lost(host, f"no act for {self.deadline} s")
+            end = core.finished()
+            if end is not None:
+                return end
+            self._publish()
+            clock.finish(_time.monotonic())
+            last = self.progress_due(last, t0)
+        return None
+
+    def end_extra(self) -> dict:
+        return {"world_late_periods": self.clock.missed if self.clock is not None else 0}

@@ -188,7 +188,8 @@ class WorldProcess:
                 core.mark_lost(host, f"missed {n} deadlines")
 
     def loop(self, startup_timeout: float) -> dict:
-        core = self.core
+        """Wait for the hosts, run the clock (:meth:`run_clock`), end the run; the summary.
+        One skeleton for both clocks: start-up failure, Ctrl-C and the end are the same."""
         t0 = _time.perf_counter()
         completed, reason = False, "interrupted"
         try:
@@ -196,23 +197,34 @@ class WorldProcess:
                 reason = self.stop_reason if self.stopping.is_set() else "hosts did not start"
             else:
                 t0 = _time.perf_counter()
-                last = t0
-                self.tx.put(keys.progress(self.run), wire.pack(core.progress(0.0)))  # started
-                while not self.stopping.is_set():
-                    self._events()
-                    if self.stopping.is_set():
-                        break
-                    end = core.finished()
-                    if end is not None:
-                        completed, reason = end
-                        break
-                    self.step()
-                    last = self.progress_due(last, t0)
+                self.tx.put(keys.progress(self.run), wire.pack(self.core.progress(0.0)))  # started
+                end = self.run_clock(t0)
+                if end is not None:
+                    completed, reason = end
             if self.stopping.is_set() and reason == "interrupted":
                 reason = self.stop_reason
         finally:
-            summary = self.end(completed, reason, t0)
+            summary = self.end(completed, reason, t0, self.end_extra())
         return summary
+
+    def run_clock(self, t0: float) -> tuple[bool, str] | None:
+        """Lockstep: step until the run ends (its (completed, reason)) or a stop (None)."""
+        core = self.core
+        last = t0
+        while not self.stopping.is_set():
+            self._events()
+            if self.stopping.is_set():
+                break
+            end = core.finished()
+            if end is not None:
+                return end
+            self.step()
+            last = self.progress_due(last, t0)
+        return None
+
+    def end_extra(self) -> dict:
+        """Clock-specific fields for summary.json (none for lockstep)."""
+        return {}
 
     def progress_due(self, last: float, t0: float) -> float:
         """Publish progress if ``PROGRESS_EVERY`` s passed since ``last``; the new ``last``."""
