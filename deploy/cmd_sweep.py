@@ -94,7 +94,14 @@ def main(args: argparse.Namespace) -> int:
             print(spec.name)
         print(f"{len(sweep.runs)} runs", file=sys.stderr)
         return 0
-    counts = runner.run_sweep(sweep, out, args.jobs, sweep_text=path.read_text(encoding="utf-8"))
+    try:
+        counts = runner.run_sweep(sweep, out, args.jobs, sweep_text=path.read_text(encoding="utf-8"))
+    except KeyboardInterrupt:  # the runner has stopped its children; keep what finished
+        results = table.write_tables(out)
+        finished = int(results["runs"].sum()) if len(results) else 0
+        print(f"sweep {sweep.name}: interrupted; {finished} finished run(s) in {out / 'runs.csv'}; "
+              "the same command resumes the rest", file=sys.stderr)
+        return 130
     results = table.write_tables(out)
     print(f"sweep {sweep.name}: {counts['ran']} run, {counts['skipped']} kept, "
           f"{counts['failed']} failed; {len(results)} configurations in {out / 'results.csv'}",

@@ -117,7 +117,7 @@ def fake_runner(params: dict, out_dir: Path) -> dict:
     Workers scale about their centroid at ``params["scale_rate"]`` (1/s) during movement, so
     distortion grows with it; ``params["fail"]`` makes the run raise; every call appends the
     run's directory name to ``params["calls_file"]`` when given; ``params["crash"]`` kills the
-    process.
+    process; ``params["hang"]`` blocks until the process is killed (an interrupted long run).
     """
     if params.get("calls_file"):
         with open(params["calls_file"], "a") as fh:
@@ -127,6 +127,12 @@ def fake_runner(params: dict, out_dir: Path) -> dict:
         os._exit(3)  # the process dies without a word, as on a segfault or a kill
     if params.get("fail"):
         raise RuntimeError("synthetic failure")
+    if params.get("hang"):
+        import os
+        import threading
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        (Path(out_dir) / "hang.pid").write_text(str(os.getpid()))
+        threading.Event().wait()
     w, g = int(params.get("workers", 4)), int(params.get("guides", 2))
     write_recording(Path(out_dir), workers=w, guides=g, steps=400,
                     timeline=[(0.0, "task_allocation"), (5.0, "shaping_setup"),

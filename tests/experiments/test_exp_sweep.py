@@ -145,3 +145,51 @@ def test_set_adds_a_field_to_every_run(tmp_path, capsys):
                for r in sweep.runs)
     assert cli_main(["sweep", str(path), "--out", str(tmp_path / "o"), "--set", "novalue"]) == 2
     assert "--set" in capsys.readouterr().err
+
+
+def _gone(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0]
+    except FileNotFoundError:
+        return True
+    return state == "Z"  # exited, waiting for a parent that is itself gone to be reaped
+
+
+def test_ctrl_c_keeps_finished_runs_and_stops_the_children(tmp_path):
+    """SIGINT to `smartswarm sweep` mid-run: exit 130, the finished run tabulated, no child left."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "i.toml"
+    path.write_text(textwrap.dedent("""
+        runner = "synthrec:fake_runner"
+        [fixed]
+        mission = "synthetic"
+        [[grid]]
+        hang = [false, true]
+    """))
+    out = tmp_path / "out"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).parent), *sys.path]))
+    proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "sweep", str(path), "--jobs", "2",
+                             "--out", str(out)], env=env, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60.0
+    pid_files: list[Path] = []
+    while time.monotonic() < deadline:
+        pid_files = list(out.glob("runs/*/hang.pid"))
+        if pid_files and list(out.glob("runs/*/summary.json")):
+            break
+        time.sleep(0.1)
+    assert pid_files, "the hanging run never started"
+    hung = int(pid_files[0].read_text())
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted; 1 finished run(s)" in err
+    assert len(pd.read_csv(out / "runs.csv")) == 1
+    deadline = time.monotonic() + 10.0
+    while not _gone(hung) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _gone(hung), "the interrupted run's process is still alive"
