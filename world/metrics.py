@@ -9,7 +9,10 @@ A recording directory holds ``config.json``, ``robots.csv``, ``trajectory.csv``,
   multi-shape mission it sums the visits.
 - distortion Υ (m): (1/N) Σ_i Σ_{j≠i} | ‖x_ij(t_s)‖ − ‖x_ij(t_f)‖ | over the N workers, with
   t_s the first time every guide is in "movement" and t_f the time the run completed (the end
-  of the recording when it did not). Normalizing over a sweep is :func:`normalize`.
+  of the recording when it did not). Normalizing over a sweep is :func:`normalize`. A
+  multi-shape mission also gets Υ per stage: stage k runs from the first guide's status with
+  ``stage = k`` to the start of stage k + 1 (or t_f), and its Υ spans that stage's movement
+  only, so it does not count the reshaping between stages as distortion.
 - movement speed (m/s): displacement of the worker centroid from t_s to t_f over t_f − t_s.
 - completion and failure reasons, and counts of faults, errors, lost robots, missed deadlines.
 
@@ -220,13 +223,15 @@ def state_seconds(rec: Recording) -> dict[str, float | None]:
     return {s: round(_union_length(iv), 9) if iv else None for s, iv in per_state.items()}
 
 
-def all_in_state_time(rec: Recording, state: str) -> float | None:
-    """First time (s) at which every guide is in ``state`` at once, or None if never."""
+def all_in_state_time(rec: Recording, state: str, start: float = 0.0,
+                      end: float = math.inf) -> float | None:
+    """First time (s) in [start, end) at which every guide is in ``state`` at once, or None."""
     intervals = state_intervals(rec)
     if not intervals:
         return None
     # Candidate instants are entries into the state; check each in time order.
-    entries = sorted(a for ivs in intervals.values() for s, a, _ in ivs if s == state)
+    entries = sorted(a for ivs in intervals.values() for s, a, _ in ivs
+                     if s == state and start <= a < end)
     for t in entries:
         # Intervals are half-open [enter, leave); a zero-length last one still counts.
         if all(any(s == state and (a <= t < b or a == t == b) for s, a, b in ivs)
@@ -271,16 +276,44 @@ def _distortion_window(rec: Recording) -> tuple[float | None, float]:
     return all_in_state_time(rec, "movement"), completion_time(rec)
 
 
-def distortion_of(rec: Recording) -> dict[str, float | None]:
-    """``{"raw", "t_s", "t_f"}``: Υ (m) of the workers between t_s and t_f (raw None if no t_s)."""
-    t_s, t_f = _distortion_window(rec)
+def stage_starts(rec: Recording) -> list[float]:
+    """Start time (s) of each mission stage, in stage order: the first guide status event
+    carrying ``stage = k``. One entry (0.0) for a recording without stage fields."""
+    guides = {int(i) for i, r in rec.roles.items() if r == "guide"}
+    first: dict[int, float] = {}
+    for ev in rec.events:
+        if ev["kind"] == "status" and ev.get("robot") in guides and isinstance(ev.get("stage"), int):
+            first.setdefault(int(ev["stage"]), float(ev.get("time", 0.0)))
+    starts = [first[k] for k in sorted(first)]
+    return starts if len(starts) > 1 else [0.0]
+
+
+def _workers_distortion(rec: Recording, t_s: float | None, t_f: float) -> float | None:
     workers = rec.ids_with_role("worker")
-    raw = None
-    if t_s is not None and len(workers) >= 1:
-        a, b = rec.positions(t_s, workers), rec.positions(t_f, workers)
-        keep = ~(np.isnan(a).any(axis=1) | np.isnan(b).any(axis=1))
-        raw = distortion(a[keep], b[keep])
-    return {"raw": raw, "t_s": t_s, "t_f": t_f}
+    if t_s is None or len(workers) == 0:
+        return None
+    a, b = rec.positions(t_s, workers), rec.positions(t_f, workers)
+    keep = ~(np.isnan(a).any(axis=1) | np.isnan(b).any(axis=1))
+    return distortion(a[keep], b[keep])
+
+
+def distortion_of(rec: Recording) -> dict[str, Any]:
+    """``{"raw", "t_s", "t_f"}``: Υ (m) of the workers between t_s and t_f (raw None if no t_s).
+
+    A multi-shape mission adds ``"stages"``: ``[{"stage", "raw", "t_s", "t_f"}, ...]``, Υ of
+    each stage's own movement phase (see the module docs).
+    """
+    t_s, t_f = _distortion_window(rec)
+    out: dict[str, Any] = {"raw": _workers_distortion(rec, t_s, t_f), "t_s": t_s, "t_f": t_f}
+    starts = stage_starts(rec)
+    if len(starts) > 1:
+        ends = starts[1:] + [t_f]
+        out["stages"] = []
+        for k, (a, b) in enumerate(zip(starts, ends)):
+            s_k = all_in_state_time(rec, "movement", a, b)
+            out["stages"].append({"stage": k, "raw": _workers_distortion(rec, s_k, b),
+                                  "t_s": s_k, "t_f": b})
+    return out
 
 
 def movement_speed(rec: Recording) -> float | None:

@@ -39,7 +39,8 @@ def write_recording(
 ) -> Path:
     """Write config.json, robots.csv, trajectory.csv, events.jsonl and summary.json.
 
-    ``timeline`` is ``[(time_s, state), ...]``: every guide enters ``state`` at ``time_s``.
+    ``timeline`` is ``[(time_s, state), ...]``: every guide enters ``state`` at ``time_s``;
+    an entry ``(time_s, state, stage)`` also gives the mission stage (multi-shape missions).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -62,12 +63,12 @@ def write_recording(
         w.writerow(["id", "role", "localization", "host"])
         for i in range(n):
             w.writerow([i, roles[i], int(roles[i] == "guide"), "h0"])
-    change_steps = {int(round(t / DT)) for t, _ in timeline}
+    change_steps = {int(round(entry[0] / DT)) for entry in timeline}
     events = []
-    for t, state in timeline:
+    for t, state, *stage in timeline:
         for g in range(workers, n):
             events.append({"step": int(round(t / DT)), "time": t, "robot": g, "kind": "status",
-                           "state": state})
+                           "state": state, **({"stage": stage[0]} if stage else {})})
     end_t = steps * DT
     if completed:
         for g in range(workers, n):

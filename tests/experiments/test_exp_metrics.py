@@ -38,6 +38,32 @@ def test_uniform_scaling_of_unit_square_gives_hand_computed_distortion(tmp_path)
     assert metrics.summarize(out)["distortion"]["raw"] == pytest.approx(1 + math.sqrt(2) / 2)
 
 
+
+def test_multi_shape_mission_gets_distortion_per_stage(tmp_path):
+    # Stage 0 translates the unit square rigidly (Y 0); between the stages it is reshaped
+    # (scaled by 1.5 during stage 1's setup, 40-60 s); stage 1 translates it rigidly again.
+    # Per stage Y is 0; over the whole run it is the scaling's 1 + sqrt(2)/2.
+    square = np.array([[0, 0], [1, 0], [0, 1], [1, 1]], dtype=float)
+
+    def xy(t):
+        s = 1.0 + 0.5 * min(1.0, max(0.0, t - 40.0) / 20.0)
+        return np.vstack([square * s + [0.01 * t, 0.0], [[5.0, 5.0]]])
+
+    out = write_recording(tmp_path / "r", workers=4, guides=1, steps=1000, xy=xy,
+                          timeline=[(0.0, "task_allocation", 0), (10.0, "movement"),
+                                    (40.0, "task_allocation", 1), (45.0, "shaping_setup"),
+                                    (70.0, "movement")])
+    d = metrics.summarize(out)["distortion"]
+    assert (d["t_s"], d["raw"]) == (pytest.approx(10.0), pytest.approx(1 + math.sqrt(2) / 2))
+    stages = d["stages"]
+    assert [(st["stage"], st["t_s"], st["t_f"]) for st in stages] == [
+        (0, pytest.approx(10.0), pytest.approx(40.0)), (1, pytest.approx(70.0), pytest.approx(100.0))]
+    assert [st["raw"] for st in stages] == [pytest.approx(0.0, abs=1e-6)] * 2
+    # A single-stage recording has no per-stage list.
+    single = write_recording(tmp_path / "s", workers=4, guides=1, steps=200, xy=xy,
+                             timeline=[(0.0, "task_allocation", 0), (10.0, "movement")])
+    assert "stages" not in metrics.summarize(single)["distortion"]
+
 def test_one_worker_moving_away_gives_hand_computed_distortion(tmp_path):
     # Worker 2 goes from (0, 1) to (0, 2): d02 1 -> 2, d12 sqrt2 -> sqrt5, d01 unchanged.
     def xy(t):
