@@ -1,10 +1,15 @@
 """Run a whole swarm in this Python process, without zenoh.
 
-``run_inprocess(config, out_dir)`` builds one :class:`runtime.hostcore.HostCore` per host of the
-config and drives them with :class:`world.core.WorldCore`, passing every tick and act through
-the wire codec (``runtime.wire``) exactly as the zenoh world does. So the result, and the
-``trajectory_sha256``, are those of the distributed run with the same seed: use it to develop
-scripts and for fast determinism checks.
+``run_inprocess(config, out_dir)`` steps every robot in one :class:`runtime.hostcore.HostCore`
+driven by :class:`world.core.WorldCore`, passing every tick and act through the wire codec
+(``runtime.wire``) exactly as the zenoh world does. The result does not depend on how robots
+are spread over hosts (the world orders everything by robot id), so the result, and the
+``trajectory_sha256``, are those of the distributed run with the same seed, whatever its
+``hosts``: use it to develop scripts and for fast determinism checks. One host instead of the
+config's (one per robot below a few hundred robots) makes one tick and one act per step, not
+one per robot: at 108 robots the per-host codec calls were a quarter of the run's CPU.
+``split_hosts=True`` keeps the config's hosts (to check that packing does not matter).
+The recording (``robots.csv``) still names the config's hosts.
 """
 from __future__ import annotations
 
@@ -30,6 +35,7 @@ def run_inprocess(
     progress: Progress | None = None,
     progress_every: float = 0.5,
     should_stop: Callable[[], bool] | None = None,
+    split_hosts: bool = False,
 ) -> dict:
     """Run ``config`` (a full or partial run config) to the end; returns the summary dict.
 
@@ -41,9 +47,11 @@ def run_inprocess(
     if out_dir is None:
         tmp = out_dir = tempfile.mkdtemp(prefix="smartswarm-")
     recorder = Recorder(out_dir, cfg)
+    layout = cfg if split_hosts else {**cfg, "hosts": [
+        {"name": "inprocess", "robots": [r["id"] for r in cfg["robots"]]}]}
     hosts = {h["name"]: HostCore(h["name"], [r for r in cfg["robots"] if r["id"] in set(h["robots"])],
-                                 seed=cfg["seed"]) for h in cfg["hosts"]}
-    core = WorldCore(cfg, recorder)
+                                 seed=cfg["seed"]) for h in layout["hosts"]}
+    core = WorldCore(layout, recorder)
     t0 = _time.perf_counter()
     last = t0
     completed, reason = False, "interrupted"

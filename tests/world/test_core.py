@@ -19,8 +19,10 @@ FINISHER = os.path.join(os.path.dirname(__file__), "finisher.py")
 def test_same_seed_same_trajectory_and_packing_does_not_matter(config, make_config, tmp_path):
     a = run_inprocess(config, str(tmp_path / "a"))
     b = run_inprocess(config, str(tmp_path / "b"))
-    packed = run_inprocess(resolve(config, pack=5), str(tmp_path / "c"))
-    assert a["trajectory_sha256"] == b["trajectory_sha256"] == packed["trajectory_sha256"]
+    packed = run_inprocess(resolve(config, pack=5), str(tmp_path / "c"), split_hosts=True)
+    single = run_inprocess(config, str(tmp_path / "e"), split_hosts=True)  # a host per robot
+    assert a["trajectory_sha256"] == b["trajectory_sha256"] == packed["trajectory_sha256"] \
+        == single["trajectory_sha256"]
     other = run_inprocess(make_config(seed=2), str(tmp_path / "d"))
     assert other["trajectory_sha256"] != a["trajectory_sha256"]
 
