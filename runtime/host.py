@@ -22,6 +22,7 @@ from typing import Callable
 
 from runtime import keys, signals, wire
 from runtime.hostcore import HostCore, ScriptError
+from runtime.idlegc import IdleGC
 from runtime.realtime import PeriodClock, merge_ticks, quiet
 
 POLL = 0.5  # s: how often the host checks that its parent and the world are still there
@@ -137,20 +138,23 @@ def _decode(host: str, data: bytes, bad: list[int]) -> wire.TickBatch | None:
 
 def _lockstep_loop(core: HostCore, ticks, put, stopping: threading.Event,  # noqa: ANN001
                    lock: threading.Lock) -> None:
-    """One step per world tick, answered at once."""
+    """One step per world tick, answered at once; garbage is collected after the answer,
+    while the world steps (``runtime.idlegc``), not inside the step."""
     bad = [0]
-    while not stopping.is_set():
-        data = ticks.recv()
-        if stopping.is_set():
-            break
-        tick = _decode(core.name, data, bad)
-        if tick is None:
-            continue
-        if tick.stop:
-            break
-        with lock:
-            act = core.step(tick)
-        put(wire.encode_act(act))
+    with IdleGC() as idle:
+        while not stopping.is_set():
+            data = ticks.recv()
+            if stopping.is_set():
+                break
+            tick = _decode(core.name, data, bad)
+            if tick is None:
+                continue
+            if tick.stop:
+                break
+            with lock:
+                act = core.step(tick)
+            put(wire.encode_act(act))
+            idle.collect()
 
 
 def _realtime_loop(core: HostCore, ticks, put, stopping: threading.Event,  # noqa: ANN001

@@ -23,6 +23,7 @@ import time as _time
 from typing import Callable
 
 from runtime import keys, signals, wire
+from runtime.idlegc import IdleGC
 from world.core import WorldCore
 from world.recording import Recorder
 
@@ -66,6 +67,13 @@ class _DeadlineTimer(threading.Thread):
                 self.fire()
 
 
+def slowest_first(hosts: list[str], answer_s: dict[str, float]) -> list[str]:
+    """``hosts`` by last step's answer time (s), slowest first, config order among equals
+    (and for hosts not timed yet): the host on the critical path gets its tick first, not
+    queued behind the others' on the way out. Only timing depends on it, never a result."""
+    return sorted(hosts, key=lambda h: -answer_s.get(h, 0.0))
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m world", description=__doc__.split("\n")[0])
     p.add_argument("--config", required=True, help="the run's config.json (its directory is the out dir)")
@@ -100,6 +108,9 @@ class WorldProcess:
         self.up: set[str] = set()
         self.misses: dict[str, int] = {}
         self.malformed = 0
+        # Each host's answer time (s) at the last step: the slowest host gets its tick first.
+        self.answer_s: dict[str, float] = {}
+        self.idle = IdleGC()
 
     def make_core(self, cfg: dict, recorder: Recorder) -> WorldCore:
         return WorldCore(cfg, recorder)
@@ -147,8 +158,11 @@ class WorldProcess:
     def step(self) -> None:
         core = self.core
         batches = core.tick_batches()
-        for host, batch in batches.items():
-            self.tx.put(keys.tick(self.run, host), wire.encode_tick(batch))
+        sent: dict[str, float] = {}
+        for host in slowest_first(list(batches), self.answer_s):
+            self.tx.put(keys.tick(self.run, host), wire.encode_tick(batches[host]))
+            sent[host] = _time.monotonic()
+        self.idle.collect()  # while the hosts step
         waiting = set(batches)
         got: dict[str, wire.ActBatch | None] = {}
         end = _time.monotonic() + self.deadline
@@ -173,6 +187,7 @@ class WorldProcess:
                     continue  # a late answer to an earlier step
                 got[act.host] = act
                 waiting.discard(act.host)
+                self.answer_s[act.host] = _time.monotonic() - sent[act.host]
         finally:
             self.waiting = False
             self.timer.arm(None)
@@ -211,15 +226,16 @@ class WorldProcess:
         """Lockstep: step until the run ends (its (completed, reason)) or a stop (None)."""
         core = self.core
         last = t0
-        while not self.stopping.is_set():
-            self._events()
-            if self.stopping.is_set():
-                break
-            end = core.finished()
-            if end is not None:
-                return end
-            self.step()
-            last = self.progress_due(last, t0)
+        with self.idle:  # collections between the ticks going out and the acts coming in
+            while not self.stopping.is_set():
+                self._events()
+                if self.stopping.is_set():
+                    break
+                end = core.finished()
+                if end is not None:
+                    return end
+                self.step()
+                last = self.progress_due(last, t0)
         return None
 
     def end_extra(self) -> dict:

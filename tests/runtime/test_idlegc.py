@@ -1,0 +1,55 @@
+"""runtime.idlegc: automatic collection off inside, CPython's schedule at the chosen moments."""
+import gc
+
+from runtime.idlegc import IdleGC
+
+
+class _Cycle:
+    def __init__(self) -> None:
+        self.me = self
+
+
+def test_no_collection_inside_until_collect_and_then_the_cycles_go():
+    collected = []
+
+    def cb(phase: str, info: dict) -> None:
+        if phase == "start":
+            collected.append(info["generation"])
+
+    with IdleGC(freeze=False) as idle:
+        gc.callbacks.append(cb)
+        try:
+            for _ in range(20000):  # far above the young threshold (700)
+                _Cycle()
+            assert collected == []  # the automatic collector stayed off
+            assert idle.collect() == 0  # a young collection is due: it runs
+            assert collected == [0]
+            assert gc.get_count()[0] < gc.get_threshold()[0]
+            assert idle.collect() == -1  # nothing allocated since: none due
+        finally:
+            gc.callbacks.remove(cb)
+    assert gc.isenabled()
+
+
+def test_older_generations_follow_cpython_thresholds():
+    with IdleGC(freeze=False) as idle:
+        gc.collect()  # every generation's count from zero
+        t1 = gc.get_threshold()[1]
+        gens = []
+        for _ in range(t1 + 2):
+            for _ in range(1000):
+                _Cycle()
+            gens.append(idle.collect())
+        # CPython collects the middle generation once more than threshold[1] young ones ran
+        assert gens == [0] * (t1 + 1) + [1]
+        assert idle.collections[0] + idle.collections[1] + idle.collections[2] == len(gens)
+
+
+def test_exit_restores_a_disabled_collector_as_disabled():
+    gc.disable()
+    try:
+        with IdleGC(freeze=False):
+            assert not gc.isenabled()
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
