@@ -66,8 +66,7 @@ class TickBatch:
             packets = list(index)
             inbox_off = np.concatenate(([0], np.cumsum([len(pk) for pk in inbox], dtype=np.int64)))
             inbox_idx = np.array(flat, dtype=_I32)
-        n = len(ids)
-        zero = np.zeros(n + 1, np.int64)
+        zero = np.zeros(len(ids) + 1, np.int64) if nbr_off is None or inbox_off is None else None
         self.nbr_off = zero if nbr_off is None else nbr_off
         self.nbr_ids = np.zeros(0, _I32) if nbr_ids is None else nbr_ids
         self.nbr_dist = np.zeros(0, _F32) if nbr_dist is None else nbr_dist
@@ -151,7 +150,11 @@ def _int(msg: dict, key: str, what: str) -> int:
 
 def _header(data: bytes, what: str) -> tuple[dict, int, np.ndarray]:
     """The map, step and robot ids common to ticks and acts."""
-    msg = _unpack(data, what)
+    return _fields(_unpack(data, what), what)
+
+
+def _fields(msg: dict, what: str) -> tuple[dict, int, np.ndarray]:
+    """Step and robot ids of an unpacked tick or act (with the map)."""
     t = _int(msg, "t", what)
     raw_ids = msg.get("ids")
     if not isinstance(raw_ids, bytes) or len(raw_ids) % 4:
@@ -198,10 +201,61 @@ def _flat(msg: dict, key: str, dtype: np.dtype, what: str) -> np.ndarray:
     return np.frombuffer(raw, dtype=dtype)
 
 
+_TICK_BYTES = ("ids", "pose", "nbr_off", "nbr_ids", "nbr_dist", "nbr_azi", "inbox_off", "inbox")
+
+
+def _ordered(off: list[int], total: int) -> bool:
+    """Offsets from 0, non-decreasing, up to ``total``."""
+    return off[0] == 0 and off[-1] == total and all(a <= b for a, b in zip(off, off[1:]))
+
+
+def _fast_tick(msg: dict) -> TickBatch | None:
+    """The tick of a well-formed ``msg`` with the checks of :func:`_checked_tick` in a few
+    lookups and length comparisons (a host decodes one per step: the field-by-field walk was
+    a third of a one-robot host's step); None if anything is off (then the walk says what)."""
+    try:
+        t, tm, stop, pkts, dead = msg["t"], msg["time"], msg["stop"], msg["pkts"], msg["dead"]
+        raw = [msg[k] for k in _TICK_BYTES]
+    except KeyError:
+        return None
+    if (type(t) is not int or type(tm) is not float or type(stop) is not bool
+            or type(pkts) is not list or type(dead) is not list
+            or any(type(b) is not bytes for b in raw)):
+        return None
+    ids_b, pose_b, off_b, nid_b, nd_b, na_b, ioff_b, inb_b = raw
+    n4, m4, h4 = len(ids_b), len(nid_b), len(inb_b)
+    if (n4 % 4 or m4 % 4 or h4 % 4 or len(pose_b) != 3 * n4 or len(off_b) != n4 + 4
+            or len(ioff_b) != n4 + 4 or len(nd_b) != m4 or len(na_b) != m4):
+        return None
+    if not all(type(p) is bytes for p in pkts) or not all(type(d) is int for d in dead):
+        return None
+    nbr_off = np.frombuffer(off_b, _I32)
+    inbox_off = np.frombuffer(ioff_b, _I32)
+    if not (_ordered(nbr_off.tolist(), m4 // 4) and _ordered(inbox_off.tolist(), h4 // 4)):
+        return None
+    inbox_idx = np.frombuffer(inb_b, _I32)
+    if h4:
+        lo, hi = (min(x := inbox_idx.tolist()), max(x)) if h4 <= 256 else (
+            int(inbox_idx.min()), int(inbox_idx.max()))
+        if lo < 0 or hi >= len(pkts):
+            return None
+    return TickBatch(t, tm, np.frombuffer(ids_b, _I32), np.frombuffer(pose_b, _F32).reshape(-1, 3),
+                     dead=dead, stop=stop, nbr_off=nbr_off, nbr_ids=np.frombuffer(nid_b, _I32),
+                     nbr_dist=np.frombuffer(nd_b, _F32), nbr_azi=np.frombuffer(na_b, _F32),
+                     packets=pkts, inbox_off=inbox_off, inbox_idx=inbox_idx)
+
+
 def decode_tick(data: bytes) -> TickBatch:
     """Unpack and validate one host's tick; raises :class:`WireError`."""
+    msg = _unpack(data, "tick")
+    tick = _fast_tick(msg)
+    return tick if tick is not None else _checked_tick(msg)
+
+
+def _checked_tick(msg: dict) -> TickBatch:
+    """The tick of ``msg`` checked field by field: the first bad field's :class:`WireError`."""
     w = "tick"
-    msg, t, ids = _header(data, w)
+    msg, t, ids = _fields(msg, w)
     n = len(ids)
     tm = msg.get("time")
     if not isinstance(tm, float):

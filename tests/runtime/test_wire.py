@@ -51,7 +51,7 @@ def test_act_round_trip():
     assert a.status[0] == {"state": "shaping"} and a.done == [[1, "done"]]
 
 
-@pytest.mark.parametrize("mutate,match", [
+MALFORMED_TICKS = [
     (lambda m: m.update(v=2), r"tick\.v"),
     (lambda m: m.update(pose=b"\x00" * 5), r"tick\.pose"),
     (lambda m: m.update(nbr_off=b"\x00" * 4), r"tick\.nbr_off"),
@@ -63,7 +63,13 @@ def test_act_round_trip():
     (lambda m: m.update(inbox_off=np.array([0, 2, 4, 7], np.int32).tobytes()), r"tick\.inbox_off"),
     (lambda m: m.update(stop="yes"), r"tick\.stop"),
     (lambda m: m.pop("t"), r"tick\.t"),
-])
+    (lambda m: m.update(time=1), r"tick\.time"),
+    (lambda m: m.update(dead=["x"]), r"tick\.dead"),
+    (lambda m: m.update(inbox=np.array([0, 1, 0, 1, 0, 5], np.int32).tobytes()), r"tick\.inbox"),
+]
+
+
+@pytest.mark.parametrize("mutate,match", MALFORMED_TICKS)
 def test_malformed_tick_is_rejected_with_the_field(mutate, match):
     msg = msgpack.unpackb(wire.encode_tick(tick()))
     mutate(msg)
@@ -82,3 +88,22 @@ def test_malformed_act_fields():
     msg["cmd"] = b"\x00" * 12
     with pytest.raises(wire.WireError, match=r"act\.cmd"):
         wire.decode_act(msgpack.packb(msg, use_bin_type=True))
+
+
+@pytest.mark.parametrize("mutate,match", MALFORMED_TICKS[1:])  # [0]: the version, checked first
+def test_fast_tick_path_accepts_no_malformed_tick(mutate, match):
+    """The fast path of decode_tick leaves every bad tick to the field-by-field check."""
+    msg = msgpack.unpackb(wire.encode_tick(tick()))
+    assert wire._fast_tick(msg) is not None  # a good one takes the fast path
+    mutate(msg)
+    assert wire._fast_tick(msg) is None
+
+
+def test_fast_and_checked_tick_decode_the_same():
+    msg = msgpack.unpackb(wire.encode_tick(tick()))
+    a, b = wire._fast_tick(msg), wire._checked_tick(msg)
+    for f in ("ids", "pose", "nbr_off", "nbr_ids", "nbr_dist", "nbr_azi", "inbox_off", "inbox_idx"):
+        x, y = getattr(a, f), getattr(b, f)
+        assert x.dtype == y.dtype and x.shape == y.shape
+        assert x.tobytes() == y.tobytes()
+    assert (a.t, a.time, a.packets, a.dead, a.stop) == (b.t, b.time, b.packets, b.dead, b.stop)
