@@ -21,7 +21,8 @@ class GuideTracker:
         self.robot = robot
         self.max_age = max_age
         self.heard: dict[int, tuple[str, int]] = {}   # id -> (phase, step heard)
-        self._lut = np.zeros(0, dtype=bool)  # lut[id]: a guide heard lately, as of _lut_step
+        self._lut = np.zeros(1, dtype=bool)  # lut[id]: a guide heard lately, as of _lut_step
+        self._fresh: list[int] = []          # the ids set in _lut
         self._lut_step: int | None = None
         robot.neighbors.listen(TOPIC, self._on)
 
@@ -40,18 +41,16 @@ class GuideTracker:
         return e[0] if e is not None and self.robot.step_count - e[1] <= self.max_age else None
 
     def mask(self, ids: np.ndarray) -> np.ndarray:
-        """Boolean mask of ``ids`` that are guides heard lately."""
-        # a few dozen guides against hundreds of neighbours: one table lookup, no Python loop
+        """Boolean mask of ``ids`` (robot ids, >= 0) that are guides heard lately."""
+        # a few dozen guides against hundreds of neighbours: one table lookup, no Python loop;
+        # the table is rebuilt only when the set of guides heard lately changes
         now = self.robot.step_count
         if self._lut_step != now:
             fresh = [i for i, (_, s) in self.heard.items() if now - s <= self.max_age and i >= 0]
-            self._lut = np.zeros(max(fresh) + 1 if fresh else 0, dtype=bool)
-            self._lut[fresh] = True
+            if fresh != self._fresh:
+                self._fresh = fresh
+                # one False past the largest guide id: ids beyond it are clipped onto it
+                self._lut = np.zeros(max(fresh) + 2 if fresh else 1, dtype=bool)
+                self._lut[fresh] = True
             self._lut_step = now
-        ids = np.asarray(ids)
-        out = np.zeros(len(ids), dtype=bool)
-        lut = self._lut
-        if len(lut):
-            inside = (ids >= 0) & (ids < len(lut))
-            out[inside] = lut[ids[inside]]
-        return out
+        return self._lut.take(ids, mode="clip")

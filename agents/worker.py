@@ -25,7 +25,7 @@ import numpy as np
 
 from agents import WORKERS
 from agents.cp import CP_STIGMERGY, read_cp
-from agents.potential import worker_command
+from agents.potential import command, units
 from agents.roles import GuideTracker
 from agents.steering import steer
 from runtime import Robot, Script
@@ -47,13 +47,28 @@ class Worker(Script):
         self.guides = GuideTracker(robot)
         robot.swarm(WORKERS).join()
         self.mode: str | None = None
-        self.table_ids = np.zeros(0, dtype=np.int64)   # stored neighbours (shape, rigid)
-        self.table_dist = np.zeros(0)                  # their distances when stored (m)
+        # stored neighbours (shape, rigid) and their distances when stored (m)
+        self._set_table(np.zeros(0, dtype=np.int64), np.zeros(0))
 
     def _store(self, ids: np.ndarray, dist: np.ndarray, reach: float) -> None:
         keep = dist < reach
-        self.table_ids = ids[keep].astype(np.int64)
-        self.table_dist = dist[keep].astype(float)
+        self._set_table(ids[keep].astype(np.int64), dist[keep].astype(float))
+
+    def _set_table(self, ids: np.ndarray, dist: np.ndarray) -> None:
+        self.table_ids = ids
+        self.table_dist = dist
+        # ids sorted, for membership and rest-distance lookups by searchsorted (table ids are
+        # distinct: only neighbours not in it join it)
+        self._order = np.argsort(ids, kind="stable")
+        self._sorted = ids[self._order]
+
+    def _lookup(self, wid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(known, pos)``: which of ``wid`` are in the table, and their table rows."""
+        srt = self._sorted
+        if not len(srt):
+            return np.zeros(len(wid), dtype=bool), np.zeros(len(wid), dtype=np.intp)
+        at = np.minimum(np.searchsorted(srt, wid), len(srt) - 1)
+        return srt[at] == wid, self._order[at]
 
     def step(self, robot: Robot) -> None:
         cp = read_cp(self.cp_stig)
@@ -63,36 +78,36 @@ class Worker(Script):
         nb = robot.neighbors
         ids, dist, _ = nb.arrays()
         xy = nb.xy()
-        dist = dist.astype(float)
-        is_w = ~self.guides.mask(ids)
-        wid, wd, wxy = ids[is_w], dist[is_w], xy[is_w]
+        u, d = units(xy)   # once per step: the law takes its subsets' rows from these
+        is_g = self.guides.mask(ids)
+        widx = np.flatnonzero(~is_g)
+        wid, wd = ids[widx], dist[widx].astype(float)
         reach = float(cp["fov"]) + p["fov_margin"]
+        density = float(cp["density"])
         mode = cp["mode"]
         if mode != self.mode:
             if mode in ("shape", "rigid"):
                 self._store(wid, wd, reach)
             self.mode = mode
         gain = 1.0
+        rest: np.ndarray | float = density
         if mode == "loose":
             sel = wd < reach
-            rest = np.full(int(sel.sum()), float(cp["density"]))
         else:
-            known = np.isin(wid, self.table_ids)
+            known, pos = self._lookup(wid)
             if mode == "shape":
                 if p["shape_table"] == "grow":
                     new = ~known & (wd < reach)
                     if new.any():
-                        self.table_ids = np.concatenate([self.table_ids, wid[new]])
-                        self.table_dist = np.concatenate([self.table_dist, wd[new]])
+                        self._set_table(np.concatenate([self.table_ids, wid[new]]),
+                                        np.concatenate([self.table_dist, wd[new]]))
                         known = known | new
                 sel = known & (wd < reach)
-                rest = np.full(int(sel.sum()), float(cp["density"]))
             else:  # rigid: every stored neighbour heard, at its stored distance
                 sel = known
-                order = {int(j): d for j, d in zip(self.table_ids.tolist(), self.table_dist.tolist())}
-                rest = np.array([order[int(j)] for j in wid[sel].tolist()], dtype=float)
+                rest = self.table_dist[pos[sel]]
                 gain = p["rigid_gain"]
-        u = worker_command(wxy[sel], rest, xy[~is_w], xy, k=p["k"], alpha=p["alpha"],
-                           beta=p["beta"], rfov=float(cp["rfov"]), density=float(cp["density"]),
-                           safety=p["safety"], gain=gain)
-        robot.goto(*steer(float(u[0]), float(u[1]), self.differential))
+        v = command(u, d, slice(None), widx[sel], rest, np.flatnonzero(is_g), k=p["k"],
+                    alpha=p["alpha"], beta=p["beta"], rfov=float(cp["rfov"]), density=density,
+                    safety=p["safety"], gain=gain)
+        robot.goto(*steer(float(v[0]), float(v[1]), self.differential))
