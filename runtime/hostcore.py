@@ -98,6 +98,7 @@ class HostCore:
                     localization=bool(r.get("localization", False)),
                 )
             )
+        self._rids = self.ids.tolist()
         self._by_id = {int(i): vm for i, vm in zip(self.ids, self.vms)}
         self.started = False
 
@@ -127,7 +128,7 @@ class HostCore:
         if not np.array_equal(tick.ids, self.ids):
             raise ValueError(f"tick.ids: {tick.ids.tolist()} are not host {self.name}'s robots")
         n = len(self.vms)
-        cmd = np.zeros((n, 2), dtype=np.float32)
+        cmds: list[tuple[float, float]] = [_ZERO] * n
         pkt: list[bytes | None] = [None] * n
         status: list[dict | None] = [None] * n
         events: list[list[Any]] = []
@@ -143,26 +144,31 @@ class HostCore:
         pkts = tick.packets
         nbr_ids, nbr_dist, nbr_azi = tick.nbr_ids, tick.nbr_dist, tick.nbr_azi
         t, time = tick.t, tick.time
+        isnan = math.isnan
         for k, vm in enumerate(self.vms):
-            rid = int(self.ids[k])
             p = poses[k]
-            pose = None if math.isnan(p[0]) else (p[0], p[1], p[2])
             a, b = no[k], no[k + 1]
-            tin = TickIn(
-                step=t, time=time, pose=pose, nbr_ids=nbr_ids[a:b], nbr_dist=nbr_dist[a:b],
-                nbr_azi=nbr_azi[a:b], inbox=[pkts[j] for j in heard[io[k]:io[k + 1]]], dead=dead,
-            )
+            tin = TickIn(t, time, None if isnan(p[0]) else (p[0], p[1], p[2]),
+                         nbr_ids[a:b], nbr_dist[a:b], nbr_azi[a:b],
+                         [pkts[j] for j in heard[io[k]:io[k + 1]]], dead)
             try:
                 out = vm.tick(tin)
             except Exception:  # a VM bug: report it, command zero, keep the others going
-                errors.append([rid, traceback.format_exc()])
+                errors.append([self._rids[k], traceback.format_exc()])
                 continue
-            cmd[k] = out.cmd
+            cmds[k] = out.cmd
             pkt[k] = out.packet
             status[k] = out.status
-            events.extend([rid, kind, dict(fields)] for kind, fields in out.events)
+            if out.events:
+                rid = self._rids[k]
+                events.extend([rid, kind, dict(fields)] for kind, fields in out.events)
             if out.done is not None:
-                done.append([rid, str(out.done)])
+                done.append([self._rids[k], str(out.done)])
             if out.error is not None:
-                errors.append([rid, str(out.error)])
+                errors.append([self._rids[k], str(out.error)])
+        # one conversion for the host (float64 -> float32, as row by row)
+        cmd = np.array(cmds, dtype=np.float32).reshape(n, 2)
         return ActBatch(tick.t, self.name, self.ids, cmd, pkt, status, events, done, errors)
+
+
+_ZERO = (0.0, 0.0)

@@ -219,9 +219,14 @@ class VM:
         if t.inbox:
             self._receive(t.inbox, step)
         self.hub.resend()
-        for b in r._barriers.values():
-            if not self._guard(lambda _r, b=b: b.poll(r.log)):
-                break
+        if r._barriers:
+            log = r.log
+            for b in r._barriers.values():
+                try:
+                    b.poll(log)
+                except Exception:
+                    self._fail()
+                    break
         ok = self._guard(self.script.step)
         self.stats["ticks"] += 1
         took = perf_counter() - t0
@@ -242,7 +247,9 @@ class VM:
         stats = self.stats
         stats["packets_in"] += len(inbox)
         hub = self.hub
-        table = self.swarms.table
+        heard = self.swarms.table.heard
+        deliver = self.neighbors._deliver
+        me = self.id
         for pkt in inbox:
             try:
                 msg = decode_shared(pkt)
@@ -250,12 +257,12 @@ class VM:
                 stats["malformed"] += 1
                 continue
             sender = msg["s"]
-            if sender == self.id:
+            if sender == me:
                 continue
             rest = len(msg) - 2      # fields besides v and s
             w = msg.get("w")
             if w is not None:
-                table.heard(sender, w, step)
+                heard(sender, w, step)
                 rest -= 1
             b = msg.get("b")
             if b is not None:
@@ -277,7 +284,7 @@ class VM:
             if b:
                 for topic, value in b:
                     try:
-                        self.neighbors._deliver(topic, value, sender)
+                        deliver(topic, value, sender)
                     except Exception:
                         self._fail()  # the listener raised; the other messages still go
 
