@@ -25,6 +25,25 @@ def read_cp(stig: Any) -> dict | None:
     return out
 
 
+class CPReader:
+    """:func:`read_cp` of one replica, read again only when the replica changed (its
+    ``changes`` count): a worker reads the CPs every step, they change a few times a run.
+    The dict returned is shared between steps: read it, do not modify it."""
+
+    def __init__(self, stig: Any) -> None:
+        self.stig = stig
+        self._seen = -1
+        self._cp: dict | None = None
+
+    def read(self) -> dict | None:
+        n = self.stig.changes
+        if self._cp is None or n != self._seen:
+            # unknown keys are asked for on every read (Stigmergy.get), so None is not kept
+            self._cp = read_cp(self.stig)
+            self._seen = n
+        return self._cp
+
+
 def put_cp(stig: Any, **values: Any) -> None:
     """Put the given CPs; unchanged values are skipped so they do not re-flood."""
     for k, v in values.items():

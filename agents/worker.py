@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from agents import WORKERS
-from agents.cp import CP_STIGMERGY, read_cp
+from agents.cp import CP_STIGMERGY, CPReader
 from agents.potential import command, units
 from agents.roles import GuideTracker
 from agents.steering import steer
@@ -44,6 +44,7 @@ class Worker(Script):
         self.differential = robot.params.get("drive") == "khepera" and \
             self.p["steering"] == "turn_first"
         self.cp_stig = robot.stigmergy(CP_STIGMERGY)
+        self.cp = CPReader(self.cp_stig)
         self.guides = GuideTracker(robot)
         robot.swarm(WORKERS).join()
         self.mode: str | None = None
@@ -71,7 +72,7 @@ class Worker(Script):
         return srt[at] == wid, self._order[at]
 
     def step(self, robot: Robot) -> None:
-        cp = read_cp(self.cp_stig)
+        cp = self.cp.read()
         if cp is None:
             return  # no CP yet: stand still
         p = self.p
@@ -80,7 +81,7 @@ class Worker(Script):
         xy = nb.xy()
         u, d = units(xy)   # once per step: the law takes its subsets' rows from these
         is_g = self.guides.mask(ids)
-        widx = np.flatnonzero(~is_g)
+        widx = (~is_g).nonzero()[0]
         wid, wd = ids[widx], dist[widx].astype(float)
         reach = float(cp["fov"]) + p["fov_margin"]
         density = float(cp["density"])
@@ -107,7 +108,7 @@ class Worker(Script):
                 sel = known
                 rest = self.table_dist[pos[sel]]
                 gain = p["rigid_gain"]
-        v = command(u, d, slice(None), widx[sel], rest, np.flatnonzero(is_g), k=p["k"],
+        v = command(u, d, slice(None), widx[sel], rest, is_g.nonzero()[0], k=p["k"],
                     alpha=p["alpha"], beta=p["beta"], rfov=float(cp["rfov"]), density=density,
                     safety=p["safety"], gain=gain)
         robot.goto(*steer(float(v[0]), float(v[1]), self.differential))

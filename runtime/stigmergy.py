@@ -78,6 +78,7 @@ class Stigmergy:
         self.digest_hash = 0       # xor of the entries' hashes
         self.live = 0
         self.opened = False        # opened by the script (else: only relayed)
+        self.changes = 0           # counts stores and collections, so readers can cache
         self._lost: Callable[[Key, Entry], Any] | None = None
         self._last_repair = -(10**9)
         self._part: int | None = None   # this replica's share of the summary hash
@@ -342,6 +343,7 @@ class StigmergyHub:
 
     def changed(self, s: Stigmergy, news: bool = True) -> None:
         """Replica ``s`` changed; with ``news``, neighbours will want to compare soon."""
+        s.changes += 1
         s._part = None
         self._summary = None
         if news:

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from agents.cp import CP_STIGMERGY, put_cp, read_cp
+from agents.cp import CP_STIGMERGY, CPReader, put_cp, read_cp
 from agents.potential import phi, worker_command
 from agents.worker import Worker
 from runtime import VM, LocalSwarm, Medium, Script
@@ -109,3 +109,18 @@ def test_khepera_workers_turn_on_the_spot_before_backing_away(drive, steering, t
     assert np.hypot(vx, vy) > 0.002  # it does want to move
     angle = abs(np.degrees(np.arctan2(vy, vx)))
     assert angle == pytest.approx(100.0 if turns else 180.0, abs=1.0)
+
+
+def test_cp_reader_follows_every_change_of_the_replica():
+    vm = VM(0, CPWriter(), role="guide", seed=1, params={"schedule": {}}, localization=True)
+    stig = vm.robot.stigmergy(CP_STIGMERGY)
+    reader = CPReader(stig)
+    put_cp(stig, density=0.7, fov=0.7, rfov=0.8)
+    assert reader.read() is None                      # no mode yet
+    put_cp(stig, mode="loose")
+    first = reader.read()
+    assert first == LOOSE and reader.read() is first  # unchanged replica: the same dict
+    put_cp(stig, mode="rigid")
+    assert reader.read() == {**LOOSE, "mode": "rigid"} == read_cp(stig)
+    stig.delete("fov")
+    assert reader.read() is None
