@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from agents.cp import CP_STIGMERGY, CPReader, put_cp, read_cp
-from agents.potential import phi, worker_command
+from agents.potential import command, phi, units, worker_command
 from agents.worker import Worker
 from runtime import VM, LocalSwarm, Medium, Script
 
@@ -124,3 +124,48 @@ def test_cp_reader_follows_every_change_of_the_replica():
     assert reader.read() == {**LOOSE, "mode": "rigid"} == read_cp(stig)
     stig.delete("fov")
     assert reader.read() is None
+
+
+def _plain_law(bond_xy, rest, guide_xy, all_xy, *, k, alpha, beta, rfov, density, safety, gain):
+    """The law written out directly, each set with its own unit vectors (the reference)."""
+    def unit(xy):
+        d = np.hypot(xy[:, 0], xy[:, 1])
+        return xy / np.where(d > 1e-9, d, 1.0)[:, None], d
+
+    u, d = unit(all_xy)
+    if (d < safety).any():
+        c = d < safety
+        return (phi(d[c] - density, k)[:, None] * u[c]).sum(axis=0)
+    w = np.zeros(2)
+    if len(bond_xy):
+        u, d = unit(bond_xy)
+        w = (phi(d - rest, k)[:, None] * u).mean(axis=0)
+    g = np.zeros(2)
+    u, d = unit(guide_xy)
+    if (d < rfov).any():
+        g = -u[d < rfov].mean(axis=0)
+    return gain * (alpha * w + beta * g) if g.any() else gain * w
+
+
+def test_law_on_shared_unit_vectors_is_bit_identical_to_the_plain_law():
+    # the worker computes unit vectors once per step and takes subsets' rows: the recorded
+    # trajectories stay the same only if every bit of the command does
+    rng = np.random.default_rng(5)
+    for trial in range(400):
+        n = int(rng.integers(0, 30))
+        dist = rng.uniform(0.0, 4.0, n).astype(np.float32)
+        azi = rng.uniform(-np.pi, np.pi, n).astype(np.float32)
+        xy = np.empty((n, 2))
+        np.multiply(dist, np.cos(azi), out=xy[:, 0])
+        np.multiply(dist, np.sin(azi), out=xy[:, 1])
+        is_g = rng.random(n) < 0.2
+        widx = np.flatnonzero(~is_g)
+        sel = rng.random(len(widx)) < 0.7
+        rest = rng.uniform(0.3, 1.0, int(sel.sum()))
+        law = {**LAW, "safety": float(rng.choice([0.3, 0.0])), "rfov": float(rng.choice([0.8, 3.0])),
+               "gain": float(rng.choice([1.0, 5.0]))}
+        want = _plain_law(xy[widx][sel], rest, xy[is_g], xy, **law)
+        u, d = units(xy)
+        got = command(u, d, slice(None), widx[sel], rest, np.flatnonzero(is_g), **law)
+        assert got.tobytes() == want.tobytes(), trial
+        assert worker_command(xy[widx][sel], rest, xy[is_g], xy, **law).tobytes() == want.tobytes()
