@@ -17,6 +17,7 @@ def test_no_collection_inside_until_collect_and_then_the_cycles_go():
             collected.append(info["generation"])
 
     with IdleGC(freeze=False) as idle:
+        gc.collect()  # every generation's count from zero, whatever ran before
         gc.callbacks.append(cb)
         try:
             for _ in range(20000):  # far above the young threshold (700)
