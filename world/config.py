@@ -46,11 +46,23 @@ def _int(where: str, v: Any, lo: int) -> int:
     return int(v)
 
 
-def assign_hosts(robot_ids: list[int], pack: int) -> list[dict]:
-    """Split robots (in id order) into hosts of ``pack`` VMs each: h0, h1, ..."""
-    ids = sorted(robot_ids)
-    return [{"name": f"h{k}", "robots": ids[i : i + pack]}
-            for k, i in enumerate(range(0, len(ids), pack))]
+def assign_hosts(robots: list[dict], pack: int) -> list[dict]:
+    """Place robots on hosts h0, h1, ... of at most ``pack`` VMs each, every role spread evenly.
+
+    Robots are dealt round-robin, role by role (roles in order of their first id), so each host
+    gets its share of every role: a guide costs a host about ten workers, and the lockstep
+    waits for the slowest host. With ``pack = 1`` host k holds the k-th robot of that order.
+    """
+    ordered = sorted(robots, key=lambda r: r["id"])
+    first_id: dict[str, int] = {}
+    for r in ordered:
+        first_id.setdefault(r["role"], r["id"])
+    ordered.sort(key=lambda r: (first_id[r["role"]], r["id"]))
+    n_hosts = -(-len(ordered) // pack)
+    hosts: list[list[int]] = [[] for _ in range(n_hosts)]
+    for i, r in enumerate(ordered):
+        hosts[i % n_hosts].append(int(r["id"]))
+    return [{"name": f"h{k}", "robots": sorted(ids)} for k, ids in enumerate(hosts)]
 
 
 def resolve(partial: dict, *, pack: int | None = None, run: str | None = None) -> dict:
@@ -106,7 +118,7 @@ def resolve(partial: dict, *, pack: int | None = None, run: str | None = None) -
         raise ConfigError("finish_roles: expected a list of role names")
     cfg["finish_roles"] = fr
     if pack is not None or "hosts" not in cfg:
-        cfg["hosts"] = assign_hosts(sorted(seen), _int("pack", pack or 1, 1))
+        cfg["hosts"] = assign_hosts(cfg["robots"], _int("pack", pack or 1, 1))
     else:
         placed = [int(x) for h in cfg["hosts"] for x in h.get("robots", [])]
         if sorted(placed) != sorted(seen):

@@ -63,10 +63,12 @@ def test_missed_deadline_zero_command_and_lost_host(config, tmp_path):
         core.apply({n: hosts[n].step(b) for n, b in core.tick_batches().items()})
     before = core.physics.xy.copy()
     core.apply({"h0": hosts["h0"].step(core.tick_batches()["h0"]), "h1": None})
-    # h1's robots (6..11) got a zero command: only contacts could move them, and they do not touch.
-    assert np.allclose(core.physics.xy[6:], before[6:], atol=1e-9)
+    # h1's robots got a zero command: only contacts could move them, and they do not touch.
+    h1 = cfg["hosts"][1]["robots"]
+    assert len(h1) == 6
+    assert np.allclose(core.physics.xy[h1], before[h1], atol=1e-9)
     lost = core.mark_lost("h1", "test")
-    assert lost == list(range(6, 12))
+    assert lost == h1
     assert list(core.tick_batches()) == ["h0"]
     assert core.tick_batches()["h0"].dead == lost
     core.apply({"h0": hosts["h0"].step(core.tick_batches()["h0"])})
