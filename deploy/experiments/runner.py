@@ -113,6 +113,9 @@ def _run_parallel(runner: str, todo: list[RunSpec], runs_dir: Path, jobs: int):
         while pending or running:
             while pending and len(running) < jobs:
                 spec = pending.pop()
+                if is_finished(runs_dir / spec.name, spec):  # another sweep on this dir did it
+                    yield spec, {"ok": True, "skipped": True, "wall": 0.0}
+                    continue
                 proc = ctx.Process(target=_child, args=(runner, spec, runs_dir / spec.name, results),
                                    name=f"sweep-{spec.name}")
                 proc.start()
@@ -166,6 +169,10 @@ class Progress:
 
     def report(self, name: str, outcome: dict[str, Any]) -> None:
         self.done += 1
+        if outcome.get("skipped"):
+            print(f"[{self.done}/{self.total}] {name}: finished meanwhile by another sweep, kept",
+                  file=self.stream, flush=True)
+            return
         self.new += 1
         if not outcome["ok"]:
             self.failed += 1
@@ -200,5 +207,5 @@ def run_sweep(sweep: Sweep, out: Path, jobs: int, *, stream: TextIO = sys.stderr
     if todo:
         for spec, outcome in _run_parallel(sweep.runner, todo, runs_dir, jobs):
             progress.report(spec.name, outcome)
-    return {"total": len(sweep.runs), "skipped": skipped, "ran": len(todo),
+    return {"total": len(sweep.runs), "skipped": len(sweep.runs) - progress.new, "ran": progress.new,
             "failed": progress.failed}

@@ -128,6 +128,14 @@ def fake_runner(params: dict, out_dir: Path) -> dict:
         os._exit(3)  # the process dies without a word, as on a segfault or a kill
     if params.get("fail"):
         raise RuntimeError("synthetic failure")
+    if params.get("finish_others_from"):  # another sweep on the same dir finishing runs meanwhile
+        others = json.loads(Path(params["finish_others_from"]).read_text())
+        for name, other in others.items():
+            if name != Path(out_dir).name:
+                fake_runner({**other, "finish_others_from": None, "calls_file": None},
+                             Path(out_dir).parent / name)
+                (Path(out_dir).parent / name / "run.json").write_text(
+                    json.dumps({"name": name, "params": other}))
     if params.get("hang"):
         import os
         import threading

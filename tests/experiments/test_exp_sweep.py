@@ -193,3 +193,28 @@ def test_ctrl_c_keeps_finished_runs_and_stops_the_children(tmp_path):
     while not _gone(hung) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert _gone(hung), "the interrupted run's process is still alive"
+
+
+def test_a_run_finished_meanwhile_by_another_sweep_is_kept(tmp_path):
+    """Two sweeps on one out dir: a run the other finished after this one started is not rerun."""
+    import json
+
+    others, calls = tmp_path / "others.json", tmp_path / "calls.txt"
+    path = tmp_path / "m.toml"
+    path.write_text(textwrap.dedent(f"""
+        runner = "synthrec:fake_runner"
+        [fixed]
+        mission = "synthetic"
+        calls_file = "{calls}"
+        finish_others_from = "{others}"
+        [[grid]]
+        scale_rate = [0.0, 0.01]
+    """))
+    sweep = sweepspec.load_sweep(path)
+    others.write_text(json.dumps({s.name: s.params for s in sweep.runs}))
+    log = io.StringIO()
+    counts = run_sweep(sweep, tmp_path / "out", jobs=1, stream=log)
+    assert (counts["ran"], counts["skipped"]) == (1, 1)
+    assert len(calls.read_text().split()) == 1
+    assert "finished meanwhile by another sweep, kept" in log.getvalue()
+    assert len(write_tables(tmp_path / "out")) == 2
