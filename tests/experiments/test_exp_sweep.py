@@ -2,8 +2,14 @@
 from __future__ import annotations
 
 import io
+import json
 import math
+import os
+import signal
+import subprocess
+import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -25,6 +31,13 @@ calls_file = "{calls}"
 scale_rate = [0.0, 0.01]
 size = [{{workers = 4, guides = 2}}, {{workers = 9, guides = 3}}]
 """
+
+
+def _synthetic_sweep(path: Path, body: str) -> Path:
+    """Write a sweep file on the synthetic runner: ``body`` holds extra [fixed] lines and grids."""
+    path.write_text('runner = "synthrec:fake_runner"\n[fixed]\nmission = "synthetic"\n'
+                    + textwrap.dedent(body))
+    return path
 
 
 def test_cross_product_with_linked_fields_and_union_of_blocks():
@@ -93,17 +106,13 @@ def test_sweep_runs_in_parallel_resumes_and_tabulates(tmp_path):
 
 
 def test_failed_run_is_reported_and_rerun(tmp_path):
-    path = tmp_path / "f.toml"
-    path.write_text(textwrap.dedent("""
-        runner = "synthrec:fake_runner"
-        [fixed]
-        mission = "synthetic"
+    path = _synthetic_sweep(tmp_path / "f.toml", """
         [[grid]]
         fail = [true, false]
         crash = [false]
         [[grid]]
         crash = [true]
-    """))
+    """)
     out = tmp_path / "out"
     rc = cli_main(["sweep", str(path), "--jobs", "1", "--out", str(out)])
     assert rc == 1
@@ -157,20 +166,11 @@ def _gone(pid: int) -> bool:
 
 def test_ctrl_c_keeps_finished_runs_and_stops_the_children(tmp_path):
     """SIGINT to `smartswarm sweep` mid-run: exit 130, the finished run tabulated, no child left."""
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
 
-    path = tmp_path / "i.toml"
-    path.write_text(textwrap.dedent("""
-        runner = "synthrec:fake_runner"
-        [fixed]
-        mission = "synthetic"
+    path = _synthetic_sweep(tmp_path / "i.toml", """
         [[grid]]
         hang = [false, true]
-    """))
+    """)
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).parent), *sys.path]))
     proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "sweep", str(path), "--jobs", "2",
@@ -197,19 +197,14 @@ def test_ctrl_c_keeps_finished_runs_and_stops_the_children(tmp_path):
 
 def test_a_run_finished_meanwhile_by_another_sweep_is_kept(tmp_path):
     """Two sweeps on one out dir: a run the other finished after this one started is not rerun."""
-    import json
 
     others, calls = tmp_path / "others.json", tmp_path / "calls.txt"
-    path = tmp_path / "m.toml"
-    path.write_text(textwrap.dedent(f"""
-        runner = "synthrec:fake_runner"
-        [fixed]
-        mission = "synthetic"
+    path = _synthetic_sweep(tmp_path / "m.toml", f"""
         calls_file = "{calls}"
         finish_others_from = "{others}"
         [[grid]]
         scale_rate = [0.0, 0.01]
-    """))
+    """)
     sweep = sweepspec.load_sweep(path)
     others.write_text(json.dumps({s.name: s.params for s in sweep.runs}))
     log = io.StringIO()
