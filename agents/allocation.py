@@ -12,9 +12,13 @@ value plus ε; a guide that sees itself outbid is unassigned again. The result i
 
 With more guides than targets, G − T stand-by objects of equal cost fill the gap (the
 guides left over stand by; bids on these identical objects rise by a larger step so that they
-do not start a price war of ε increments); with fewer, the surplus targets stay unassigned. A guide
-considers the auction over once its replica shows every guide holding a distinct object and
-nothing has changed for ``quiet`` steps; the caller then meets the others at a barrier.
+do not start a price war of ε increments); with fewer, the surplus targets stay unassigned. Among
+objects of equal value (stand-by objects, copies of one shape point when several guides share
+it) each guide bids on its own, chosen by its rank among the guides: with 64 guides on 16
+copies of 4 clover points, 74 bids instead of 498 (every bid is a stigmergy version the
+whole swarm relays). A guide considers the auction over once its replica shows every guide
+holding a distinct object and nothing has changed for ``quiet`` steps; the caller then meets
+the others at a barrier.
 """
 from __future__ import annotations
 
@@ -25,6 +29,7 @@ import numpy as np
 
 STANDBY_COST = 0.0   # m: the same for every guide, so it does not change the optimum
 STANDBY_EPS = 0.1    # m: bid increment on stand-by objects, which are all alike (no price war)
+TIE = 1e-9           # m: values closer than this are equal (identical targets, stand-by objects)
 
 
 MERGE = "max:b"  # built-in rule, so robots relaying the stigmergy apply it too
@@ -41,6 +46,7 @@ class Auction:
                  round_id: int | str, eps: float = 0.01, quiet: int = 30) -> None:
         self.me = int(me)
         self.guides = sorted(int(g) for g in guides)
+        self.rank = self.guides.index(self.me) if self.me in self.guides else 0
         n_obj = max(len(self.guides), len(costs))
         self.costs = np.full(n_obj, STANDBY_COST)
         self.costs[:len(costs)] = np.asarray(costs, dtype=float)
@@ -83,6 +89,12 @@ class Auction:
             order = np.argsort(-values, kind="stable")
             j = int(order[0])
             gap = values[j] - values[order[1]] if len(order) > 1 else 0.0
+            if gap <= TIE:
+                # Objects of equal value (stand-by objects, or one shape point given to several
+                # guides): each guide takes its own among them, by its rank, instead of all
+                # taking the first and outbidding one another every step.
+                tied = order[values[order] >= values[j] - TIE]
+                j = int(tied[self.rank % len(tied)])
             eps = self.eps if j < self.n_targets else max(self.eps, STANDBY_EPS)
             self.stig.put(self.key(j), {"b": [float(prices[j] + gap + eps), -self.me]})
             self.bids += 1

@@ -81,3 +81,23 @@ def test_auction_converges_despite_packet_loss():
     xy, costs = _case(rng, 12, 12)
     assign, _ = run_auction(xy, costs, quiet=40, loss=0.3, seed=3)
     _check_valid(assign, 12, 12)
+
+
+def test_repeated_targets_do_not_start_a_bidding_war():
+    """32 guides on a ring and the 4 clover points repeated 8 times (as a 300-robot clover's
+    guides share points): guides tied on copies of one point each take their own copy, so
+    the auction sends few bids (one per guide and some; all taking the first copy sent
+    131 here), and the result is still one guide per copy."""
+    g = 32
+    ang = np.linspace(0, 2 * np.pi, g, endpoint=False)
+    xy = np.c_[11.0 * np.cos(ang), 11.0 * np.sin(ang)]
+    points = [(2.0 * np.cos(a), 2.0 * np.sin(a)) for a in (0, np.pi / 2, np.pi, -np.pi / 2)]
+    targets = np.array(points * (g // 4))
+    costs = np.hypot(*(xy[:, None, :] - targets[None]).transpose(2, 0, 1))
+    assign, swarm = run_auction(xy, costs, quiet=30, eps=0.01)
+    assert sorted(assign) == list(range(g))
+    bids = sum(v.script.auction.bids for v in swarm.vms)
+    assert bids <= 2 * g, f"{bids} bids for {g} guides"
+    total = sum(costs[i, a] for i, a in enumerate(assign))
+    r, c = linear_sum_assignment(costs)
+    assert total <= costs[r, c].sum() + g * 0.01 + 1e-9  # ε-optimal
