@@ -3,8 +3,8 @@ arguments on stdin (a run config is too big for a command line) and prints one J
 
 Run apart from the bench so that its memory (PSS) is the measured swarm's alone.
 
-- ``inprocess {"config", "warmup", "steps"}``: the lockstep loop of
-  ``world.inprocess.run_inprocess`` (world core, host cores, every tick and act through the wire
+- ``inprocess {"config", "warmup", "steps"[, "split_hosts"]}``: the lockstep loop of
+  ``world.inprocess.run_inprocess`` (world core, its one host core, every tick and act through the wire
   codec), timed by part: world physics, medium routing, the rest of the world core, VM steps,
   the rest of the host cores, the codec. The first ``warmup`` steps are not timed.
 - ``cpprop {"workers", "guides", "seed"}``: ``deploy.experiments.cpprop.run_cp``, whole.
@@ -37,14 +37,17 @@ class _Timed:
 
 
 def inprocess(config: dict, warmup: int, steps: int,
-              on_measure: Callable[[], None] | None = None) -> dict:
+              on_measure: Callable[[], None] | None = None, split_hosts: bool = False) -> dict:
     """Drive ``warmup + steps`` steps; seconds per part over the last ``steps``.
+
+    The swarm runs in one host core, as ``smartswarm run --inprocess`` and sweeps run it;
+    ``split_hosts`` keeps the config's hosts (the layout before the single-host driver).
 
     ``on_measure()`` (for profilers) is called when the measured steps begin."""
     from runtime import wire
-    from runtime.hostcore import HostCore
     from world.config import resolve
     from world.core import WorldCore
+    from world.inprocess import inprocess_hosts
     from world.recording import Recorder
 
     t_begin = time.perf_counter()
@@ -52,9 +55,8 @@ def inprocess(config: dict, warmup: int, steps: int,
     out = tempfile.mkdtemp(prefix="smartswarm-bench-")
     try:
         recorder = Recorder(out, cfg)
-        hosts = {h["name"]: HostCore(h["name"], [r for r in cfg["robots"] if r["id"] in set(h["robots"])],
-                                     seed=cfg["seed"]) for h in cfg["hosts"]}
-        core = WorldCore(cfg, recorder)
+        layout, hosts = inprocess_hosts(cfg, split_hosts)
+        core = WorldCore(layout, recorder)
         acc = dict.fromkeys(("physics", "medium", "vm"), 0.0)
         # Instance attributes shadow the methods: the world core and VMs are not modified.
         core.physics.step = _Timed(core.physics.step, acc, "physics")
@@ -116,7 +118,8 @@ def inprocess(config: dict, warmup: int, steps: int,
         "loop_rest": seconds - world - host - codec,
     }
     return {"steps": done, "seconds": seconds, "seconds_by_part": parts, "reason": reason,
-            "startup_seconds": round(startup, 3), "pss_kib_run": pss_end}
+            "startup_seconds": round(startup, 3), "pss_kib_run": pss_end,
+            "host_cores": len(hosts)}
 
 
 def cpprop(workers: int, guides: int, seed: int) -> dict:

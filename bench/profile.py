@@ -100,9 +100,11 @@ def collapsed(paths: list[str], loop_only: bool = False) -> tuple[Counter, Count
     return counts, funcs
 
 
-def profile_inprocess(workers: int, guides: int, steps: int, warmup: int, pack: int,
+def profile_inprocess(workers: int, guides: int, steps: int, warmup: int, pack: int | None,
                       rate: int) -> tuple[Counter, Counter]:
-    """Run the clover in a child under py-spy; returns its loop samples by category."""
+    """Run the clover in a child under py-spy; returns its loop samples by category.
+
+    ``pack`` None: one host core for the swarm (as in-process runs step it); K: hosts of K."""
     from bench.scenarios import Scenario
     from bench.suite import mission_config
     from world.config import resolve
@@ -111,8 +113,9 @@ def profile_inprocess(workers: int, guides: int, steps: int, warmup: int, pack: 
     if spy is None:
         raise SystemExit("bench.profile: py-spy not found (pip install py-spy)")
     cfg = resolve(mission_config(Scenario("profile", "inprocess", workers, guides), steps, warmup),
-                  pack=pack)
-    payload = json.dumps({"config": cfg, "warmup": warmup, "steps": steps}).encode()
+                  pack=pack or 1)
+    payload = json.dumps({"config": cfg, "warmup": warmup, "steps": steps,
+                          "split_hosts": pack is not None}).encode()
     fd, out = tempfile.mkstemp(prefix="smartswarm-profile-", suffix=".txt")
     os.close(fd)
     try:
@@ -140,7 +143,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("guides", type=int)
     p.add_argument("--steps", type=int, default=300)
     p.add_argument("--warmup", type=int, default=20)
-    p.add_argument("--pack", type=int, default=1, help="VMs per host core (1: as one process per robot)")
+    p.add_argument("--pack", type=int, default=None,
+                   help="VMs per host core (default: the whole swarm in one, as in-process runs do; "
+                        "1: one per robot, the per-robot codec calls of one process per robot)")
     p.add_argument("--rate", type=int, default=250, help="samples per second")
     p.add_argument("--top", type=int, default=15, help="functions to list")
     c = sub.add_parser("collapsed", help="categorize py-spy --format raw files")
@@ -153,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     counts, funcs = profile_inprocess(args.workers, args.guides, args.steps, args.warmup,
                                       args.pack, args.rate)
-    print_tables(counts, funcs, f"in-process clover {args.workers}+{args.guides}, pack {args.pack}, "
+    print_tables(counts, funcs, f"in-process clover {args.workers}+{args.guides}, pack {args.pack or 'all'}, "
                  f"{args.warmup}+{args.steps} steps", args.top)
     return 0
 

@@ -298,7 +298,7 @@ def run_inprocess(sc: Scenario, steps: int, warmup: int, log: Log) -> dict:
     _memory(rec, peak)
     _rates(rec, res["steps"] / res["seconds"])
     per = {k: round(1e3 * v / res["steps"], 3) for k, v in res["seconds_by_part"].items()}
-    rec["breakdown"] = {"ms_per_step": per}
+    rec["breakdown"] = {"ms_per_step": per, "host_cores": res["host_cores"]}
     rec["world_ms_per_step"] = round(per["world"], 3)
     rec["host_ms_per_step"] = round(per["host"], 3)
     rec["transport_ms_per_step"] = 0.0

@@ -28,6 +28,16 @@ from world.recording import Recorder
 Progress = Callable[[dict], None]
 
 
+def inprocess_hosts(cfg: dict, split_hosts: bool = False) -> tuple[dict, dict[str, HostCore]]:
+    """The layout the world core is given (one host named ``inprocess`` unless ``split_hosts``)
+    and its host cores by name, not yet started. ``cfg`` is a resolved run config."""
+    layout = cfg if split_hosts else {**cfg, "hosts": [
+        {"name": "inprocess", "robots": [r["id"] for r in cfg["robots"]]}]}
+    hosts = {h["name"]: HostCore(h["name"], [r for r in cfg["robots"] if r["id"] in set(h["robots"])],
+                                 seed=cfg["seed"]) for h in layout["hosts"]}
+    return layout, hosts
+
+
 def run_inprocess(
     config: dict,
     out_dir: str | None = None,
@@ -47,10 +57,7 @@ def run_inprocess(
     if out_dir is None:
         tmp = out_dir = tempfile.mkdtemp(prefix="smartswarm-")
     recorder = Recorder(out_dir, cfg)
-    layout = cfg if split_hosts else {**cfg, "hosts": [
-        {"name": "inprocess", "robots": [r["id"] for r in cfg["robots"]]}]}
-    hosts = {h["name"]: HostCore(h["name"], [r for r in cfg["robots"] if r["id"] in set(h["robots"])],
-                                 seed=cfg["seed"]) for h in layout["hosts"]}
+    layout, hosts = inprocess_hosts(cfg, split_hosts)
     core = WorldCore(layout, recorder)
     t0 = _time.perf_counter()
     last = t0

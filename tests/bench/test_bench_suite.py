@@ -60,6 +60,21 @@ def test_inprocess_record_and_breakdown():
                                            + parts["world_rest"], abs=1e-2)
     assert parts["host_vm"] > 0 and parts["world_physics"] > 0 and parts["codec"] > 0
     assert parts["world_medium"] > 0  # the timer wraps what the world core really calls
+    assert rec["breakdown"]["host_cores"] == 1  # the whole swarm in one host core, as runs do
+
+
+def test_child_inprocess_split_hosts():
+    """``split_hosts`` keeps the config's packing (one host core per host of the config)."""
+    from bench import child
+    from bench.suite import mission_config
+    from world.config import resolve
+
+    cfg = resolve(mission_config(Scenario("tiny", "inprocess", 6, 2), 4, 1), pack=3)
+    assert len(cfg["hosts"]) == 3
+    split = child.inprocess(cfg, warmup=1, steps=4, split_hosts=True)
+    one = child.inprocess(cfg, warmup=1, steps=4)
+    assert (split["host_cores"], one["host_cores"]) == (3, 1)
+    assert split["steps"] == one["steps"] == 4
 
 
 def test_realtime_record():
