@@ -38,6 +38,15 @@ def inprocess_hosts(cfg: dict, split_hosts: bool = False) -> tuple[dict, dict[st
     return layout, hosts
 
 
+def lockstep(core: WorldCore, hosts: dict[str, HostCore]) -> None:
+    """One control step: every host's tick and act through the wire codec, as over zenoh."""
+    acts = {}
+    for name, batch in core.tick_batches().items():
+        tick = wire.decode_tick(wire.encode_tick(batch))
+        acts[name] = wire.decode_act(wire.encode_act(hosts[name].step(tick)))
+    core.apply(acts)
+
+
 def run_inprocess(
     config: dict,
     out_dir: str | None = None,
@@ -72,11 +81,7 @@ def run_inprocess(
                 break
             if should_stop is not None and should_stop():
                 break
-            acts = {}
-            for name, batch in core.tick_batches().items():
-                tick = wire.decode_tick(wire.encode_tick(batch))
-                acts[name] = wire.decode_act(wire.encode_act(hosts[name].step(tick)))
-            core.apply(acts)
+            lockstep(core, hosts)
             now = _time.perf_counter()
             if progress is not None and now - last >= progress_every:
                 last = now

@@ -171,3 +171,13 @@ def test_profile_categories_from_collapsed_stacks(tmp_path):
     counts, funcs = collapsed([str(f)], loop_only=True)
     assert counts == {"world physics": 5}  # set-up and import samples are not part of the loop
     assert funcs == {"world/physics.py:Physics.step": 5}
+
+
+def test_auction_bench_runs_the_allocation_to_its_end():
+    """``python -m bench.auction``: 8 guides share the 4 clover points; every guide leaves
+    bidding, with one bid each at least, well before the step cap."""
+    from bench import auction
+
+    r = auction.run(30, 8, max_steps=400)
+    assert r["done"] and r["steps"] < 400
+    assert r["bids"] >= 8 and r["cpu_s"] > 0
