@@ -74,7 +74,9 @@ def state_times(results: pd.DataFrame, labels: Sequence[str], path: Path) -> Pat
         bottom += vals
     ax.set_xticks(x, labels, rotation=45, ha="right")
     ax.set_ylabel("time (s, simulated)")
-    ax.legend(fontsize=8)
+    # Above the axes: the bars fill the plot to the top, a legend inside would hide them.
+    ax.legend(fontsize=8, ncol=len(GUIDE_STATES), loc="lower center", bbox_to_anchor=(0.5, 1.0),
+              frameon=False)
     ax.grid(axis="y", alpha=0.3)
     return _save(fig, path)
 
