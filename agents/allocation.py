@@ -14,9 +14,10 @@ With more guides than targets, G − T stand-by objects of equal cost fill the g
 guides left over stand by; bids on these identical objects rise by a larger step so that they
 do not start a price war of ε increments); with fewer, the surplus targets stay unassigned. Among
 objects of equal value (stand-by objects, copies of one shape point when several guides share
-it) each guide bids on its own, chosen by its rank among the guides: with 64 guides on 16
-copies of 4 clover points, 74 bids instead of 498 (every bid is a stigmergy version the
-whole swarm relays). A guide considers the auction over once its replica shows every guide
+it) each guide bids on its own, chosen by its rank among the guides: every bid is a
+stigmergy version the whole swarm relays, and the 64 guides of a 2000-worker clover (16
+copies of 4 points) sent 10,723 bids over 377 steps before, 1,655 over 86 now
+(``python -m bench.auction 2000 64``). A guide considers the auction over once its replica shows every guide
 holding a distinct object and nothing has changed for ``quiet`` steps; the caller then meets
 the others at a barrier.
 """

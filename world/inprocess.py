@@ -33,8 +33,11 @@ def inprocess_hosts(cfg: dict, split_hosts: bool = False) -> tuple[dict, dict[st
     and its host cores by name, not yet started. ``cfg`` is a resolved run config."""
     layout = cfg if split_hosts else {**cfg, "hosts": [
         {"name": "inprocess", "robots": [r["id"] for r in cfg["robots"]]}]}
-    hosts = {h["name"]: HostCore(h["name"], [r for r in cfg["robots"] if r["id"] in set(h["robots"])],
-                                 seed=cfg["seed"]) for h in layout["hosts"]}
+    hosts = {}
+    for h in layout["hosts"]:
+        ids = set(h["robots"])
+        hosts[h["name"]] = HostCore(h["name"], [r for r in cfg["robots"] if r["id"] in ids],
+                                    seed=cfg["seed"])
     return layout, hosts
 
 
