@@ -181,3 +181,5 @@ def test_auction_bench_runs_the_allocation_to_its_end():
     r = auction.run(30, 8, max_steps=400)
     assert r["done"] and r["steps"] < 400
     assert r["bids"] >= 8 and r["cpu_s"] > 0
+    more = auction.run(30, 8, max_steps=400, after=10)  # runs on; the auction's figures stay
+    assert (more["steps"], more["bids"], more["done"]) == (r["steps"], r["bids"], True)
