@@ -11,9 +11,7 @@ the guides, so this is where a large swarm's allocation spends its time (bench/R
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
-import tempfile
 import time
 
 
@@ -23,16 +21,10 @@ def run(workers: int, guides: int, max_steps: int, every: int = 10, after: int =
     from bench.scenarios import Scenario
     from bench.suite import mission_config
     from world.config import resolve
-    from world.core import WorldCore
-    from world.inprocess import inprocess_hosts, lockstep
-    from world.recording import Recorder
+    from world.inprocess import inprocess_swarm, lockstep
 
     cfg = resolve(mission_config(Scenario("auction", "inprocess", workers, guides), max_steps, 0))
-    out = tempfile.mkdtemp(prefix="smartswarm-auction-")
-    recorder = Recorder(out, cfg)
-    layout, hosts = inprocess_hosts(cfg)
-    core = WorldCore(layout, recorder)
-    try:
+    with inprocess_swarm(cfg) as (core, hosts, _):
         for h in hosts.values():
             h.start()
         every_vm = [vm for h in hosts.values() for vm in h.vms]
@@ -60,11 +52,6 @@ def run(workers: int, guides: int, max_steps: int, every: int = 10, after: int =
         if not done:
             end, cpu_end = step, time.process_time() - c0
         return {"steps": end, "bids": bids(), "cpu_s": round(cpu_end, 2), "done": done}
-    finally:
-        for h in hosts.values():
-            h.stop()
-        recorder.close()
-        shutil.rmtree(out, ignore_errors=True)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import sys
-import tempfile
 import time
 from typing import Any, Callable
 
@@ -46,17 +44,11 @@ def inprocess(config: dict, warmup: int, steps: int,
     ``on_measure()`` (for profilers) is called when the measured steps begin."""
     from runtime import wire
     from world.config import resolve
-    from world.core import WorldCore
-    from world.inprocess import inprocess_hosts
-    from world.recording import Recorder
+    from world.inprocess import inprocess_swarm
 
     t_begin = time.perf_counter()
     cfg = resolve(config)
-    out = tempfile.mkdtemp(prefix="smartswarm-bench-")
-    try:
-        recorder = Recorder(out, cfg)
-        layout, hosts = inprocess_hosts(cfg, split_hosts)
-        core = WorldCore(layout, recorder)
+    with inprocess_swarm(cfg, split_hosts=split_hosts) as (core, hosts, _):
         acc = dict.fromkeys(("physics", "medium", "vm"), 0.0)
         # Instance attributes shadow the methods: the world core and VMs are not modified.
         core.physics.step = _Timed(core.physics.step, acc, "physics")
@@ -106,11 +98,6 @@ def inprocess(config: dict, warmup: int, steps: int,
                 done += 1
         seconds = time.perf_counter() - t0
         pss_end = pss_kib(os.getpid())  # before the VMs are torn down
-        for h in hosts.values():
-            h.stop()
-        recorder.close()
-    finally:
-        shutil.rmtree(out, ignore_errors=True)
     parts = {
         "world": world, "world_physics": acc["physics"], "world_medium": acc["medium"],
         "world_rest": world - acc["physics"] - acc["medium"],

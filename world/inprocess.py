@@ -13,11 +13,11 @@ The recording (``robots.csv``) still names the config's hosts.
 """
 from __future__ import annotations
 
-import os
 import shutil
 import tempfile
 import time as _time
-from typing import Callable
+from contextlib import contextmanager
+from typing import Callable, Iterator
 
 from runtime import wire
 from runtime.hostcore import HostCore
@@ -50,6 +50,29 @@ def lockstep(core: WorldCore, hosts: dict[str, HostCore]) -> None:
     core.apply(acts)
 
 
+@contextmanager
+def inprocess_swarm(cfg: dict, out_dir: str | None = None, *, split_hosts: bool = False,
+                    ) -> Iterator[tuple[WorldCore, dict[str, HostCore], Recorder]]:
+    """The world core, its host cores (start them in the block) and the recorder of resolved
+    ``cfg``; step it with :func:`lockstep`. ``out_dir`` None records into a temporary
+    directory removed at the end. On exit the hosts are stopped and the recorder closed (a
+    caller that wants ``summary.json`` calls ``recorder.finish`` inside the block)."""
+    tmp = tempfile.mkdtemp(prefix="smartswarm-") if out_dir is None else None
+    try:
+        recorder = Recorder(out_dir if tmp is None else tmp, cfg)
+        layout, hosts = inprocess_hosts(cfg, split_hosts)
+        core = WorldCore(layout, recorder)
+        try:
+            yield core, hosts, recorder
+        finally:
+            for h in hosts.values():
+                h.stop()
+            recorder.close()
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
 def run_inprocess(
     config: dict,
     out_dir: str | None = None,
@@ -65,35 +88,26 @@ def run_inprocess(
     ``progress(info)`` is called about every ``progress_every`` wall seconds.
     """
     cfg = resolve(config)
-    tmp = None
-    if out_dir is None:
-        tmp = out_dir = tempfile.mkdtemp(prefix="smartswarm-")
-    recorder = Recorder(out_dir, cfg)
-    layout, hosts = inprocess_hosts(cfg, split_hosts)
-    core = WorldCore(layout, recorder)
-    t0 = _time.perf_counter()
-    last = t0
-    completed, reason = False, "interrupted"
-    try:
-        for h in hosts.values():
-            h.start()
-        while True:
-            end = core.finished()
-            if end is not None:
-                completed, reason = end
-                break
-            if should_stop is not None and should_stop():
-                break
-            lockstep(core, hosts)
-            now = _time.perf_counter()
-            if progress is not None and now - last >= progress_every:
-                last = now
-                progress(core.progress(now - t0))
-    finally:
-        for h in hosts.values():
-            h.stop()
-        core.record()
-        summary = recorder.finish(core.summary(completed, reason, _time.perf_counter() - t0))
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
+    with inprocess_swarm(cfg, out_dir, split_hosts=split_hosts) as (core, hosts, recorder):
+        t0 = _time.perf_counter()
+        last = t0
+        completed, reason = False, "interrupted"
+        try:
+            for h in hosts.values():
+                h.start()
+            while True:
+                end = core.finished()
+                if end is not None:
+                    completed, reason = end
+                    break
+                if should_stop is not None and should_stop():
+                    break
+                lockstep(core, hosts)
+                now = _time.perf_counter()
+                if progress is not None and now - last >= progress_every:
+                    last = now
+                    progress(core.progress(now - t0))
+        finally:
+            core.record()
+            summary = recorder.finish(core.summary(completed, reason, _time.perf_counter() - t0))
     return summary

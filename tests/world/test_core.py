@@ -123,3 +123,20 @@ def test_all_robots_lost_is_not_done(config):
     assert core.finished() is None
     core.mark_lost("h1", "test")
     assert core.finished() == (False, "lost robots")
+
+
+def test_inprocess_swarm_cleans_up_after_an_error(config):
+    """The scratch recording is removed and every host core stopped, also when the block
+    raises (the bench and ``run_inprocess`` share this set-up)."""
+    from world.inprocess import inprocess_swarm, lockstep
+
+    with pytest.raises(RuntimeError, match="stop here"):
+        with inprocess_swarm(resolve(config)) as (core, hosts, recorder):
+            for h in hosts.values():
+                h.start()
+            lockstep(core, hosts)
+            out = recorder.out_dir
+            assert os.path.isdir(out) and all(h.started for h in hosts.values())
+            raise RuntimeError("stop here")
+    assert not os.path.exists(out)
+    assert not any(h.started for h in hosts.values())
