@@ -5,8 +5,8 @@ Run apart from the bench so that its memory (PSS) is the measured swarm's alone.
 
 - ``inprocess {"config", "warmup", "steps"[, "split_hosts"]}``: the lockstep loop of
   ``world.inprocess.run_inprocess`` (world core, its one host core, every tick and act through the wire
-  codec), timed by part: world physics, medium routing, the rest of the world core, VM steps,
-  the rest of the host cores, the codec. The first ``warmup`` steps are not timed.
+  codec), timed by part: world physics, the rest of the world core, the hosts' routing (the
+  medium), VM steps, the rest of the host cores, the codec. The first ``warmup`` steps are not timed.
 - ``cpprop {"workers", "guides", "seed"}``: ``deploy.experiments.cpprop.run_cp``, whole.
 """
 from __future__ import annotations
@@ -52,11 +52,9 @@ def inprocess(config: dict, warmup: int, steps: int,
         acc = dict.fromkeys(("physics", "medium", "vm"), 0.0)
         # Instance attributes shadow the methods: the world core and VMs are not modified.
         core.physics.step = _Timed(core.physics.step, acc, "physics")
-        # The world core calls ``routes`` (flat tables); older cores called ``route``, which
-        # now calls ``routes`` itself: wrap one only, or the time would count twice.
-        name = "routes" if hasattr(core.medium, "routes") else "route"
-        setattr(core.medium, name, _Timed(getattr(core.medium, name), acc, "medium"))
         for h in hosts.values():
+            # each host core routes its robots from the world's state
+            h.medium.routes = _Timed(h.medium.routes, acc, "medium")
             for vm in h.vms:
                 vm.tick = _Timed(vm.tick, acc, "vm")
             h.start()
@@ -78,18 +76,19 @@ def inprocess(config: dict, warmup: int, steps: int,
                 reason = end[1]
                 break
             a = time.perf_counter()
-            batches = core.tick_batches()
-            world += time.perf_counter() - a
+            state = core.state()
+            b = time.perf_counter()
+            state = wire.decode_state(wire.encode_state(state))
+            codec += time.perf_counter() - b
+            world += b - a
             acts = {}
-            for name, batch in batches.items():
-                c0 = time.perf_counter()
-                tick = wire.decode_tick(wire.encode_tick(batch))
+            for name in core.live_hosts():
                 c1 = time.perf_counter()
-                act = hosts[name].step(tick)
+                act = hosts[name].step(hosts[name].view(state))
                 c2 = time.perf_counter()
                 acts[name] = wire.decode_act(wire.encode_act(act))
                 c3 = time.perf_counter()
-                codec += (c1 - c0) + (c3 - c2)
+                codec += c3 - c2
                 host += c2 - c1
             d = time.perf_counter()
             core.apply(acts)
@@ -99,9 +98,9 @@ def inprocess(config: dict, warmup: int, steps: int,
         seconds = time.perf_counter() - t0
         pss_end = pss_kib(os.getpid())  # before the VMs are torn down
     parts = {
-        "world": world, "world_physics": acc["physics"], "world_medium": acc["medium"],
-        "world_rest": world - acc["physics"] - acc["medium"],
-        "host": host, "host_vm": acc["vm"], "host_rest": host - acc["vm"], "codec": codec,
+        "world": world, "world_physics": acc["physics"], "world_rest": world - acc["physics"],
+        "host": host, "host_medium": acc["medium"], "host_vm": acc["vm"],
+        "host_rest": host - acc["vm"] - acc["medium"], "codec": codec,
         "loop_rest": seconds - world - host - codec,
     }
     return {"steps": done, "seconds": seconds, "seconds_by_part": parts, "reason": reason,

@@ -71,8 +71,8 @@ def table(counts: Counter, title: str) -> str:
 
 _FRAME = re.compile(r"(.+) \(([^():]+):\d+\)$")
 # A lockstep-loop sample has one of these frames (set-up such as WorldCore.__init__ has not).
-LOOP_FUNCS = {"WorldCore.apply", "WorldCore.tick_batches", "HostCore.step", "encode_tick",
-              "decode_tick", "encode_act", "decode_act"}
+LOOP_FUNCS = {"WorldCore.apply", "WorldCore.state", "HostCore.step", "HostCore.view",
+              "encode_state", "decode_state", "encode_act", "decode_act"}
 
 
 def collapsed(paths: list[str], loop_only: bool = False) -> tuple[Counter, Counter]:

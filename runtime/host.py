@@ -1,10 +1,11 @@
 """Robot host process: ``python -m runtime.host --config OUT/config.json --host h0``.
 
 Runs the VMs of one host of the run config (one robot by default, K with ``--pack K``). In
-lockstep (the default clock) it waits for ``tick/<host>``, steps every VM
-(``runtime.hostcore``) and answers with one ``act/<host>`` message. In real time (config
-``"clock": "realtime"``) it steps every ``dt`` s of wall time on its own clock, on the latest
-``tick/<host>`` deliveries (``runtime.realtime``), and sends one ``act/<host>`` per step.
+lockstep (the default clock) it waits for the world's ``tick`` (every robot's pose and last
+step's packets), routes its robots from it (``runtime.hostcore.HostCore.view``), steps every VM
+and answers with one ``act/<host>`` message. In real time (config ``"clock": "realtime"``) it
+steps every ``dt`` s of wall time on its own clock, on the ``tick`` deliveries since its last
+step (``runtime.realtime``), and sends one ``act/<host>`` per step.
 It declares liveliness tokens for itself and for each of its robots, serves
 ``robot/<id>/state`` (the VM snapshot, msgpack) and exits cleanly, closing its zenoh session,
 when the world sends ``stop``, when the world's token disappears, when its parent process
@@ -23,6 +24,7 @@ from typing import Callable
 from runtime import keys, signals, wire
 from runtime.hostcore import HostCore, ScriptError
 from runtime.idlegc import IdleGC
+from runtime.medium import Medium
 from runtime.realtime import PeriodClock, merge_ticks, quiet
 
 POLL = 0.5  # s: how often the host checks that its parent and the world are still there
@@ -70,7 +72,8 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
             print(f"host: --host {host!r} not in config; accepted: {', '.join(hosts)}", file=sys.stderr)
             return 2
         mine = set(int(i) for i in hosts[host]["robots"])
-        core = HostCore(host, [r for r in cfg["robots"] if int(r["id"]) in mine], seed=int(cfg["seed"]))
+        core = HostCore(host, [r for r in cfg["robots"] if int(r["id"]) in mine],
+                        seed=int(cfg["seed"]), medium=Medium.of_run(cfg))
     except (OSError, ValueError, KeyError, ScriptError) as exc:
         print(f"host {host}: error: {exc}", file=sys.stderr)
         return 2
@@ -84,7 +87,7 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
     lock = threading.Lock()  # snapshot queries arrive on zenoh's threads
     transport = Transport.client(connect or cfg["zenoh"]["connect"], zenoh_config)
     try:
-        ticks = transport.channel(keys.tick(run, host))
+        ticks = transport.channel(keys.tick(run))
 
         def stop() -> None:
             stopping.set()
@@ -126,13 +129,17 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
     return 0
 
 
-def _decode(host: str, data: bytes, bad: list[int]) -> wire.TickBatch | None:
-    """A tick, or None for a malformed one (counted in ``bad[0]`` and said on stderr)."""
+def _decode(core: HostCore, data: bytes, bad: list[int]) -> wire.TickBatch | None:
+    """This host's tick routed from the world's state ``data``; None for a malformed one
+    (counted in ``bad[0]`` and said on stderr) or once every robot of the host is lost."""
     try:
-        return wire.decode_tick(data)
-    except wire.WireError as exc:
+        state = wire.decode_state(data)
+        if core.lost(state) and not state.stop:
+            return None
+        return core.view(state)
+    except ValueError as exc:  # WireError, or a state without this host's robots
         bad[0] += 1
-        print(f"host {host}: dropped malformed tick ({bad[0]}): {exc}", file=sys.stderr)
+        print(f"host {core.name}: dropped malformed tick ({bad[0]}): {exc}", file=sys.stderr)
         return None
 
 
@@ -146,7 +153,9 @@ def _lockstep_loop(core: HostCore, ticks, put, stopping: threading.Event,  # noq
             data = ticks.recv()
             if stopping.is_set():
                 break
-            tick = _decode(core.name, data, bad)
+            if not data:
+                continue  # a wake
+            tick = _decode(core, data, bad)
             if tick is None:
                 continue
             if tick.stop:
@@ -170,7 +179,7 @@ def _realtime_loop(core: HostCore, ticks, put, stopping: threading.Event,  # noq
     while first is None and not stopping.is_set():
         data = ticks.recv()
         if data and not stopping.is_set():
-            first = _decode(core.name, data, bad)
+            first = _decode(core, data, bad)
     if first is None or first.stop:
         return
     clock = PeriodClock(period, _time.monotonic())
@@ -184,7 +193,7 @@ def _realtime_loop(core: HostCore, ticks, put, stopping: threading.Event,  # noq
         while (data := ticks.try_recv()) is not None:
             if not data:
                 continue  # a wake (stop) or an empty sample
-            tick = _decode(core.name, data, bad)
+            tick = _decode(core, data, bad)
             if tick is not None:
                 pending.append(tick)
         if any(tk.stop for tk in pending) or stopping.is_set():

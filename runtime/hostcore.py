@@ -1,9 +1,11 @@
-"""The transport-free part of a robot host: a set of VMs stepped by tick batches.
+"""The transport-free part of a robot host: a set of VMs stepped by the world's state.
 
 A host (``runtime.host``, one OS process) and the in-process driver (``world.inprocess``) both
-hold a :class:`HostCore`: it builds the VMs of its robots from the run config, turns a decoded
-:class:`~runtime.wire.TickBatch` into one ``TickIn`` per VM (in robot id order), steps them and
-gathers their ``TickOut``s into one :class:`~runtime.wire.ActBatch`. Nothing here imports zenoh.
+hold a :class:`HostCore`: it builds the VMs of its robots from the run config, routes the
+world's :class:`~runtime.wire.StateBatch` into its robots' :class:`~runtime.wire.TickBatch`
+(neighbour tables and inboxes, by the run's :class:`~runtime.medium.Medium`: ``view``), turns
+that into one ``TickIn`` per VM (in robot id order), steps them and gathers their
+``TickOut``s into one :class:`~runtime.wire.ActBatch`. Nothing here imports zenoh.
 
 Scripts are named ``"package.module:Class"`` or ``"path/to/file.py"`` (the file's only
 ``Script`` subclass) or ``"path/to/file.py:Class"``.
@@ -21,7 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from runtime.wire import ActBatch, TickBatch
+from runtime.medium import Medium
+from runtime.wire import ActBatch, StateBatch, TickBatch
 
 
 class ScriptError(ValueError):
@@ -76,10 +79,12 @@ def load_script(spec: str) -> type:
 class HostCore:
     """The VMs of one host, in robot id order.
 
-    ``robots`` are the run config's robot entries for this host; ``seed`` the run seed.
+    ``robots`` are the run config's robot entries for this host; ``seed`` the run seed;
+    ``medium`` the run's radio (:meth:`Medium.of_run`; the default: 4 m, lossless, exact).
     """
 
-    def __init__(self, name: str, robots: list[dict], *, seed: int) -> None:
+    def __init__(self, name: str, robots: list[dict], *, seed: int,
+                 medium: Medium | None = None) -> None:
         from runtime.vm import VM
 
         self.name = name
@@ -99,6 +104,10 @@ class HostCore:
                 )
             )
         self._rids = self.ids.tolist()
+        self.medium = medium if medium is not None else Medium(seed=int(seed))
+        self._localized = np.array([bool(r.get("localization")) for r in self.robots], dtype=bool)
+        self._state_ids: np.ndarray | None = None  # the state's ids the rows were found in
+        self._rows = np.zeros(0, np.int64)         # this host's robots' rows in the state
         self._by_id = {int(i): vm for i, vm in zip(self.ids, self.vms)}
         self.started = False
 
@@ -120,6 +129,44 @@ class HostCore:
     def snapshot(self, robot_id: int) -> dict | None:
         vm = self._by_id.get(int(robot_id))
         return None if vm is None else vm.snapshot()
+
+    def _rows_in(self, ids: np.ndarray) -> np.ndarray:
+        cached = self._state_ids
+        if cached is None or not np.array_equal(cached, ids):
+            rows = np.minimum(np.searchsorted(ids, self.ids), max(len(ids) - 1, 0))
+            if not len(ids) or not np.array_equal(ids[rows], self.ids):
+                raise ValueError(f"tick.ids: robots of host {self.name} missing from the world's state")
+            self._state_ids, self._rows = ids.copy(), rows.astype(np.int64)
+        return self._rows
+
+    def lost(self, state: StateBatch) -> bool:
+        """True if every robot of this host is among the state's lost robots."""
+        return bool(state.dead) and set(self._rids) <= set(state.dead)
+
+    def view(self, state: StateBatch) -> TickBatch:
+        """This host's robots' tick: poses (NaN rows for robots without localization),
+        neighbour tables and inboxes, routed from the world's ``state``. Raises ``ValueError``
+        if the state lacks some robot of this host."""
+        rows = self._rows_in(state.ids)
+        n = len(state.ids)
+        sending = np.zeros(n, dtype=bool)
+        sending[state.send] = True
+        alive = ~np.isin(state.ids, state.dead) if state.dead else None
+        r = self.medium.routes(state.ids, state.xy, state.theta, sending, step=state.t,
+                               rows=rows, alive=alive)
+        # Each packet this host's robots hear, once (by sender id); per robot indices into it.
+        slot = np.full(n, -1, np.int64)
+        slot[state.send] = np.arange(len(state.send))
+        uniq, inbox_idx = np.unique(slot[r.send[r.heard]], return_inverse=True)
+        hc = np.zeros(len(r.heard) + 1, np.int64)
+        np.cumsum(r.heard, out=hc[1:])
+        pose = np.column_stack([state.xy[rows], state.theta[rows]]).astype(np.float32)
+        pose[~self._localized] = np.nan
+        pk = state.packets
+        return TickBatch(state.t, state.time, self.ids, pose, dead=state.dead, stop=state.stop,
+                         nbr_off=r.off, nbr_ids=r.nbr_ids, nbr_dist=r.nbr_dist, nbr_azi=r.nbr_azi,
+                         packets=[pk[j] for j in uniq.tolist()], inbox_off=hc[r.off],
+                         inbox_idx=inbox_idx.astype(np.int32).reshape(-1))
 
     def step(self, tick: TickBatch) -> ActBatch:
         """Run every VM for ``tick`` and gather the answers."""

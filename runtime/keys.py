@@ -13,9 +13,9 @@ def prefix(run: str) -> str:
     return f"{ROOT}/{run}"
 
 
-def tick(run: str, host: str) -> str:
-    """World -> host lockstep tick."""
-    return f"{ROOT}/{run}/tick/{host}"
+def tick(run: str) -> str:
+    """World -> hosts: the state of each step (one message for every host)."""
+    return f"{ROOT}/{run}/tick"
 
 
 def act(run: str, host: str) -> str:

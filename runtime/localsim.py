@@ -72,7 +72,7 @@ class LocalSwarm:
         step = self.step_count
         time = step * self.dt
         deliveries = self.medium.route(self.ids[live], self.xy[live], self.theta[live],
-                                       [self.packets[i] for i in live.tolist()])
+                                       [self.packets[i] for i in live.tolist()], step=step)
         dead, self._dead_news = self._dead_news, []
         for i, dl in zip(live.tolist(), deliveries):
             vm = self.vms[i]

@@ -4,11 +4,14 @@
 returns, for each robot, its range-and-bearing neighbour table and its inbox. A robot
 senses (neighbour table) every robot within ``range_m``; it receives each of their packets
 independently with probability ``1 - loss``. Measured distances carry Gaussian noise of
-standard deviation ``range_noise`` m (clipped at 0). Deterministic for a seed: the random
-draws happen in a fixed order per call. Neighbour search uses ``scipy.spatial.cKDTree``.
+standard deviation ``range_noise`` m (clipped at 0). Deterministic for a seed: each edge's
+draws are a hash of (seed, step, receiver id, sender id), so they do not depend on which
+robots are routed together. Neighbour search: every receiver against every robot in numpy
+(a few hundred receivers), ``scipy.spatial.cKDTree`` ball queries beyond.
 
-``Medium.routes`` gives the same as flat arrays (:class:`Routes`, one row per heard
-neighbour, no Python loop over robots or packets): the world ships those to the hosts.
+``Medium.routes`` gives the same as flat arrays (:class:`Routes`, one row per neighbour, no
+Python loop over packets) for any subset of receivers: each host routes its own robots from
+the world's state message (``runtime.wire.StateBatch``), the in-process driver all of them.
 """
 from __future__ import annotations
 
@@ -19,6 +22,16 @@ from scipy.spatial import cKDTree
 
 
 _TWO_PI = np.float32(2 * np.pi)
+_DENSE_MAX = 1 << 14  # receivers x robots up to which every distance is computed (no tree)
+_M64 = (1 << 64) - 1
+_LOSS, _NOISE_A, _NOISE_B = 1, 2, 3  # random streams
+
+
+def _mix(x: np.ndarray) -> np.ndarray:
+    """splitmix64's finaliser on uint64 arrays (wrapping arithmetic)."""
+    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return x ^ (x >> np.uint64(31))
 _INV_TWO_PI = np.float32(1 / (2 * np.pi))
 
 
@@ -57,15 +70,30 @@ class Medium:
         self.range_m = float(range_m)
         self.loss = float(loss)
         self.range_noise = float(range_noise)
-        self.rng = np.random.default_rng(seed)
+        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+            raise ValueError(f"Medium seed: expected an integer >= 0, got {seed!r}")
+        self.seed = int(seed)
+
+    @classmethod
+    def of_run(cls, config: dict) -> "Medium":
+        """The medium of a run config: its ``world`` range (m), loss, range noise (m), and
+        its seed."""
+        w = config["world"]
+        return cls(range_m=float(w["range"]), loss=float(w["loss"]),
+                   range_noise=float(w["range_noise"]), seed=int(config["seed"]))
 
     def routes(self, ids: np.ndarray, xy: np.ndarray, theta: np.ndarray,
-               sending: np.ndarray) -> Routes:
-        """Every robot's neighbour table and which neighbours it hears, as flat arrays.
+               sending: np.ndarray, *, step: int = 0, rows: np.ndarray | None = None,
+               alive: np.ndarray | None = None) -> Routes:
+        """The neighbour tables of receivers ``rows`` and which neighbours each hears.
 
-        ``ids``, ``xy`` (m, float64[n, 2]) and ``theta`` (rad) as in :meth:`route`;
-        ``sending`` bool[n] says who sent a packet last step. The random draws are the same,
-        in the same order, as :meth:`route`'s, so both give the same result for a seed.
+        ``ids``, ``xy`` (m, float64[n, 2]) and ``theta`` (rad) describe every robot;
+        ``sending`` bool[n] says who sent a packet last step; ``rows`` (indices, default all)
+        are the receivers, in that order (the result's row ``k`` is robot ``rows[k]``);
+        ``alive`` bool[n] (default all) excludes lost robots as senders and receivers.
+        ``step`` keys the random draws: loss and range noise of the edge receiver -> sender
+        at a step are a hash of (seed, step, receiver id, sender id), so a host that routes
+        only its own robots gets the same numbers as a world that routes them all.
         """
         ids = np.asarray(ids)
         xy = np.asarray(xy, dtype=np.float64)
@@ -75,28 +103,8 @@ class Medium:
         if xy.shape != (n, 2) or theta.shape != (n,) or sending.shape != (n,):
             raise ValueError(f"Medium.route: expected ids[n], xy[n, 2], theta[n], packets[n]; "
                              f"got {ids.shape}, {xy.shape}, {theta.shape}, {sending.shape}")
-        if n == 0:
-            z = np.zeros(0, np.int64)
-            return Routes(np.zeros(1, np.int64), z.astype(np.int32), z.astype(np.float32),
-                          z.astype(np.float32), z, np.zeros(0, bool))
-        pairs = cKDTree(xy).query_pairs(self.range_m, output_type="ndarray")  # i < j
-        a, b = pairs[:, 0], pairs[:, 1]
-        recv = np.concatenate((a, b))
-        send = np.concatenate((b, a))
-        if n < 2 or bool((ids[1:] > ids[:-1]).all()):
-            # Ids ascending with the index (the world's order): sort the directed edges by a
-            # key that encodes both ends, and read them back from it (no permutation to
-            # gather by: the gathers from edge-sized arrays were the cost).
-            dtype = np.int32 if n * n < 2**31 else np.int64
-            key = recv.astype(dtype) * dtype(n) + send.astype(dtype)
-            key.sort()
-            recv = key // dtype(n)
-            send = key - recv * dtype(n)
-        else:  # one argsort of a unique int64 key: by receiver, then by sender id
-            key = recv.astype(np.int64) * (int(ids.max()) + 1) + ids[send]
-            order = np.argsort(key)
-            recv = recv[order]
-            send = send[order]
+        rows = np.arange(n) if rows is None else np.asarray(rows, dtype=np.int64)
+        off, recv, send = self._edges(ids, xy, rows, alive)
         # Geometry in float32 (the tables are float32) as for the unordered pair: the higher
         # index seen from the lower; the other way round is the same distance and the
         # opposite direction (+pi, rounded in float32).
@@ -109,23 +117,91 @@ class Medium:
         rev = recv > send
         ang[rev] += np.float32(np.pi)
         if self.range_noise > 0 and len(dist):
-            noise = self.rng.normal(0.0, self.range_noise, len(dist)).astype(np.float32)
+            noise = self._normal(step, ids[recv], ids[send]) * np.float32(self.range_noise)
             dist = np.maximum(dist + noise, np.float32(0.0))
         azi32 = ang - theta.astype(np.float32)[recv]
         azi32 -= _TWO_PI * np.floor(azi32 * _INV_TWO_PI + np.float32(0.5))  # to [-pi, pi)
-        off = np.searchsorted(recv, np.arange(n + 1))
         heard = sending[send]
         if self.loss > 0 and len(heard):
-            heard &= self.rng.random(len(heard)) >= self.loss
-        return Routes(off, ids[send].astype(np.int32), dist, azi32, send.astype(np.int64), heard)
+            heard &= self._uniform(step, ids[recv], ids[send], _LOSS) >= self.loss
+        return Routes(off, ids[send].astype(np.int32), dist, azi32, send, heard)
+
+    def _edges(self, ids: np.ndarray, xy: np.ndarray, rows: np.ndarray,
+               alive: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(off, recv, send)``: directed edges (receiver index, sender index) within range,
+        by receiver in ``rows`` order, then by sender id; ``off`` the row offsets per receiver."""
+        n, m = len(ids), len(rows)
+        by_id = None if n < 2 or bool((ids[1:] > ids[:-1]).all()) else np.argsort(ids, kind="stable")
+        cols = xy if by_id is None else xy[by_id]  # senders in id order
+        r2 = self.range_m * self.range_m
+        col_alive = None if alive is None else (alive if by_id is None else alive[by_id])
+        if m * n <= _DENSE_MAX:
+            # few receivers (one robot's host): each against every robot; the mask's nonzeros
+            # come out by receiver, then by sender id
+            dx = cols[None, :, 0] - xy[rows, None, 0]
+            dy = cols[None, :, 1] - xy[rows, None, 1]
+            near = dx * dx + dy * dy <= r2
+            if col_alive is not None:
+                near &= col_alive[None, :]
+                near &= alive[rows][:, None]
+            k, j = np.nonzero(near)
+            j = j if by_id is None else by_id[j]
+            keep = j != rows[k]  # not itself
+            k, send = k[keep], j[keep]
+            recv = rows[k]
+        else:
+            everyone = m == n and (m < 2 or bool((rows[1:] > rows[:-1]).all()))  # rows = 0..n-1
+            if everyone:
+                # every robot (the in-process driver): a k-d tree's pairs, both ways
+                pairs = cKDTree(xy).query_pairs(self.range_m, output_type="ndarray")  # i < j
+                k = np.concatenate((pairs[:, 0], pairs[:, 1]))  # = the receiver's place in rows
+                send = np.concatenate((pairs[:, 1], pairs[:, 0]))
+            else:  # a host's robots: a small tree of them against the tree of every robot
+                found = cKDTree(xy[rows]).sparse_distance_matrix(
+                    cKDTree(xy), self.range_m, output_type="ndarray")
+                k, send = found["i"].astype(np.int64), found["j"].astype(np.int64)
+                keep = send != rows[k]  # not itself
+                k, send = k[keep], send[keep]
+            if alive is not None:
+                keep = alive[rows[k]] & alive[send]
+                k, send = k[keep], send[keep]
+            # one sort of a key that encodes both ends (place in rows, sender id rank)
+            rank = send if by_id is None else np.argsort(by_id)[send]
+            dtype = np.int32 if m * n < 2**31 else np.int64
+            key = k.astype(dtype) * dtype(n) + rank.astype(dtype)
+            key.sort()
+            k = key // dtype(n)
+            rank = key - k * dtype(n)
+            send = rank.astype(np.int64) if by_id is None else by_id[rank]
+            recv = k.astype(np.int64) if everyone else rows[k]
+        off = np.zeros(m + 1, np.int64)
+        np.cumsum(np.bincount(k, minlength=m), out=off[1:])
+        return off, recv.astype(np.int64, copy=False), send.astype(np.int64, copy=False)
+
+    def _uniform(self, step: int, recv_ids: np.ndarray, send_ids: np.ndarray,
+                 stream: int) -> np.ndarray:
+        """float64 in [0, 1) per edge: a hash of (seed, step, stream, receiver, sender)."""
+        with np.errstate(over="ignore"):
+            base = _mix(np.array([(self.seed * 0x9E3779B97F4A7C15 + stream) & _M64], np.uint64))
+            base = _mix(base ^ np.uint64(step & _M64))
+            edge = (recv_ids.astype(np.uint64) << np.uint64(32)) | send_ids.astype(np.uint64)
+            h = _mix(edge ^ base)
+        return (h >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53))
+
+    def _normal(self, step: int, recv_ids: np.ndarray, send_ids: np.ndarray) -> np.ndarray:
+        """float32 standard normals per edge (Box-Muller on two keyed uniforms)."""
+        u1 = self._uniform(step, recv_ids, send_ids, _NOISE_A)
+        u2 = self._uniform(step, recv_ids, send_ids, _NOISE_B)
+        return (np.sqrt(-2.0 * np.log1p(-u1)) * np.cos(2 * np.pi * u2)).astype(np.float32)
 
     def route(self, ids: np.ndarray, xy: np.ndarray, theta: np.ndarray,
-              packets: Sequence[bytes | None]) -> list[Delivery]:
+              packets: Sequence[bytes | None], step: int = 0) -> list[Delivery]:
         """Deliveries for robots ``ids`` at ``xy`` (m, float64[n, 2]) heading ``theta``
-        (rad), in input order; ``packets[i]`` is what robot i sent last step (or None)."""
+        (rad), in input order; ``packets[i]`` is what robot i sent last step (or None);
+        ``step`` keys the random draws (see :meth:`routes`)."""
         n = len(packets)
         sending = np.fromiter((p is not None for p in packets), dtype=bool, count=n)
-        r = self.routes(ids, xy, theta, sending)
+        r = self.routes(ids, xy, theta, sending, step=step)
         bounds = r.off.tolist()
         heard = np.flatnonzero(r.heard)
         hb = np.searchsorted(heard, r.off).tolist()  # heard edges of robot i: hb[i]:hb[i+1]

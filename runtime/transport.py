@@ -82,9 +82,10 @@ class Channel:
         return None if s is None else s.payload.to_bytes()
 
     def wake(self) -> None:
-        """Deliver an empty payload to this (local) subscriber, to unblock :meth:`recv`."""
+        """Deliver an empty payload to this session's subscribers only (never over the
+        network: a shared key's other subscribers must not see it), to unblock :meth:`recv`."""
         if not self._tx.closed:
-            self._tx.session.put(self.wake_key, b"")
+            self._tx.session.put(self.wake_key, b"", allowed_destination=zenoh.Locality.SESSION_LOCAL)
 
 
 class Transport:

@@ -1,14 +1,16 @@
-"""The lockstep wire format (CONTRACTS.md section 4): tick (world -> host) and act (host -> world).
+"""The lockstep wire format (CONTRACTS.md section 4): tick (world -> hosts) and act (host -> world).
 
-One msgpack map per host per step each way, ``"v": 1``. Arrays travel as packed little-endian
-bytes (int32 ids, float32 poses, distances, azimuths and commands) so a host decodes a whole
-batch with a few ``numpy.frombuffer`` calls. Every decoder validates its input and raises
-:class:`WireError` (a ``ValueError``) with a one-line message; receivers count and drop such
-messages.
+One msgpack map per step from the world to every host (:class:`StateBatch`: every robot's
+pose and the packets sent last step) and one per host per step back (:class:`ActBatch`),
+``"v": 1``. Arrays travel as packed little-endian bytes (int32 ids, float64 poses, float32
+commands) so a host decodes a whole batch with a few ``numpy.frombuffer`` calls. Every decoder
+validates its input and raises :class:`WireError` (a ``ValueError``) with a one-line message;
+receivers count and drop such messages.
 
-Both the zenoh world and the in-process driver go through this codec, so a VM sees exactly the
-same (float32-rounded) numbers whichever way it runs: that is what makes per-process, packed
-and in-process runs identical bit for bit.
+A host turns the state into its robots' :class:`TickBatch` (neighbour tables and inboxes, by
+``runtime.medium``); the zenoh world and the in-process driver both go through this codec, so
+a VM sees exactly the same numbers whichever way it runs: that is what makes per-process,
+packed and in-process runs identical bit for bit.
 """
 from __future__ import annotations
 
@@ -30,7 +32,8 @@ class WireError(ValueError):
 
 
 class TickBatch:
-    """One host's tick: what the world tells its robots at step ``t``.
+    """One host's tick: what its robots sense and hear at step ``t`` (built by the host from the
+    world's :class:`StateBatch`, ``runtime.hostcore.HostCore.view``).
 
     ``pose`` is float32 (n, 3) x, y (m), theta (rad); a NaN row means no localization.
     Neighbour tables are flat: robot k's rows are ``nbr_off[k]:nbr_off[k + 1]`` of
@@ -162,22 +165,46 @@ def _fields(msg: dict, what: str) -> tuple[dict, int, np.ndarray]:
     return msg, t, np.frombuffer(raw_ids, dtype=_I32)
 
 
-def encode_tick(b: TickBatch) -> bytes:
-    """Pack one host's tick."""
+class StateBatch:
+    """The world's state at step ``t``, one message for every host (``tick``).
+
+    ``ids`` int32[n] every robot, ascending; ``xy`` float64[n, 2] (m) and ``theta``
+    float64[n] (rad) their poses; ``send`` int32[k] the indices (ascending) of the robots
+    whose packet of the last step is ``packets[i]``; ``dead`` the lost robots' ids; ``stop``
+    ends the run. Each host routes its own robots from it (``runtime.medium``), so a step costs
+    the world one message of O(n) bytes, not one per host of O(neighbour pairs).
+    """
+
+    __slots__ = ("t", "time", "ids", "xy", "theta", "send", "packets", "dead", "stop")
+
+    def __init__(self, t: int, time: float, ids: np.ndarray, xy: np.ndarray, theta: np.ndarray,
+                 send: np.ndarray, packets: list[bytes], dead: list[int] | None = None,
+                 stop: bool = False) -> None:
+        self.t, self.time, self.ids, self.xy, self.theta = t, time, ids, xy, theta
+        self.send, self.packets = send, packets
+        self.dead = [] if dead is None else dead
+        self.stop = stop
+
+    def __repr__(self) -> str:
+        return (f"StateBatch(t={self.t}, robots={len(self.ids)}, packets={len(self.packets)}, "
+                f"dead={len(self.dead)}, stop={self.stop})")
+
+
+_F64 = np.dtype("<f8")
+
+
+def encode_state(b: StateBatch) -> bytes:
+    """Pack the world's state of one step."""
     return msgpack.packb(
         {
             "v": VERSION,
             "t": int(b.t),
             "time": float(b.time),
             "ids": np.ascontiguousarray(b.ids, dtype=_I32).tobytes(),
-            "pose": np.ascontiguousarray(b.pose, dtype=_F32).tobytes(),
-            "nbr_off": np.ascontiguousarray(b.nbr_off, dtype=_I32).tobytes(),
-            "nbr_ids": np.ascontiguousarray(b.nbr_ids, dtype=_I32).tobytes(),
-            "nbr_dist": np.ascontiguousarray(b.nbr_dist, dtype=_F32).tobytes(),
-            "nbr_azi": np.ascontiguousarray(b.nbr_azi, dtype=_F32).tobytes(),
+            "xy": np.ascontiguousarray(b.xy, dtype=_F64).tobytes(),
+            "theta": np.ascontiguousarray(b.theta, dtype=_F64).tobytes(),
+            "send": np.ascontiguousarray(b.send, dtype=_I32).tobytes(),
             "pkts": b.packets if type(b.packets) is list else list(b.packets),
-            "inbox_off": np.ascontiguousarray(b.inbox_off, dtype=_I32).tobytes(),
-            "inbox": np.ascontiguousarray(b.inbox_idx, dtype=_I32).tobytes(),
             "dead": [int(d) for d in b.dead],
             "stop": bool(b.stop),
         },
@@ -185,13 +212,32 @@ def encode_tick(b: TickBatch) -> bytes:
     )
 
 
-def _offsets(msg: dict, key: str, n: int, total: int, what: str) -> np.ndarray:
-    """int32[n + 1] row offsets: from 0, non-decreasing, to ``total``."""
-    off = _array(msg, key, _I32, (n + 1,), what)
-    o = off.tolist()
-    if o[0] != 0 or o[-1] != total or any(a > b for a, b in zip(o, o[1:])):
-        raise WireError(f"{what}.{key}: expected offsets from 0 up to {total}")
-    return off
+def decode_state(data: bytes) -> StateBatch:
+    """Unpack and validate the world's state message; raises :class:`WireError`."""
+    w = "tick"
+    msg, t, ids = _header(data, w)
+    n = len(ids)
+    tm = msg.get("time")
+    if type(tm) is not float:
+        raise WireError(f"{w}.time: expected a float (s)")
+    if n > 1 and not bool((ids[1:] > ids[:-1]).all()):
+        raise WireError(f"{w}.ids: expected ascending robot ids")
+    xy = _array(msg, "xy", _F64, (n, 2), w)
+    theta = _array(msg, "theta", _F64, (n,), w)
+    send = _flat(msg, "send", _I32, w)
+    k = len(send)
+    if k and (int(send[0]) < 0 or int(send[-1]) >= n or (k > 1 and not bool((send[1:] > send[:-1]).all()))):
+        raise WireError(f"{w}.send: expected ascending robot indices in 0..{n - 1}")
+    pkts = _list(msg, "pkts", k, w)
+    if not all(type(p) is bytes for p in pkts):
+        raise WireError(f"{w}.pkts: expected a list of packets (bytes)")
+    dead = _list(msg, "dead", None, w)
+    if not all(type(d) is int for d in dead):
+        raise WireError(f"{w}.dead: expected robot ids")
+    stop = msg.get("stop")
+    if not isinstance(stop, bool):
+        raise WireError(f"{w}.stop: expected true or false")
+    return StateBatch(t, tm, ids, xy, theta, send, pkts, dead, stop)
 
 
 def _flat(msg: dict, key: str, dtype: np.dtype, what: str) -> np.ndarray:
@@ -199,89 +245,6 @@ def _flat(msg: dict, key: str, dtype: np.dtype, what: str) -> np.ndarray:
     if not isinstance(raw, bytes) or len(raw) % dtype.itemsize:
         raise WireError(f"{what}.{key}: expected {dtype.name} bytes")
     return np.frombuffer(raw, dtype=dtype)
-
-
-_TICK_BYTES = ("ids", "pose", "nbr_off", "nbr_ids", "nbr_dist", "nbr_azi", "inbox_off", "inbox")
-
-
-def _ordered(off: list[int], total: int) -> bool:
-    """Offsets from 0, non-decreasing, up to ``total``."""
-    return off[0] == 0 and off[-1] == total and all(a <= b for a, b in zip(off, off[1:]))
-
-
-def _fast_tick(msg: dict) -> TickBatch | None:
-    """The tick of a well-formed ``msg`` with the checks of :func:`_checked_tick` in a few
-    lookups and length comparisons (a host decodes one per step: the field-by-field walk was
-    a third of a one-robot host's step); None if anything is off (then the walk says what)."""
-    try:
-        t, tm, stop, pkts, dead = msg["t"], msg["time"], msg["stop"], msg["pkts"], msg["dead"]
-        raw = [msg[k] for k in _TICK_BYTES]
-    except KeyError:
-        return None
-    if (type(t) is not int or type(tm) is not float or type(stop) is not bool
-            or type(pkts) is not list or type(dead) is not list
-            or any(type(b) is not bytes for b in raw)):
-        return None
-    ids_b, pose_b, off_b, nid_b, nd_b, na_b, ioff_b, inb_b = raw
-    n4, m4, h4 = len(ids_b), len(nid_b), len(inb_b)
-    if (n4 % 4 or m4 % 4 or h4 % 4 or len(pose_b) != 3 * n4 or len(off_b) != n4 + 4
-            or len(ioff_b) != n4 + 4 or len(nd_b) != m4 or len(na_b) != m4):
-        return None
-    if not all(type(p) is bytes for p in pkts) or not all(type(d) is int for d in dead):
-        return None
-    nbr_off = np.frombuffer(off_b, _I32)
-    inbox_off = np.frombuffer(ioff_b, _I32)
-    if not (_ordered(nbr_off.tolist(), m4 // 4) and _ordered(inbox_off.tolist(), h4 // 4)):
-        return None
-    inbox_idx = np.frombuffer(inb_b, _I32)
-    if h4:
-        lo, hi = (min(x := inbox_idx.tolist()), max(x)) if h4 <= 256 else (
-            int(inbox_idx.min()), int(inbox_idx.max()))
-        if lo < 0 or hi >= len(pkts):
-            return None
-    return TickBatch(t, tm, np.frombuffer(ids_b, _I32), np.frombuffer(pose_b, _F32).reshape(-1, 3),
-                     dead=dead, stop=stop, nbr_off=nbr_off, nbr_ids=np.frombuffer(nid_b, _I32),
-                     nbr_dist=np.frombuffer(nd_b, _F32), nbr_azi=np.frombuffer(na_b, _F32),
-                     packets=pkts, inbox_off=inbox_off, inbox_idx=inbox_idx)
-
-
-def decode_tick(data: bytes) -> TickBatch:
-    """Unpack and validate one host's tick; raises :class:`WireError`."""
-    msg = _unpack(data, "tick")
-    tick = _fast_tick(msg)
-    return tick if tick is not None else _checked_tick(msg)
-
-
-def _checked_tick(msg: dict) -> TickBatch:
-    """The tick of ``msg`` checked field by field: the first bad field's :class:`WireError`."""
-    w = "tick"
-    msg, t, ids = _fields(msg, w)
-    n = len(ids)
-    tm = msg.get("time")
-    if not isinstance(tm, float):
-        raise WireError(f"{w}.time: expected a float (s)")
-    pose = _array(msg, "pose", _F32, (n, 3), w)
-    nbr_ids = _flat(msg, "nbr_ids", _I32, w)
-    m = len(nbr_ids)
-    nbr_dist = _array(msg, "nbr_dist", _F32, (m,), w)
-    nbr_azi = _array(msg, "nbr_azi", _F32, (m,), w)
-    nbr_off = _offsets(msg, "nbr_off", n, m, w)
-    pkts = _list(msg, "pkts", None, w)
-    if not all(type(p) is bytes for p in pkts):
-        raise WireError(f"{w}.pkts: expected a list of packets (bytes)")
-    inbox_idx = _flat(msg, "inbox", _I32, w)
-    inbox_off = _offsets(msg, "inbox_off", n, len(inbox_idx), w)
-    if len(inbox_idx) and (int(inbox_idx.min()) < 0 or int(inbox_idx.max()) >= len(pkts)):
-        raise WireError(f"{w}.inbox: packet index out of range 0..{len(pkts) - 1}")
-    dead = _list(msg, "dead", None, w)
-    if not all(isinstance(d, int) for d in dead):
-        raise WireError(f"{w}.dead: expected robot ids")
-    stop = msg.get("stop")
-    if not isinstance(stop, bool):
-        raise WireError(f"{w}.stop: expected true or false")
-    return TickBatch(t, tm, ids, pose, dead=dead, stop=stop, nbr_off=nbr_off, nbr_ids=nbr_ids,
-                     nbr_dist=nbr_dist, nbr_azi=nbr_azi, packets=pkts, inbox_off=inbox_off,
-                     inbox_idx=inbox_idx)
 
 
 def encode_act(b: ActBatch) -> bytes:

@@ -1,11 +1,12 @@
-"""The world's lockstep core: physics + radio medium + recording, one step at a time.
+"""The world's lockstep core: physics + recording, one step at a time.
 
 :class:`WorldCore` knows nothing of zenoh. Each step ``t`` it hands out one
-:class:`~runtime.wire.TickBatch` per host (poses for robots with localization, neighbour tables
-and inboxes as routed by :class:`runtime.medium.Medium`), then takes every host's
-:class:`~runtime.wire.ActBatch` (or ``None`` for a host that missed the deadline: its robots
-get a zero command and send nothing), records, steps physics by ``dt`` and routes the packets
-of step ``t`` with the poses of step ``t + 1`` (one hop per step).
+:class:`~runtime.wire.StateBatch` for every host (every robot's pose and the packets sent at
+step ``t - 1``; each host routes its own robots from it with the run's
+:class:`runtime.medium.Medium`, the packets of step ``t - 1`` with the poses of step ``t``: one
+hop per step), then takes every host's :class:`~runtime.wire.ActBatch` (or ``None`` for a host
+that missed the deadline: its robots get a zero command and send nothing), records and steps
+physics by ``dt``.
 
 Everything is ordered by robot id, so the result does not depend on how robots are spread
 over hosts. Lost robots (their host died) stay in the world as obstacles, are neither heard
@@ -14,11 +15,9 @@ nor perceived, and are listed in every later tick's ``dead``.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
-
 import numpy as np
 
-from runtime.wire import ActBatch, TickBatch
+from runtime.wire import ActBatch, StateBatch
 from world.physics import Physics
 from world.recording import Recorder
 
@@ -27,8 +26,6 @@ class WorldCore:
     """Lockstep world for a validated run config (see :func:`world.config.validate`)."""
 
     def __init__(self, config: dict, recorder: Recorder | None = None) -> None:
-        from runtime.medium import Medium
-
         w = config["world"]
         self.config = config
         self.dt = float(config["dt"])
@@ -50,10 +47,6 @@ class WorldCore:
         self.physics = Physics(
             xy, theta, model=w["model"], radius=float(w["radius"]), vmax=float(w["vmax"]), dt=self.dt
         )
-        self.medium = Medium(
-            range_m=float(w["range"]), loss=float(w["loss"]),
-            range_noise=float(w["range_noise"]), seed=int(config["seed"]),
-        )
         self.recorder = recorder
         self.finish_roles = set(config.get("finish_roles") or [])
         self.finishers = {int(self.ids[k]) for k in range(self.n) if self.roles[k] in self.finish_roles}
@@ -65,68 +58,21 @@ class WorldCore:
         self.deadline_misses = 0
         self._live = dict.fromkeys(self.hosts)  # ordered set of hosts with live robots
         self._dead_mask = np.zeros(self.n, dtype=bool)
-        self._route([None] * self.n)
+        self._packets: list[bytes | None] = [None] * self.n  # sent at the last step
 
     # ---- ticks out -------------------------------------------------------------------------
     @property
     def time(self) -> float:
         return self.t * self.dt
 
-    def poses(self) -> np.ndarray:
-        """float32 (n, 3) poses as the robots see them: NaN rows for no localization."""
-        pose = np.column_stack([self.physics.xy, self.physics.theta]).astype(np.float32)
-        pose[~self.localized] = np.nan
-        return pose
-
-    def tick_batches(self, stop: bool = False) -> dict[str, TickBatch]:
-        """The tick of the current step for every host that still has live robots."""
-        pose = self.poses()
-        dead = sorted(self.dead)
-        r = self._routes
-        packets = self._packets
-        out = {}
-        singles = None  # per-step lists for one-robot hosts (the per-process default)
-        for name in self._live:
-            idx = self.hosts[name]
-            if len(idx) == 1:
-                if singles is None:
-                    singles = (r.off.tolist(), r.heard_cum.tolist(), r.send[r.heard].tolist(),
-                               np.arange(max(self.n, 1), dtype=np.int32))
-                offl, hcl, heard_send, count = singles
-                k = int(idx[0])
-                lo, hi = offl[k], offl[k + 1]
-                senders = heard_send[hcl[lo]:hcl[hi]]  # distinct, in id order
-                out[name] = TickBatch(
-                    t=self.t, time=self.time, ids=self.ids[k:k + 1], pose=pose[k:k + 1],
-                    dead=dead, stop=stop, nbr_off=np.array([0, hi - lo], np.int64),
-                    nbr_ids=r.nbr_ids[lo:hi], nbr_dist=r.nbr_dist[lo:hi], nbr_azi=r.nbr_azi[lo:hi],
-                    packets=[packets[j] for j in senders],
-                    inbox_off=np.array([0, len(senders)], np.int64), inbox_idx=count[:len(senders)],
-                )
-                continue
-            first, last = int(idx[0]), int(idx[-1])
-            if last - first + 1 == len(idx):  # the usual case: a host's robots are consecutive
-                lo, hi = int(r.off[first]), int(r.off[last + 1])
-                rows = slice(lo, hi)
-                nbr_off = r.off[first:last + 2] - lo
-                hc = r.heard_cum[lo:hi + 1]
-            else:
-                starts = r.off[idx]
-                lens = r.off[idx + 1] - starts
-                nbr_off = np.zeros(len(idx) + 1, np.int64)
-                np.cumsum(lens, out=nbr_off[1:])
-                rows = np.repeat(starts - nbr_off[:-1], lens) + np.arange(nbr_off[-1])
-                hc = np.concatenate(([0], np.cumsum(r.heard[rows])))
-            # Each packet this host's robots hear, once; per robot indices into that list.
-            heard_senders = r.send[rows][r.heard[rows]]
-            uniq, inbox_idx = np.unique(heard_senders, return_inverse=True)
-            out[name] = TickBatch(
-                t=self.t, time=self.time, ids=self.ids[idx], pose=pose[idx], dead=dead, stop=stop,
-                nbr_off=nbr_off, nbr_ids=r.nbr_ids[rows], nbr_dist=r.nbr_dist[rows],
-                nbr_azi=r.nbr_azi[rows], packets=[packets[k] for k in uniq.tolist()],
-                inbox_off=hc[nbr_off] - hc[0], inbox_idx=inbox_idx.astype(np.int32),
-            )
-        return out
+    def state(self, stop: bool = False) -> StateBatch:
+        """The state of the current step for every host: poses and last step's packets (lost
+        robots send nothing)."""
+        pk = self._packets
+        send = [k for k, p in enumerate(pk) if p is not None and not self._dead_mask[k]]
+        return StateBatch(self.t, self.time, self.ids, self.physics.xy, self.physics.theta,
+                          np.array(send, dtype=np.int32), [pk[k] for k in send],
+                          sorted(self.dead), stop)
 
     def live_hosts(self) -> list[str]:
         """Hosts with at least one robot not lost, in config order."""
@@ -163,7 +109,7 @@ class WorldCore:
                 self.record()
         self.physics.step(cmd)
         self.t += 1
-        self._route(packets)
+        self._packets = packets
 
     def _absorb(self, act: ActBatch, idx: np.ndarray, rows: list[dict]) -> bool:
         """Status changes, events, done and errors of ``act`` (robots ``idx``) as event rows
@@ -200,29 +146,6 @@ class WorldCore:
             self.recorder.events([{"step": self.t, "time": self.time, "robot": r, "kind": "lost",
                                    "host": host, "why": why} for r in lost])
         return lost
-
-    def _route(self, packets: list[bytes | None]) -> None:
-        """Who hears whom with the current poses, as flat arrays over all n robots (rows of
-        lost robots empty; ``send`` as robot indices; ``heard_cum`` the running count of
-        heard rows, so a host's inbox offsets are two lookups)."""
-        self._packets = packets
-        alive = ~self._dead_mask
-        sel = np.flatnonzero(alive)
-        sending = np.fromiter((p is not None for p in packets), dtype=bool, count=self.n)
-        got = self.medium.routes(self.ids[sel], self.physics.xy[sel], self.physics.theta[sel],
-                                 sending[sel])
-        if len(sel) == self.n:
-            off, send = got.off, got.send
-        else:  # lost robots: no rows of their own, and never among the senders
-            lens = np.zeros(self.n, np.int64)
-            lens[sel] = np.diff(got.off)
-            off = np.zeros(self.n + 1, np.int64)
-            np.cumsum(lens, out=off[1:])
-            send = sel[got.send]
-        heard_cum = np.zeros(len(got.heard) + 1, np.int64)
-        np.cumsum(got.heard, out=heard_cum[1:])
-        self._routes = _Routes(off, got.nbr_ids, got.nbr_dist, got.nbr_azi, send, got.heard,
-                               heard_cum)
 
     # ---- end of run ------------------------------------------------------------------------
     def record(self) -> None:
@@ -273,14 +196,3 @@ class WorldCore:
 
 _MISSING = object()
 
-
-class _Routes(NamedTuple):
-    """:class:`runtime.medium.Routes` over every robot of the world (see ``_route``)."""
-
-    off: np.ndarray
-    nbr_ids: np.ndarray
-    nbr_dist: np.ndarray
-    nbr_azi: np.ndarray
-    send: np.ndarray
-    heard: np.ndarray
-    heard_cum: np.ndarray

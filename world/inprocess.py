@@ -21,6 +21,7 @@ from typing import Callable, Iterator
 
 from runtime import wire
 from runtime.hostcore import HostCore
+from runtime.medium import Medium
 from world.config import resolve
 from world.core import WorldCore
 from world.recording import Recorder
@@ -37,16 +38,17 @@ def inprocess_hosts(cfg: dict, split_hosts: bool = False) -> tuple[dict, dict[st
     for h in layout["hosts"]:
         ids = set(h["robots"])
         hosts[h["name"]] = HostCore(h["name"], [r for r in cfg["robots"] if r["id"] in ids],
-                                    seed=cfg["seed"])
+                                    seed=cfg["seed"], medium=Medium.of_run(cfg))
     return layout, hosts
 
 
 def lockstep(core: WorldCore, hosts: dict[str, HostCore]) -> None:
-    """One control step: every host's tick and act through the wire codec, as over zenoh."""
+    """One control step: the world's state and every live host's act through the wire codec,
+    as over zenoh."""
+    state = wire.decode_state(wire.encode_state(core.state()))
     acts = {}
-    for name, batch in core.tick_batches().items():
-        tick = wire.decode_tick(wire.encode_tick(batch))
-        acts[name] = wire.decode_act(wire.encode_act(hosts[name].step(tick)))
+    for name in core.live_hosts():
+        acts[name] = wire.decode_act(wire.encode_act(hosts[name].step(hosts[name].view(state))))
     core.apply(acts)
 
 

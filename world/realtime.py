@@ -4,10 +4,11 @@ The world simulates physics in wall-clock time, one step of ``dt`` per period of
 :class:`runtime.realtime.PeriodClock`, while every robot host steps on its own clock. Nothing
 waits for anything: per period the world takes every ``act/<host>`` that arrived since the last
 period (the latest command of a robot wins; its packets queue, one relayed per period, so none
-is lost or repeated), steps physics, routes the packets with :class:`runtime.medium.Medium`
-(the one place that decides who hears whom, as in lockstep) and publishes ``tick/<host>`` to
-every host: its robots' poses (simulated odometry), neighbour tables and the packets they
-hear. A host that steps late simply finds the latest delivery; a robot whose host sent
+is lost or repeated), steps physics and publishes one ``tick`` for every host: every robot's
+pose and the packets relayed this period, from which each host routes its robots with
+:class:`runtime.medium.Medium` (the one place that decides who hears whom, as in lockstep):
+their poses (simulated odometry), neighbour tables and the packets they hear. A host that
+steps late simply finds the latest delivery; a robot whose host sent
 nothing for ``STALE`` s gets a zero command (a robot that stops talking stops moving).
 
 Missed deadlines are counted, not hidden: hosts report theirs as ``deadline_missed`` events
@@ -95,7 +96,7 @@ class RealtimeCore(WorldCore):
         self.status_changed = False
         self.physics.step(cmd)
         self.t += 1
-        self._route([q.popleft() if q else None for q in self.queue])
+        self._packets = [q.popleft() if q else None for q in self.queue]
 
     def summary(self, completed: bool, reason: str, wall: float) -> dict:
         out = super().summary(completed, reason, wall)
@@ -136,8 +137,7 @@ class RealtimeWorld(WorldProcess):
                 print(f"world: dropped malformed act ({self.malformed}): {exc}", file=sys.stderr)
 
     def _publish(self) -> None:
-        for host, batch in self.core.tick_batches().items():
-            self.tx.put(keys.tick(self.run, host), wire.encode_tick(batch))
+        self.tx.put(keys.tick(self.run), wire.encode_state(self.core.state()))
 
     def run_clock(self, t0: float) -> tuple[bool, str] | None:
         """Real time: one period per dt of wall time until the run ends or a stop (None)."""

@@ -5,12 +5,13 @@ is ``world.realtime.RealtimeWorld``'s.)
 
 Owns simulated time: a :class:`world.core.WorldCore` (physics, radio medium, recording) driven
 over zenoh (through ``runtime.transport``). It waits until every host's liveliness token is up,
-then per step publishes ``tick/<host>`` to every host and waits for every ``act/<host>`` up to
+then per step publishes one ``tick`` (the state every host routes its robots from) and waits
+for every ``act/<host>`` up to
 ``world.deadline`` seconds. A host that misses the deadline is reported (``deadline_missed``)
 and its robots get a zero command; a host whose token disappears, or that misses
 ``MISSES_LOST`` deadlines in a row, is declared lost. Progress goes out about twice a second on
 ``progress``; ``control`` ``{"cmd": "stop"}``, SIGINT or SIGTERM end the run early. At the end
-every host gets a ``stop`` tick and ``summary.json`` is written (then the process exits).
+the hosts get a ``stop`` tick and ``summary.json`` is written (then the process exits).
 """
 from __future__ import annotations
 
@@ -67,13 +68,6 @@ class _DeadlineTimer(threading.Thread):
                 self.fire()
 
 
-def slowest_first(hosts: list[str], answer_s: dict[str, float]) -> list[str]:
-    """``hosts`` by last step's answer time (s), slowest first, config order among equals
-    (and for hosts not timed yet): the host on the critical path gets its tick first, not
-    queued behind the others' on the way out. Only timing depends on it, never a result."""
-    return sorted(hosts, key=lambda h: -answer_s.get(h, 0.0))
-
-
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m world", description=__doc__.split("\n")[0])
     p.add_argument("--config", required=True, help="the run's config.json (its directory is the out dir)")
@@ -108,8 +102,6 @@ class WorldProcess:
         self.up: set[str] = set()
         self.misses: dict[str, int] = {}
         self.malformed = 0
-        # Each host's answer time (s) at the last step: the slowest host gets its tick first.
-        self.answer_s: dict[str, float] = {}
         self.idle = IdleGC()
 
     def make_core(self, cfg: dict, recorder: Recorder) -> WorldCore:
@@ -157,13 +149,9 @@ class WorldProcess:
 
     def step(self) -> None:
         core = self.core
-        batches = core.tick_batches()
-        sent: dict[str, float] = {}
-        for host in slowest_first(list(batches), self.answer_s):
-            self.tx.put(keys.tick(self.run, host), wire.encode_tick(batches[host]))
-            sent[host] = _time.monotonic()
+        self.tx.put(keys.tick(self.run), wire.encode_state(core.state()))
         self.idle.collect()  # while the hosts step
-        waiting = set(batches)
+        waiting = set(core.live_hosts())
         got: dict[str, wire.ActBatch | None] = {}
         end = _time.monotonic() + self.deadline
         self.waiting = True
@@ -187,7 +175,6 @@ class WorldProcess:
                     continue  # a late answer to an earlier step
                 got[act.host] = act
                 waiting.discard(act.host)
-                self.answer_s[act.host] = _time.monotonic() - sent[act.host]
         finally:
             self.waiting = False
             self.timer.arm(None)
@@ -254,8 +241,7 @@ class WorldProcess:
         """Stop every host, record the last step, write ``summary.json`` (plus ``extra``
         fields) and publish the final progress; the summary."""
         core = self.core
-        for host, batch in core.tick_batches(stop=True).items():
-            self.tx.put(keys.tick(self.run, host), wire.encode_tick(batch))
+        self.tx.put(keys.tick(self.run), wire.encode_state(core.state(stop=True)))
         core.record()
         wall = _time.perf_counter() - t0
         base = core.summary(completed, reason, wall)

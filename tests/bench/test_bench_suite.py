@@ -56,10 +56,11 @@ def test_inprocess_record_and_breakdown():
     check_rates(rec)
     assert rec["steps"] == 10 and rec["transport_ms_per_step"] == 0.0
     parts = rec["breakdown"]["ms_per_step"]
-    assert parts["world"] == pytest.approx(parts["world_physics"] + parts["world_medium"]
-                                           + parts["world_rest"], abs=1e-2)
+    assert parts["world"] == pytest.approx(parts["world_physics"] + parts["world_rest"], abs=1e-2)
+    assert parts["host"] == pytest.approx(parts["host_medium"] + parts["host_vm"]
+                                          + parts["host_rest"], abs=1e-2)
     assert parts["host_vm"] > 0 and parts["world_physics"] > 0 and parts["codec"] > 0
-    assert parts["world_medium"] > 0  # the timer wraps what the world core really calls
+    assert parts["host_medium"] > 0  # the timer wraps what the host core really calls
     assert rec["breakdown"]["host_cores"] == 1  # the whole swarm in one host core, as runs do
 
 

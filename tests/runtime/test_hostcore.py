@@ -1,4 +1,5 @@
-"""Script loading and the host core (VMs stepped by tick batches)."""
+"""Script loading and the host core (its robots routed from the world's state, VMs stepped
+by tick batches)."""
 import numpy as np
 import pytest
 
@@ -47,3 +48,37 @@ def test_host_core_steps_vms_in_id_order(tmp_path):
         core.step(wire.TickBatch(**{**tick.__dict__, "ids": np.array([3, 8], np.int32)}))
     assert core.snapshot(3)["id"] == 3 and core.snapshot(99) is None
     core.stop()
+
+
+def test_view_routes_this_hosts_robots_from_the_state(tmp_path):
+    """A host's view of the world's state: the medium's tables for its robots only, each
+    packet its robots hear once, NaN poses for robots without localization."""
+    from runtime.medium import Medium
+
+    f = tmp_path / "walker.py"
+    f.write_text(SCRIPT)
+    ids = np.array([1, 3, 5, 7, 9], np.int32)
+    xy = np.array([[0, 0], [1, 0], [2, 0], [9, 0], [1, 1]], float)
+    theta = np.array([0.0, 0.5, 0.0, 0.0, -1.0])
+    medium = Medium(range_m=1.5, seed=4)
+    core = HostCore("h0", [{"id": 3, "script": str(f), "localization": True},
+                           {"id": 9, "script": str(f)}], seed=1, medium=medium)
+    state = wire.StateBatch(2, 0.2, ids, xy, theta, np.array([0, 2, 3], np.int32),
+                            [b"p1", b"p5", b"p7"])
+    tick = core.view(state)
+    full = medium.routes(ids, xy, theta, np.isin(np.arange(5), [0, 2, 3]), step=2)
+    assert tick.ids.tolist() == [3, 9]
+    assert [n[0].tolist() for n in tick.nbr] == [[1, 5, 9], [1, 3, 5]]
+    for k, i in enumerate((1, 4)):  # rows of robots 3 and 9 in the full routing
+        a, b = full.off[i], full.off[i + 1]
+        assert tick.nbr[k][1].tobytes() == full.nbr_dist[a:b].tobytes()
+        assert tick.nbr[k][2].tobytes() == full.nbr_azi[a:b].tobytes()
+    assert tick.inbox == [[b"p1", b"p5"], [b"p1", b"p5"]] and tick.packets == [b"p1", b"p5"]
+    assert tick.pose[0].tolist() == [1.0, 0.0, np.float32(0.5)] and np.isnan(tick.pose[1]).all()
+    dead = core.view(wire.StateBatch(2, 0.2, ids, xy, theta, np.array([0], np.int32), [b"p1"],
+                                     dead=[1, 9]))
+    assert [n[0].tolist() for n in dead.nbr] == [[5], []] and dead.inbox == [[], []]
+    assert not core.lost(state) and core.lost(wire.StateBatch(2, 0.2, ids, xy, theta,
+                                                              np.zeros(0, np.int32), [], dead=[3, 9]))
+    with pytest.raises(ValueError, match="tick.ids"):
+        core.view(wire.StateBatch(2, 0.2, ids[:2], xy[:2], theta[:2], np.zeros(0, np.int32), []))

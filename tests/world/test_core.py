@@ -27,6 +27,16 @@ def test_same_seed_same_trajectory_and_packing_does_not_matter(config, make_conf
     assert other["trajectory_sha256"] != a["trajectory_sha256"]
 
 
+def test_lossy_noisy_radio_does_not_depend_on_packing(config, tmp_path):
+    """Loss and range noise are drawn per edge from (seed, step, receiver, sender): a host
+    that routes only its robots draws what one routing every robot would."""
+    noisy = {**config, "world": {**config.get("world", {}), "loss": 0.3, "range_noise": 0.05}}
+    one = run_inprocess(noisy, str(tmp_path / "a"))
+    split = run_inprocess(resolve(noisy, pack=5), str(tmp_path / "b"), split_hosts=True)
+    clean = run_inprocess(config, str(tmp_path / "c"))
+    assert one["trajectory_sha256"] == split["trajectory_sha256"] != clean["trajectory_sha256"]
+
+
 def test_recording_files(config, tmp_path):
     s = run_inprocess(config, str(tmp_path))
     assert s["completed"] and s["reason"] == "max_time" and s["steps"] == 100
@@ -44,36 +54,48 @@ def test_recording_files(config, tmp_path):
     assert np.std(last.x) + np.std(last.y) < np.std(first.x) + np.std(first.y)
 
 
+def _hosts(cfg):
+    from world.inprocess import inprocess_hosts
+
+    return inprocess_hosts(cfg, split_hosts=True)[1]
+
+
 def test_localization_only_for_robots_that_have_it(config):
-    core = WorldCore(resolve(config))
-    batches = core.tick_batches()
-    assert not np.isnan(batches["h0"].pose).any()  # robot 0 has localization
-    assert np.isnan(batches["h1"].pose).all()
+    cfg = resolve(config)
+    core, hosts = WorldCore(cfg), _hosts(cfg)
+    state = core.state()
+    assert not np.isnan(hosts["h0"].view(state).pose).any()  # robot 0 has localization
+    assert np.isnan(hosts["h1"].view(state).pose).all()
 
 
 def test_missed_deadline_zero_command_and_lost_host(config, tmp_path):
     cfg = resolve(config, pack=6)
     rec = Recorder(str(tmp_path), cfg)
     core = WorldCore(cfg, rec)
-    hosts = {h["name"]: HostCore(h["name"], [r for r in cfg["robots"] if r["id"] in h["robots"]],
-                                 seed=1) for h in cfg["hosts"]}
+    hosts = _hosts(cfg)
     for h in hosts.values():
         h.start()
+
+    def act(name):
+        return hosts[name].step(hosts[name].view(core.state()))
+
     for _ in range(5):
-        core.apply({n: hosts[n].step(b) for n, b in core.tick_batches().items()})
+        core.apply({n: act(n) for n in core.live_hosts()})
     before = core.physics.xy.copy()
-    core.apply({"h0": hosts["h0"].step(core.tick_batches()["h0"]), "h1": None})
+    core.apply({"h0": act("h0"), "h1": None})
     # h1's robots got a zero command: only contacts could move them, and they do not touch.
     h1 = cfg["hosts"][1]["robots"]
     assert len(h1) == 6
     assert np.allclose(core.physics.xy[h1], before[h1], atol=1e-9)
+    assert len(core.state().send) == 6  # h1 sent nothing
     lost = core.mark_lost("h1", "test")
     assert lost == h1
-    assert list(core.tick_batches()) == ["h0"]
-    assert core.tick_batches()["h0"].dead == lost
-    core.apply({"h0": hosts["h0"].step(core.tick_batches()["h0"])})
-    nbrs = np.concatenate([n[0] for n in core.tick_batches()["h0"].nbr])
-    assert not set(nbrs.tolist()) & set(lost)  # lost robots are not perceived
+    assert core.live_hosts() == ["h0"]
+    state = core.state()
+    assert state.dead == lost and hosts["h1"].lost(state) and not hosts["h0"].lost(state)
+    core.apply({"h0": act("h0")})
+    nbrs = hosts["h0"].view(core.state()).nbr_ids
+    assert len(nbrs) and not set(nbrs.tolist()) & set(lost)  # lost robots are not perceived
     rec.close()
     kinds = [json.loads(line)["kind"] for line in open(tmp_path / "events.jsonl")]
     assert "deadline_missed" in kinds and kinds.count("lost") == 6
@@ -95,13 +117,17 @@ def test_finish_roles_end_the_run(make_config, tmp_path):
 
 
 def test_wire_round_trip_gives_identical_values(config):
-    core = WorldCore(resolve(config, pack=12))
-    b = core.tick_batches()["h0"]
-    t = wire.decode_tick(wire.encode_tick(b))
-    assert np.array_equal(t.ids, b.ids)
-    assert np.array_equal(np.isnan(t.pose), np.isnan(b.pose))
-    for (i1, d1, a1), (i2, d2, a2) in zip(t.nbr, b.nbr):
-        assert np.array_equal(i1, i2) and np.array_equal(d1, d2) and np.array_equal(a1, a2)
+    cfg = resolve(config, pack=12)
+    core, host = WorldCore(cfg), _hosts(cfg)["h0"]
+    for h in (host,):
+        h.start()
+    core.apply({"h0": host.step(host.view(core.state()))})  # some packets in the state
+    b = host.view(core.state())
+    t = host.view(wire.decode_state(wire.encode_state(core.state())))
+    assert len(b.packets) and t.packets == b.packets
+    for f in ("ids", "pose", "nbr_off", "nbr_ids", "nbr_dist", "nbr_azi", "inbox_off", "inbox_idx"):
+        x, y = getattr(t, f), getattr(b, f)
+        assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), f
 
 
 @pytest.mark.parametrize("field,value,match", [
