@@ -106,7 +106,7 @@ class HostCore:
         self._rids = self.ids.tolist()
         self.medium = medium if medium is not None else Medium(seed=int(seed))
         self._localized = np.array([bool(r.get("localization")) for r in self.robots], dtype=bool)
-        self._state_ids: np.ndarray | None = None  # the state's ids the rows were found in
+        self._state_ids: bytes | None = None  # the state's ids the rows were found in
         self._rows = np.zeros(0, np.int64)         # this host's robots' rows in the state
         self._by_id = {int(i): vm for i, vm in zip(self.ids, self.vms)}
         self.started = False
@@ -131,12 +131,12 @@ class HostCore:
         return None if vm is None else vm.snapshot()
 
     def _rows_in(self, ids: np.ndarray) -> np.ndarray:
-        cached = self._state_ids
-        if cached is None or not np.array_equal(cached, ids):
+        key = ids.tobytes()  # the world's robots: the same every step (a bytes compare)
+        if key != self._state_ids:
             rows = np.minimum(np.searchsorted(ids, self.ids), max(len(ids) - 1, 0))
             if not len(ids) or not np.array_equal(ids[rows], self.ids):
                 raise ValueError(f"tick.ids: robots of host {self.name} missing from the world's state")
-            self._state_ids, self._rows = ids.copy(), rows.astype(np.int64)
+            self._state_ids, self._rows = key, rows.astype(np.int64)
         return self._rows
 
     def lost(self, state: StateBatch) -> bool:
@@ -155,18 +155,25 @@ class HostCore:
         r = self.medium.routes(state.ids, state.xy, state.theta, sending, step=state.t,
                                rows=rows, alive=alive)
         # Each packet this host's robots hear, once (by sender id); per robot indices into it.
-        slot = np.full(n, -1, np.int64)
-        slot[state.send] = np.arange(len(state.send))
-        uniq, inbox_idx = np.unique(slot[r.send[r.heard]], return_inverse=True)
+        slot = np.searchsorted(state.send, r.send[r.heard])  # into state.packets
+        if len(rows) == 1:  # one receiver: its packets are distinct and in order already
+            uniq, inbox_idx = slot, np.arange(len(slot), dtype=np.int32)
+        else:
+            used = np.zeros(len(state.send), dtype=bool)
+            used[slot] = True
+            uniq = np.flatnonzero(used)
+            inbox_idx = (np.cumsum(used, dtype=np.int32) - 1)[slot]
         hc = np.zeros(len(r.heard) + 1, np.int64)
         np.cumsum(r.heard, out=hc[1:])
-        pose = np.column_stack([state.xy[rows], state.theta[rows]]).astype(np.float32)
+        pose = np.empty((len(rows), 3), np.float32)
+        pose[:, :2] = state.xy[rows]
+        pose[:, 2] = state.theta[rows]
         pose[~self._localized] = np.nan
         pk = state.packets
         return TickBatch(state.t, state.time, self.ids, pose, dead=state.dead, stop=state.stop,
                          nbr_off=r.off, nbr_ids=r.nbr_ids, nbr_dist=r.nbr_dist, nbr_azi=r.nbr_azi,
                          packets=[pk[j] for j in uniq.tolist()], inbox_off=hc[r.off],
-                         inbox_idx=inbox_idx.astype(np.int32).reshape(-1))
+                         inbox_idx=inbox_idx)
 
     def step(self, tick: TickBatch) -> ActBatch:
         """Run every VM for ``tick`` and gather the answers."""

@@ -6,8 +6,8 @@ senses (neighbour table) every robot within ``range_m``; it receives each of the
 independently with probability ``1 - loss``. Measured distances carry Gaussian noise of
 standard deviation ``range_noise`` m (clipped at 0). Deterministic for a seed: each edge's
 draws are a hash of (seed, step, receiver id, sender id), so they do not depend on which
-robots are routed together. Neighbour search: every receiver against every robot in numpy
-(a few hundred receivers), ``scipy.spatial.cKDTree`` ball queries beyond.
+robots are routed together. Neighbour search: ``scipy.spatial.cKDTree`` (one robot: its
+distance to every robot, in numpy).
 
 ``Medium.routes`` gives the same as flat arrays (:class:`Routes`, one row per neighbour, no
 Python loop over packets) for any subset of receivers: each host routes its own robots from
@@ -22,7 +22,6 @@ from scipy.spatial import cKDTree
 
 
 _TWO_PI = np.float32(2 * np.pi)
-_DENSE_MAX = 1 << 14  # receivers x robots up to which every distance is computed (no tree)
 _M64 = (1 << 64) - 1
 _LOSS, _NOISE_A, _NOISE_B = 1, 2, 3  # random streams
 
@@ -104,14 +103,17 @@ class Medium:
             raise ValueError(f"Medium.route: expected ids[n], xy[n, 2], theta[n], packets[n]; "
                              f"got {ids.shape}, {xy.shape}, {theta.shape}, {sending.shape}")
         rows = np.arange(n) if rows is None else np.asarray(rows, dtype=np.int64)
-        off, recv, send = self._edges(ids, xy, rows, alive)
         # Geometry in float32 (the tables are float32) as for the unordered pair: the higher
         # index seen from the lower; the other way round is the same distance and the
         # opposite direction (+pi, rounded in float32).
-        lo = np.minimum(recv, send)
-        hi = np.maximum(recv, send)
-        dx = (xy[hi, 0] - xy[lo, 0]).astype(np.float32)
-        dy = (xy[hi, 1] - xy[lo, 1]).astype(np.float32)
+        if len(rows) == 1:  # one robot's host (the per-process default): no tree, no sort
+            off, recv, send, dx, dy = self._one(ids, xy, int(rows[0]), alive)
+        else:
+            off, recv, send = self._edges(ids, xy, rows, alive)
+            lo = np.minimum(recv, send)
+            hi = np.maximum(recv, send)
+            dx = (xy[hi, 0] - xy[lo, 0]).astype(np.float32)
+            dy = (xy[hi, 1] - xy[lo, 1]).astype(np.float32)
         dist = np.sqrt(dx * dx + dy * dy)
         ang = np.arctan2(dy, dx)
         rev = recv > send
@@ -126,54 +128,61 @@ class Medium:
             heard &= self._uniform(step, ids[recv], ids[send], _LOSS) >= self.loss
         return Routes(off, ids[send].astype(np.int32), dist, azi32, send, heard)
 
+    def _one(self, ids: np.ndarray, xy: np.ndarray, i: int, alive: np.ndarray | None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(off, recv, send, dx, dy)`` for the one receiver ``i``: its edges by sender id and
+        each pair's higher index minus lower as float32 (what :meth:`routes` computes for
+        every receiver; a - b is exactly -(b - a), so the sign flip gives the same bits)."""
+        d = xy - xy[i]
+        dx, dy = d[:, 0], d[:, 1]
+        near = dx * dx + dy * dy <= self.range_m * self.range_m
+        near[i] = False
+        if alive is not None:
+            near &= alive
+            near &= bool(alive[i])
+        send = np.flatnonzero(near)
+        if len(send) > 1 and not bool((ids[send][1:] > ids[send][:-1]).all()):
+            send = send[np.argsort(ids[send], kind="stable")]
+        fx = dx[send].astype(np.float32)
+        fy = dy[send].astype(np.float32)
+        rev = send < i  # the receiver has the higher index: the pair's vector is the opposite
+        np.negative(fx, out=fx, where=rev)
+        np.negative(fy, out=fy, where=rev)
+        return (np.array([0, len(send)], np.int64), np.full(len(send), i, np.int64), send, fx, fy)
+
     def _edges(self, ids: np.ndarray, xy: np.ndarray, rows: np.ndarray,
                alive: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(off, recv, send)``: directed edges (receiver index, sender index) within range,
         by receiver in ``rows`` order, then by sender id; ``off`` the row offsets per receiver."""
         n, m = len(ids), len(rows)
         by_id = None if n < 2 or bool((ids[1:] > ids[:-1]).all()) else np.argsort(ids, kind="stable")
-        cols = xy if by_id is None else xy[by_id]  # senders in id order
-        r2 = self.range_m * self.range_m
-        col_alive = None if alive is None else (alive if by_id is None else alive[by_id])
-        if m * n <= _DENSE_MAX:
-            # few receivers (one robot's host): each against every robot; the mask's nonzeros
-            # come out by receiver, then by sender id
-            dx = cols[None, :, 0] - xy[rows, None, 0]
-            dy = cols[None, :, 1] - xy[rows, None, 1]
-            near = dx * dx + dy * dy <= r2
-            if col_alive is not None:
-                near &= col_alive[None, :]
-                near &= alive[rows][:, None]
-            k, j = np.nonzero(near)
-            j = j if by_id is None else by_id[j]
-            keep = j != rows[k]  # not itself
-            k, send = k[keep], j[keep]
-            recv = rows[k]
-        else:
-            everyone = m == n and (m < 2 or bool((rows[1:] > rows[:-1]).all()))  # rows = 0..n-1
-            if everyone:
-                # every robot (the in-process driver): a k-d tree's pairs, both ways
-                pairs = cKDTree(xy).query_pairs(self.range_m, output_type="ndarray")  # i < j
-                k = np.concatenate((pairs[:, 0], pairs[:, 1]))  # = the receiver's place in rows
-                send = np.concatenate((pairs[:, 1], pairs[:, 0]))
-            else:  # a host's robots: a small tree of them against the tree of every robot
-                found = cKDTree(xy[rows]).sparse_distance_matrix(
-                    cKDTree(xy), self.range_m, output_type="ndarray")
-                k, send = found["i"].astype(np.int64), found["j"].astype(np.int64)
-                keep = send != rows[k]  # not itself
-                k, send = k[keep], send[keep]
-            if alive is not None:
-                keep = alive[rows[k]] & alive[send]
-                k, send = k[keep], send[keep]
-            # one sort of a key that encodes both ends (place in rows, sender id rank)
-            rank = send if by_id is None else np.argsort(by_id)[send]
-            dtype = np.int32 if m * n < 2**31 else np.int64
-            key = k.astype(dtype) * dtype(n) + rank.astype(dtype)
-            key.sort()
-            k = key // dtype(n)
-            rank = key - k * dtype(n)
-            send = rank.astype(np.int64) if by_id is None else by_id[rank]
-            recv = k.astype(np.int64) if everyone else rows[k]
+        if m == 0 or n < 2:
+            z = np.zeros(0, np.int64)
+            return np.zeros(m + 1, np.int64), z, z
+        everyone = m == n and (m < 2 or bool((rows[1:] > rows[:-1]).all()))  # rows = 0..n-1
+        if everyone:
+            # every robot (the in-process driver): a k-d tree's pairs, both ways
+            pairs = cKDTree(xy).query_pairs(self.range_m, output_type="ndarray")  # i < j
+            k = np.concatenate((pairs[:, 0], pairs[:, 1]))  # = the receiver's place in rows
+            send = np.concatenate((pairs[:, 1], pairs[:, 0]))
+        else:  # a host's robots: a small tree of them against the tree of every robot
+            found = cKDTree(xy[rows]).sparse_distance_matrix(
+                cKDTree(xy), self.range_m, output_type="ndarray")
+            k, send = found["i"].astype(np.int64), found["j"].astype(np.int64)
+            keep = send != rows[k]  # not itself
+            k, send = k[keep], send[keep]
+        if alive is not None:
+            keep = alive[rows[k]] & alive[send]
+            k, send = k[keep], send[keep]
+        # one sort of a key that encodes both ends (place in rows, sender id rank)
+        rank = send if by_id is None else np.argsort(by_id)[send]
+        dtype = np.int32 if m * n < 2**31 else np.int64
+        key = k.astype(dtype) * dtype(n) + rank.astype(dtype)
+        key.sort()
+        k = key // dtype(n)
+        rank = key - k * dtype(n)
+        send = rank.astype(np.int64) if by_id is None else by_id[rank]
+        recv = k.astype(np.int64) if everyone else rows[k]
         off = np.zeros(m + 1, np.int64)
         np.cumsum(np.bincount(k, minlength=m), out=off[1:])
         return off, recv.astype(np.int64, copy=False), send.astype(np.int64, copy=False)

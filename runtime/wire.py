@@ -214,19 +214,60 @@ def encode_state(b: StateBatch) -> bytes:
 
 def decode_state(data: bytes) -> StateBatch:
     """Unpack and validate the world's state message; raises :class:`WireError`."""
+    msg = _unpack(data, "tick")
+    state = _fast_state(msg)
+    return state if state is not None else _checked_state(msg)
+
+
+_STATE_BYTES = ("ids", "xy", "theta", "send")
+
+
+def _fast_state(msg: dict) -> StateBatch | None:
+    """The state of a well-formed ``msg`` with :func:`_checked_state`'s checks in a few lookups
+    and comparisons (every host decodes one per step; the field-by-field walk was most of a
+    one-robot host's decode); None if anything is off (then the walk says what)."""
+    try:
+        t, tm, stop, pkts, dead = msg["t"], msg["time"], msg["stop"], msg["pkts"], msg["dead"]
+        ids_b, xy_b, th_b, send_b = [msg[k] for k in _STATE_BYTES]
+    except KeyError:
+        return None
+    if (type(t) is not int or type(tm) is not float or type(stop) is not bool
+            or type(pkts) is not list or type(dead) is not list or type(ids_b) is not bytes
+            or type(xy_b) is not bytes or type(th_b) is not bytes or type(send_b) is not bytes):
+        return None
+    n4, k4 = len(ids_b), len(send_b)
+    if n4 % 4 or k4 % 4 or len(xy_b) != 4 * n4 or len(th_b) != 2 * n4 or len(pkts) != k4 // 4:
+        return None
+    if not all(type(p) is bytes for p in pkts) or not all(type(d) is int for d in dead):
+        return None
+    ids = np.frombuffer(ids_b, _I32)
+    send = np.frombuffer(send_b, _I32)
+    n, k = n4 // 4, k4 // 4
+    if not (_ascending(ids) and _ascending(send)) or (k and (send[0] < 0 or send[-1] >= n)):
+        return None
+    return StateBatch(t, tm, ids, np.frombuffer(xy_b, _F64).reshape(n, 2),
+                      np.frombuffer(th_b, _F64), send, pkts, dead, stop)
+
+
+def _ascending(a: np.ndarray) -> bool:
+    return len(a) < 2 or bool((a[1:] > a[:-1]).all())
+
+
+def _checked_state(msg: dict) -> StateBatch:
+    """The state of ``msg`` checked field by field: the first bad field's :class:`WireError`."""
     w = "tick"
-    msg, t, ids = _header(data, w)
+    msg, t, ids = _fields(msg, w)
     n = len(ids)
     tm = msg.get("time")
     if type(tm) is not float:
         raise WireError(f"{w}.time: expected a float (s)")
-    if n > 1 and not bool((ids[1:] > ids[:-1]).all()):
+    if not _ascending(ids):
         raise WireError(f"{w}.ids: expected ascending robot ids")
     xy = _array(msg, "xy", _F64, (n, 2), w)
     theta = _array(msg, "theta", _F64, (n,), w)
     send = _flat(msg, "send", _I32, w)
     k = len(send)
-    if k and (int(send[0]) < 0 or int(send[-1]) >= n or (k > 1 and not bool((send[1:] > send[:-1]).all()))):
+    if not _ascending(send) or (k and (int(send[0]) < 0 or int(send[-1]) >= n)):
         raise WireError(f"{w}.send: expected ascending robot indices in 0..{n - 1}")
     pkts = _list(msg, "pkts", k, w)
     if not all(type(p) is bytes for p in pkts):

@@ -54,7 +54,7 @@ def test_bad_tap_input(capsys):
 def test_tap_render_shows_arrays_as_sizes():
     import msgpack
 
-    line = render("smartswarm/r1/tick/h0", msgpack.packb({"v": 1, "ids": b"\x00" * 8, "dead": list(range(20))}))
-    assert line.startswith("smartswarm/r1/tick/h0: ") and "<8 B>" in line and "12 more" in line
+    line = render("smartswarm/r1/tick", msgpack.packb({"v": 1, "ids": b"\x00" * 8, "dead": list(range(20))}))
+    assert line.startswith("smartswarm/r1/tick: ") and "<8 B>" in line and "12 more" in line
     assert "not msgpack" in render("k", b"\xc1")
 

@@ -74,3 +74,21 @@ def test_malformed_act_fields():
     msg["cmd"] = b"\x00" * 12
     with pytest.raises(wire.WireError, match=r"act\.cmd"):
         wire.decode_act(msgpack.packb(msg, use_bin_type=True))
+
+
+@pytest.mark.parametrize("mutate,match", MALFORMED_TICKS[1:])  # [0]: the version, checked first
+def test_fast_state_path_accepts_no_malformed_tick(mutate, match):
+    """The fast path of decode_state leaves every bad state to the field-by-field check."""
+    msg = msgpack.unpackb(wire.encode_state(state()))
+    assert wire._fast_state(msg) is not None  # a good one takes the fast path
+    mutate(msg)
+    assert wire._fast_state(msg) is None
+
+
+def test_fast_and_checked_state_decode_the_same():
+    msg = msgpack.unpackb(wire.encode_state(state()))
+    a, b = wire._fast_state(msg), wire._checked_state(msg)
+    for f in ("ids", "xy", "theta", "send"):
+        x, y = getattr(a, f), getattr(b, f)
+        assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+    assert (a.t, a.time, a.packets, a.dead, a.stop) == (b.t, b.time, b.packets, b.dead, b.stop)
