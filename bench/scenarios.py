@@ -36,14 +36,14 @@ def guides_for(workers: int) -> int:
     return {50: 4, 100: 8, 300: 16, 1000: 32}.get(workers, max(4, int(round(workers / 31.25))))
 
 
-def default_pack(robots: int, cores: int | None = None) -> int:
+def default_pack(robots: int, cores: int | None = None, clock: str = "lockstep") -> int:
     """VMs per host process in packed mode: the supervisor's packed default, its
-    ``HOSTS_PER_CORE`` host processes per core, whatever the robot count (the supervisor packs
-    only big swarms by itself; a packed scenario packs always)."""
+    ``HOSTS_PER_CORE[clock]`` host processes per core, whatever the robot count (the
+    supervisor packs only big swarms by itself; a packed scenario packs always)."""
     from deploy.supervisor import HOSTS_PER_CORE
 
     cores = cores or os.cpu_count() or 1
-    return max(1, math.ceil(robots / (HOSTS_PER_CORE * cores)))
+    return max(1, math.ceil(robots / (HOSTS_PER_CORE[clock] * cores)))
 
 
 @dataclass(frozen=True)
@@ -68,7 +68,8 @@ class Scenario:
     def pack_size(self, override: int | None = None) -> int:
         if self.mode not in ("packed", "realtime-packed"):
             return 1
-        return override or self.pack or default_pack(self.robots)
+        clock = "realtime" if self.mode.startswith("realtime") else "lockstep"
+        return override or self.pack or default_pack(self.robots, clock=clock)
 
     def key(self, pack_override: int | None = None) -> tuple:
         """What makes two scenarios the same measurement (shared between groups)."""

@@ -41,7 +41,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--warmup", default=None, help="steps before the measured ones (integer >= 0, "
                    "default 20)")
     p.add_argument("--pack", default=None, help="VMs per host in packed mode (integer >= 1; "
-                   "default: two host processes per core)")
+                   "default: one host process per core, two in real time)")
     p.add_argument("--robots", default=None, help="instead of the scenarios: ad-hoc swarms of "
                    "these robot counts (comma list) running --script")
     p.add_argument("--modes", default=None, help="modes of the --robots swarms, "

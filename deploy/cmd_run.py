@@ -154,7 +154,7 @@ def build_config(args: argparse.Namespace) -> tuple[dict, int]:
     if pack is None:
         from deploy.supervisor import default_pack
 
-        pack = default_pack(len(cfg["robots"]))
+        pack = default_pack(len(cfg["robots"]), clock=cfg.get("clock") or "lockstep")
         if pack > 1 and not getattr(args, "inprocess", False):
             print(f"packing {pack} robots per host process ({len(cfg['robots'])} robots on "
                   f"{os.cpu_count()} cores; --pack 1 for one process per robot)", flush=True)

@@ -31,7 +31,7 @@ from world.recording import write_config
 
 DEFAULT_PORT = 7447
 PROCESSES_PER_CORE = 128  # robots per core that still get one process each by default
-HOSTS_PER_CORE = 2  # host processes per core when packing by default
+HOSTS_PER_CORE = {"lockstep": 1, "realtime": 2}  # host processes per core when packing by default
 STOP_GRACE = 10.0  # s the world gets to flush after a stop request
 KILL_GRACE = 3.0  # s between SIGTERM and SIGKILL
 LAUNCH_MODES = ("fork", "spawn")
@@ -39,18 +39,25 @@ LAUNCH_MODES = ("fork", "spawn")
 Progress = Callable[[dict], None]
 
 
-def default_pack(robots: int, cores: int | None = None) -> int:
+def default_pack(robots: int, cores: int | None = None, clock: str = "lockstep") -> int:
     """VMs per host process when the caller gives none: 1 (one process per robot) up to
-    ``PROCESSES_PER_CORE`` robots per core, else ``HOSTS_PER_CORE`` host processes per core.
+    ``PROCESSES_PER_CORE`` robots per core, else ``HOSTS_PER_CORE[clock]`` host processes per
+    core.
 
     Why: a robot process costs about 20 MiB and a wake-up per step, so a few hundred of them
-    saturate a small machine; packed hosts step in parallel (one per core is busy while the
-    other waits for its tick), and more hosts than that only add messages and switches.
+    saturate a small machine. In lockstep the hosts step in parallel and the world waits for
+    all of them: one host per core keeps both cores busy, and every host more routes the
+    world's state again and adds messages and switches (2 cores, ``smartswarm bench --pack``:
+    316 robots 61-65 steps/s with 4 hosts, 81-86 with 2; 1032 robots 12.0-13.5 and 15.4-15.5).
+    In real time a host must step all its VMs within one period, and smaller hosts finish
+    sooner (``realtime-300-packed``: 0 % missed deadlines with 4 hosts, 1.8 % with 2).
     """
+    if clock not in HOSTS_PER_CORE:
+        raise ValueError(f"clock: {clock!r}; accepted: {', '.join(HOSTS_PER_CORE)}")
     cores = cores or os.cpu_count() or 1
     if robots <= PROCESSES_PER_CORE * cores:
         return 1
-    return -(-robots // (HOSTS_PER_CORE * cores))
+    return -(-robots // (HOSTS_PER_CORE[clock] * cores))
 
 
 def router_endpoint(port: int | None = None) -> str:
@@ -214,7 +221,7 @@ def run(
     if launch not in LAUNCH_MODES:
         raise ValueError(f"launch: {launch!r}; accepted: {', '.join(LAUNCH_MODES)}")
     if pack is None and "hosts" not in config:
-        pack = default_pack(len(config.get("robots") or ()))
+        pack = default_pack(len(config.get("robots") or ()), clock=config.get("clock") or "lockstep")
     cfg = resolve(config, pack=pack)
     py = python or sys.executable
     os.makedirs(out_dir, exist_ok=True)

@@ -45,9 +45,10 @@ def test_issue_scenarios_and_groups():
         scenarios.select(["nope"])
 
 
-def test_default_pack_two_hosts_per_core():
-    assert scenarios.default_pack(1032, cores=2) == 258
-    assert scenarios.default_pack(3, cores=2) == 1
+def test_default_pack_one_host_per_core_two_in_real_time():
+    assert scenarios.default_pack(1032, cores=2) == 516
+    assert scenarios.default_pack(1032, cores=2, clock="realtime") == 258
+    assert scenarios.default_pack(3, cores=2) == 2 and scenarios.default_pack(1, cores=2) == 1
     assert Scenario("x", "process", 10, 1).pack_size(7) == 1  # only packed mode packs
 
 
