@@ -15,6 +15,7 @@ nor perceived, and are listed in every later tick's ``dead``.
 from __future__ import annotations
 
 import math
+
 import numpy as np
 
 from runtime.wire import ActBatch, StateBatch

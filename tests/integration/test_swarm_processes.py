@@ -146,11 +146,46 @@ def test_children_exit_when_the_supervisor_is_killed(tmp_path):
     assert not summary["completed"] and summary["reason"] in ("interrupted", "lost robots")
 
 
-def test_packed_hosts_carry_megabyte_ticks(tmp_path):
-    """200 robots that all hear each other, 100 per host: each tick is about a megabyte."""
+def test_packed_hosts_route_dense_swarms(tmp_path):
+    """200 robots that all hear each other, 100 per host: each host routes 19,900 neighbour
+    rows a step from the world's state (and a packet's copy per receiver would be 100)."""
     cfg = probe_config(n=200, max_time=0.5, rng_range=4.0)
     cfg["world"]["record_every"] = 5
     summary = run(cfg, str(tmp_path), pack=100)
     assert summary["completed"] and summary["steps"] == 5 and summary["lost"] == []
     assert summary["deadline_misses"] == 0
+    assert processes_mentioning(str(tmp_path)) == []
+
+
+def test_garbage_on_the_tick_key_is_counted_and_dropped(tmp_path):
+    """Anyone on the router can publish on the shared ``tick`` key: every host drops what does
+    not decode, says so in its log, and the run goes on to the same trajectory."""
+    import threading
+
+    from runtime.transport import Transport, free_port
+
+    cfg = {**probe_config(n=3, max_time=3.0), "run": "rgarbage"}
+    clean = run_inprocess(cfg, str(tmp_path / "clean"))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    done = threading.Event()
+    sent = [0]
+    with Transport.router(endpoint) as router:
+        def spam() -> None:
+            while not done.wait(0.02):
+                for junk in (b"\xc1", b"\x93\x01\x02\x03", b"\x81\xa1v\x01"):
+                    router.put("smartswarm/rgarbage/tick", junk)
+                    sent[0] += 1
+
+        spammer = threading.Thread(target=spam, daemon=True)
+        spammer.start()
+        try:
+            summary = run(cfg, str(tmp_path / "run"), router=endpoint)
+        finally:
+            done.set()
+            spammer.join(timeout=5)
+    assert sent[0] > 0
+    assert summary["completed"] and summary["steps"] == 30 and summary["lost"] == []
+    assert summary["trajectory_sha256"] == clean["trajectory_sha256"]
+    logs = [(tmp_path / "run" / "logs" / f"h{i}.log").read_text() for i in range(3)]
+    assert all("dropped malformed tick" in log for log in logs)
     assert processes_mentioning(str(tmp_path)) == []
