@@ -158,13 +158,15 @@ class HostCore:
         slot = np.searchsorted(state.send, r.send[r.heard])  # into state.packets
         if len(rows) == 1:  # one receiver: its packets are distinct and in order already
             uniq, inbox_idx = slot, np.arange(len(slot), dtype=np.int32)
+            inbox_off = np.array([0, len(slot)], np.int64)
         else:
             used = np.zeros(len(state.send), dtype=bool)
             used[slot] = True
             uniq = np.flatnonzero(used)
             inbox_idx = (np.cumsum(used, dtype=np.int32) - 1)[slot]
-        hc = np.zeros(len(r.heard) + 1, np.int64)
-        np.cumsum(r.heard, out=hc[1:])
+            hc = np.zeros(len(r.heard) + 1, np.int64)
+            np.cumsum(r.heard, out=hc[1:])
+            inbox_off = hc[r.off]
         pose = np.empty((len(rows), 3), np.float32)
         pose[:, :2] = state.xy[rows]
         pose[:, 2] = state.theta[rows]
@@ -172,7 +174,7 @@ class HostCore:
         pk = state.packets
         return TickBatch(state.t, state.time, self.ids, pose, dead=state.dead, stop=state.stop,
                          nbr_off=r.off, nbr_ids=r.nbr_ids, nbr_dist=r.nbr_dist, nbr_azi=r.nbr_azi,
-                         packets=[pk[j] for j in uniq.tolist()], inbox_off=hc[r.off],
+                         packets=[pk[j] for j in uniq.tolist()], inbox_off=inbox_off,
                          inbox_idx=inbox_idx)
 
     def step(self, tick: TickBatch) -> ActBatch:

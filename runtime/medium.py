@@ -121,12 +121,12 @@ class Medium:
         if self.range_noise > 0 and len(dist):
             noise = self._normal(step, ids[recv], ids[send]) * np.float32(self.range_noise)
             dist = np.maximum(dist + noise, np.float32(0.0))
-        azi32 = ang - theta.astype(np.float32)[recv]
+        azi32 = ang - theta[recv].astype(np.float32)
         azi32 -= _TWO_PI * np.floor(azi32 * _INV_TWO_PI + np.float32(0.5))  # to [-pi, pi)
         heard = sending[send]
         if self.loss > 0 and len(heard):
             heard &= self._uniform(step, ids[recv], ids[send], _LOSS) >= self.loss
-        return Routes(off, ids[send].astype(np.int32), dist, azi32, send, heard)
+        return Routes(off, ids[send].astype(np.int32, copy=False), dist, azi32, send, heard)
 
     def _one(self, ids: np.ndarray, xy: np.ndarray, i: int, alive: np.ndarray | None
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -141,8 +141,9 @@ class Medium:
             near &= alive
             near &= bool(alive[i])
         send = np.flatnonzero(near)
-        if len(send) > 1 and not bool((ids[send][1:] > ids[send][:-1]).all()):
-            send = send[np.argsort(ids[send], kind="stable")]
+        sid = ids[send]
+        if len(sid) > 1 and not bool((sid[1:] > sid[:-1]).all()):
+            send = send[np.argsort(sid, kind="stable")]
         fx = dx[send].astype(np.float32)
         fy = dy[send].astype(np.float32)
         rev = send < i  # the receiver has the higher index: the pair's vector is the opposite
