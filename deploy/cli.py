@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 
 # Subcommand modules, in the order `smartswarm --help` lists them.
@@ -62,6 +63,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # Ctrl-C or `kill -INT` stops every command cleanly, also when whatever started us ignores
+    # SIGINT (a shell's background job, some CI runners): Python leaves an inherited "ignore"
+    # in place, and the run would then only stop by SIGTERM.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

@@ -189,3 +189,27 @@ def test_garbage_on_the_tick_key_is_counted_and_dropped(tmp_path):
     logs = [(tmp_path / "run" / "logs" / f"h{i}.log").read_text() for i in range(3)]
     assert all("dropped malformed tick" in log for log in logs)
     assert processes_mentioning(str(tmp_path)) == []
+
+
+def test_sigint_stops_a_run_started_with_sigint_ignored(tmp_path):
+    """A shell's background job inherits SIGINT ignored; `kill -INT` must still stop the run
+    cleanly (exit 130, summary written, no child left)."""
+    out = tmp_path / "run"
+    sup = subprocess.Popen(
+        [sys.executable, "-m", "deploy", "run", "--script", PROBE, "--workers", "3",
+         "--max-time", "100000", "--out", str(out), "--quiet"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )
+    try:
+        traj = out / "trajectory.csv"
+        wait_for(lambda: traj.exists() and traj.stat().st_size > 2_000, 90, "the run to step")
+        sup.send_signal(signal.SIGINT)
+        _, err = sup.communicate(timeout=60)
+    finally:
+        if sup.poll() is None:
+            sup.kill()
+            sup.communicate()
+    assert sup.returncode == 130, err
+    assert json.loads((out / "summary.json").read_text())["reason"] == "interrupted"
+    wait_for(lambda: processes_mentioning(str(out)) == [], 10, "every child to exit")
