@@ -21,6 +21,18 @@ def _after(args: list[str], flag: str) -> str | None:
     return args[args.index(flag) + 1] if flag in args[:-1] else None
 
 
+def _interrupt(sup: subprocess.Popen) -> None:
+    """SIGINT to a `smartswarm run` process: it must exit 130 within a minute (killed if not)."""
+    sup.send_signal(signal.SIGINT)
+    try:
+        _, err = sup.communicate(timeout=60)
+    finally:
+        if sup.poll() is None:
+            sup.kill()
+            sup.communicate()
+    assert sup.returncode == 130, err
+
+
 def test_range_determinism_and_packing(tmp_path):
     cfg = probe_config()
     a = run(cfg, str(tmp_path / "a"))
@@ -72,14 +84,11 @@ def test_sigkill_one_robot_then_sigint_supervisor(tmp_path):
         wait_for(lambda: '"kind":"lost"' in events.read_text(), 30, "the world to declare robot 3 lost")
         size = traj.stat().st_size
         wait_for(lambda: traj.stat().st_size > size + 5000, 30, "the run to go on without robot 3")
-
-        sup.send_signal(signal.SIGINT)
-        _, err = sup.communicate(timeout=60)
+        _interrupt(sup)
     finally:
         if sup.poll() is None:
             sup.kill()
             sup.communicate()
-    assert sup.returncode == 130, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["reason"] == "interrupted" and summary["lost"] == [3]
     # The recording was flushed: the last recorded step is the run's final step.
@@ -204,12 +213,10 @@ def test_sigint_stops_a_run_started_with_sigint_ignored(tmp_path):
     try:
         traj = out / "trajectory.csv"
         wait_for(lambda: traj.exists() and traj.stat().st_size > 2_000, 90, "the run to step")
-        sup.send_signal(signal.SIGINT)
-        _, err = sup.communicate(timeout=60)
+        _interrupt(sup)
     finally:
         if sup.poll() is None:
             sup.kill()
             sup.communicate()
-    assert sup.returncode == 130, err
     assert json.loads((out / "summary.json").read_text())["reason"] == "interrupted"
     wait_for(lambda: processes_mentioning(str(out)) == [], 10, "every child to exit")
