@@ -22,6 +22,7 @@ from scipy.spatial import cKDTree
 
 
 _TWO_PI = np.float32(2 * np.pi)
+_INV_TWO_PI = np.float32(1 / (2 * np.pi))
 _M64 = (1 << 64) - 1
 _LOSS, _NOISE_A, _NOISE_B = 1, 2, 3  # random streams
 
@@ -31,7 +32,6 @@ def _mix(x: np.ndarray) -> np.ndarray:
     x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
     x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
     return x ^ (x >> np.uint64(31))
-_INV_TWO_PI = np.float32(1 / (2 * np.pi))
 
 
 class Delivery(NamedTuple):
@@ -156,10 +156,10 @@ class Medium:
         """``(off, recv, send)``: directed edges (receiver index, sender index) within range,
         by receiver in ``rows`` order, then by sender id; ``off`` the row offsets per receiver."""
         n, m = len(ids), len(rows)
-        by_id = None if n < 2 or bool((ids[1:] > ids[:-1]).all()) else np.argsort(ids, kind="stable")
         if m == 0 or n < 2:
             z = np.zeros(0, np.int64)
             return np.zeros(m + 1, np.int64), z, z
+        by_id = None if bool((ids[1:] > ids[:-1]).all()) else np.argsort(ids, kind="stable")
         everyone = m == n and (m < 2 or bool((rows[1:] > rows[:-1]).all()))  # rows = 0..n-1
         if everyone:
             # every robot (the in-process driver): a k-d tree's pairs, both ways
