@@ -1,4 +1,4 @@
-"""Edge following around the worker cluster (SPEC.md section 4.2), on the guide's own sensing.
+"""Edge following around the worker cluster (docs/algorithm.md, "Shaping setup"), on the guide's own sensing.
 
 The guide keeps ``distance`` m to the nearest eligible neighbour (a worker, or a guide that
 has already reached its target) and moves tangentially, clockwise around the cluster:
@@ -32,9 +32,8 @@ def tangent(p: np.ndarray, distance: float) -> np.ndarray:
 class EdgeFollower:
     """State of one guide's edge following: the recently-followed list and yielding."""
 
-    def __init__(self, distance: float = 0.8, speed: float = 0.1, size: int = 10,
-                 forget: float = 60.0, yield_distance: float = 0.7,
-                 yield_angle: float = math.pi / 4, yield_timeout: float = 20.0) -> None:
+    def __init__(self, *, distance: float, speed: float, size: int, forget: float,
+                 yield_distance: float, yield_angle: float, yield_timeout: float) -> None:
         self.distance = distance
         self.speed = speed
         self.size = size

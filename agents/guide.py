@@ -1,9 +1,11 @@
-"""The guide script: the state machine of SPEC.md section 4.
+"""The guide script: the state machine of docs/algorithm.md, "Guides".
 
-States (``robot.status["state"]``, CONTRACTS.md): ``task_allocation`` → ``shaping_setup`` →
-``shaping`` → ``movement`` → (next shape: ``task_allocation`` again) → ``done``. Each state
-has phases (``robot.status["phase"]``), broadcast every step on the guides' beacon
-(agents.roles) so workers know them as guides and guides can yield and follow each other:
+States (``robot.status["state"]``, docs/CONTRACTS.md): ``task_allocation`` →
+``shaping_setup`` → ``shaping`` → ``movement`` → (next shape: ``task_allocation`` again) →
+``done``. Each state has phases (:class:`Phase`, ``robot.status["phase"]``), broadcast every
+step on the guides' beacon (agents.roles) so workers know them as guides and guides can
+yield and follow each other. :data:`PHASES` is the one table of phases: the state each
+belongs to and the phases it may go to.
 
 - task_allocation: ``bidding`` (auction, agents.allocation), then ``allocated``;
 - shaping_setup: ``approach`` the cluster, ``edge``/``yield`` (edge following,
@@ -13,14 +15,17 @@ has phases (``robot.status["phase"]``), broadcast every step on the guides' beac
 - movement: ``loose`` (a few s), ``moving`` to each waypoint (agents.movement), ``arrived``.
 
 Every transition between states, and each goal of the target sequence, waits at a runtime
-barrier of all guides. A barrier that times out is logged and passed over (the missing guides
-are forgotten) so one broken guide cannot hold the swarm until the end of the run.
-Guides need their pose (localization); the workers' centroid comes from agents.centroid.
-Distances in m, speeds in m/s, angles in rad, times in s.
+barrier of all guides (``Barrier.arrive``: a barrier that times out forgets the missing
+guides, so one broken guide cannot hold the swarm until the end of the run; the runtime also
+forgets robots the world declared lost). Guides need their pose (localization); the workers'
+centroid comes from agents.centroid. Params: the mission's ``[guide]``, ``[cp]`` and
+``[timeouts]`` tables (agents.missions owns the defaults). Distances in m, speeds in m/s,
+angles in rad, times in s.
 """
 from __future__ import annotations
 
 import math
+from enum import Enum
 
 import numpy as np
 
@@ -32,18 +37,50 @@ from agents.edgefollow import EdgeFollower
 from agents.movement import movement_command, wrap
 from agents.potential import phi
 from agents.roles import GuideTracker
-from agents.steering import steer
 from runtime import Robot, Script
 
 TASK_STIGMERGY = 3
-AFTER_REACHED = ("reached", "pulse", "press", "shaped", "loose", "moving", "arrived")
-STATE_OF = {
-    "bidding": "task_allocation", "allocated": "task_allocation",
-    "approach": "shaping_setup", "edge": "shaping_setup", "yield": "shaping_setup",
-    "inward": "shaping_setup", "reached": "shaping_setup",
-    "pulse": "shaping", "press": "shaping", "shaped": "shaping",
-    "loose": "movement", "moving": "movement", "arrived": "movement", "done": "done",
+
+
+class Phase(str, Enum):
+    """A guide's phase; its value is what the beacon and ``status["phase"]`` carry."""
+
+    BIDDING = "bidding"
+    ALLOCATED = "allocated"
+    APPROACH = "approach"
+    EDGE = "edge"
+    YIELD = "yield"
+    INWARD = "inward"
+    REACHED = "reached"
+    PULSE = "pulse"
+    PRESS = "press"
+    SHAPED = "shaped"
+    LOOSE = "loose"
+    MOVING = "moving"
+    ARRIVED = "arrived"
+    DONE = "done"
+
+
+P = Phase
+#: phase -> (its state, the phases it may go to)
+PHASES: dict[Phase, tuple[str, frozenset[Phase]]] = {
+    P.BIDDING: ("task_allocation", frozenset({P.ALLOCATED})),
+    P.ALLOCATED: ("task_allocation", frozenset({P.APPROACH, P.REACHED})),
+    P.APPROACH: ("shaping_setup", frozenset({P.EDGE})),
+    P.EDGE: ("shaping_setup", frozenset({P.YIELD, P.INWARD})),
+    P.YIELD: ("shaping_setup", frozenset({P.EDGE, P.INWARD})),
+    P.INWARD: ("shaping_setup", frozenset({P.REACHED})),
+    P.REACHED: ("shaping_setup", frozenset({P.PULSE})),
+    P.PULSE: ("shaping", frozenset({P.PRESS, P.SHAPED})),
+    P.PRESS: ("shaping", frozenset({P.SHAPED})),
+    P.SHAPED: ("shaping", frozenset({P.LOOSE})),
+    P.LOOSE: ("movement", frozenset({P.MOVING})),
+    P.MOVING: ("movement", frozenset({P.ARRIVED})),
+    P.ARRIVED: ("movement", frozenset({P.MOVING, P.BIDDING, P.DONE})),
+    P.DONE: ("done", frozenset()),
 }
+#: the phases of a guide that stands at its target: others may edge-follow it
+AFTER_REACHED = frozenset({P.REACHED, P.PULSE, P.PRESS, P.SHAPED, P.LOOSE, P.MOVING, P.ARRIVED})
 
 
 class Guide(Script):
@@ -52,48 +89,67 @@ class Guide(Script):
     # --- set-up ------------------------------------------------------------------------------
 
     def init(self, robot: Robot) -> None:
-        P = robot.params
-        self.g = P["guide"]
-        self.cpv = P["cp"]
-        self.to = P["timeouts"]
-        self.k = float(P.get("k", 2.0))
-        self.ids = [int(i) for i in P["guide_ids"]]
-        # turn-first steering only on request: measured, it slowed the Khepera demo down
-        self.differential = P.get("drive") == "khepera" and self.g.get("steering") == "turn_first"
-        self.stages = P["stages"]
+        params = robot.params
+        self.g = params["guide"]
+        self.cpv = params["cp"]
+        self.to = params["timeouts"]
+        self.k = float(params["k"])
+        self.ids = [int(i) for i in params["guide_ids"]]
+        self.stages = params["stages"]
         robot.swarm(GUIDES).join()
         self.cp = robot.stigmergy(CP_STIGMERGY)
         self.bids = robot.stigmergy(TASK_STIGMERGY, merge=MERGE)
-        mode = P.get("centroid_mode", "given")
+        mode = params["centroid_mode"]
         self.know = CentroidKnowledge(
-            mode, P["centroid"], robot.id, self.ids,
+            mode, params["centroid"], robot.id, self.ids,
             robot.stigmergy(CENTROID_STIGMERGY) if mode == "estimated" else None)
         self.tracker = GuideTracker(robot)
-        self.stage = 0
-        self.goal = 0
+        self.handlers = {
+            P.BIDDING: self._bidding, P.ALLOCATED: self._allocated, P.APPROACH: self._approach,
+            P.EDGE: self._edge, P.YIELD: self._edge, P.INWARD: self._inward,
+            P.REACHED: self._reached, P.PULSE: self._pulse, P.PRESS: self._press,
+            P.SHAPED: self._shaped, P.LOOSE: self._loose, P.MOVING: self._moving,
+            P.ARRIVED: self._arrived, P.DONE: self._done,
+        }
+        self.stage = 0          # index of the mission stage (shape) in progress
+        self.goal = 0           # index of the stage's goal the formation is moving to
+        self.phase = P.BIDDING
+        self.since = 0.0        # time (s) the current phase began
+        self.shape_targets: list = []
+        self.auction: Auction | None = None
+        self.target: int | None = None    # index of the allocated shape target; None: stand-by
+        self.follower: EdgeFollower | None = None
+        self.last_err: float | None = None   # last angle error (rad) while edge following
+        # movement: own waypoints (m, world), the distance kept to the centroid (m) and the
+        # world angle (rad) of (centroid -> guide) held, set when movement begins
+        self.waypoints = np.zeros((0, 2))
+        self.final_centroid = np.zeros(2)
+        self.keep = 0.0
+        self.angle0 = 0.0
+        # sensing, refreshed every step (robot frame unless named _world)
+        self.n_ids = np.zeros(0, np.int64)
+        self.n_xy = np.zeros((0, 2))
+        self.n_d = np.zeros(0)
+        self.is_guide = np.zeros(0, bool)
+        self.pos = np.zeros(2)
+        self.rot = np.eye(2)
         self._start_allocation(robot)
 
-    def _set(self, robot: Robot, phase: str) -> None:
+    def _set(self, robot: Robot, phase: Phase) -> None:
+        if phase is not self.phase and phase not in PHASES[self.phase][1]:
+            raise RuntimeError(f"guide {robot.id}: no transition {self.phase.value} -> {phase.value}")
+        if phase is not self.phase or phase is P.BIDDING:
+            self.since = robot.time
         self.phase = phase
-        self.since = robot.time
-        robot.status["state"] = STATE_OF[phase]
-        robot.status["phase"] = phase
+        robot.status["state"] = PHASES[phase][0]
+        robot.status["phase"] = phase.value
         robot.status["stage"] = self.stage
+        robot.status["goal"] = self.goal
 
     def _barrier(self, robot: Robot, name: str) -> bool:
-        """Ready at barrier ``name`` of this stage; True once it passed (or timed out)."""
-        b = robot.barrier(f"s{self.stage}.{name}", members=self.ids,
-                          timeout=float(self.to["barrier"]))
-        if not b.is_ready():
-            b.ready()
-        if b.passed():
-            return True
-        if b.timed_out():
-            robot.log("barrier_given_up", barrier=b.name, missing=list(b.missing()))
-            for rid in b.missing():
-                b.forget(rid)
-            return b.passed()
-        return False
+        """Arrived at barrier ``name`` of this stage; True once it passed."""
+        return robot.barrier(f"s{self.stage}.{name}", members=self.ids,
+                             timeout=float(self.to["barrier"])).arrive()
 
     # --- sensing helpers -----------------------------------------------------------------------
 
@@ -105,26 +161,26 @@ class Guide(Script):
         self.n_d = np.hypot(self.n_xy[:, 0], self.n_xy[:, 1])
         p = robot.pose
         self.pos = np.array([p.x, p.y])
-        self.theta = p.theta
         c, s = math.cos(p.theta), math.sin(p.theta)
         self.rot = np.array([[c, -s], [s, c]])  # robot frame -> world frame
 
-    def _phase_of(self, rid: int) -> str | None:
-        return self.tracker.phase(rid)
-
-    def _guide_mask(self, phases: tuple[str, ...]) -> np.ndarray:
-        return np.array([bool(g) and self._phase_of(int(r)) in phases
+    def _guides_in(self, phases: frozenset[Phase]) -> np.ndarray:
+        """Mask of the neighbours that are guides in one of ``phases``."""
+        values = {p.value for p in phases}
+        return np.array([bool(g) and self.tracker.phase(int(r)) in values
                          for r, g in zip(self.n_ids.tolist(), self.is_guide.tolist())], bool)
 
     def _go_world(self, robot: Robot, v: np.ndarray) -> None:
         r = self.rot.T @ v
-        self._go(robot, float(r[0]), float(r[1]))
-
-    def _go(self, robot: Robot, vx: float, vy: float) -> None:
-        robot.goto(*steer(vx, vy, self.differential))
+        robot.goto(float(r[0]), float(r[1]))
 
     def _workers_xy(self) -> np.ndarray:
         return self.n_xy[~self.is_guide]
+
+    def _to_heard_centroid(self, fallback: np.ndarray) -> np.ndarray:
+        """World vector (m) from this guide to the centroid of the workers it hears."""
+        w = self._workers_xy()
+        return self.rot @ w.mean(axis=0) if len(w) else fallback
 
     def _blocked(self, direction_world: np.ndarray) -> bool:
         """A guide ahead (within block_distance and ±block_angle of ``direction_world``)."""
@@ -150,27 +206,27 @@ class Guide(Script):
     # --- the state machine ---------------------------------------------------------------------
 
     def step(self, robot: Robot) -> None:
-        self._step = robot.step_count
         self._sense(robot)
-        self.know.observe(robot.step_count, (self.pos[0], self.pos[1], self.theta),
-                          self._workers_xy())
-        getattr(self, "_p_" + self.phase)(robot)
-        self.tracker.announce(self.phase)
+        p = robot.pose
+        self.know.observe(robot.step_count, (p.x, p.y, p.theta), self._workers_xy())
+        self.handlers[self.phase](robot)
+        self.tracker.announce(self.phase.value)
 
     # task allocation
 
     def _start_allocation(self, robot: Robot) -> None:
-        st = self.stages[self.stage]
-        self.shape_targets = st["targets"]
-        self.auction: Auction | None = None
-        self.target: int | None = None
-        put_cp(self.cp, mode="loose", density=self.cpv["density"], fov=self.cpv["fov"],
-               rfov=self.cpv["rfov"])
-        self._set(robot, "bidding")
+        self.shape_targets = self.stages[self.stage]["targets"]
+        self.auction = None
+        self.target = None
+        self._loose_cp()
+        self._set(robot, P.BIDDING)
 
-    def _p_bidding(self, robot: Robot) -> None:
+    def _loose_cp(self) -> None:
         put_cp(self.cp, mode="loose", density=self.cpv["density"], fov=self.cpv["fov"],
                rfov=self.cpv["rfov"])
+
+    def _bidding(self, robot: Robot) -> None:
+        self._loose_cp()
         if self.auction is None:
             tp = target_positions(self.know.get(), self.shape_targets)
             costs = np.hypot(*(tp - self.pos).T)
@@ -183,19 +239,21 @@ class Guide(Script):
             self.target = self.auction.result()
             robot.log("allocated", stage=self.stage, target=-1 if self.target is None
                       else self.target, bids=self.auction.bids)
-            self._set(robot, "allocated")
+            self._set(robot, P.ALLOCATED)
 
-    def _p_allocated(self, robot: Robot) -> None:
-        if self._barrier(robot, "allocated"):
-            if self.target is None:
-                self._set(robot, "reached")  # stand-by guide: nothing to shape
-            else:
-                self.follower = EdgeFollower(
-                    self.g["edge_distance"], self.g["edge_speed"], self.g["recent_size"],
-                    self.g["recent_forget"], self.g["yield_distance"], self.g["yield_angle"],
-                    self.g["yield_timeout"])
-                self._last_err: float | None = None
-                self._set(robot, "approach")
+    def _allocated(self, robot: Robot) -> None:
+        if not self._barrier(robot, "allocated"):
+            return
+        if self.target is None:
+            self._set(robot, P.REACHED)  # stand-by guide: nothing to shape
+            return
+        g = self.g
+        self.follower = EdgeFollower(
+            distance=g["edge_distance"], speed=g["edge_speed"], size=g["recent_size"],
+            forget=g["recent_forget"], yield_distance=g["yield_distance"],
+            yield_angle=g["yield_angle"], yield_timeout=g["yield_timeout"])
+        self.last_err = None
+        self._set(robot, P.APPROACH)
 
     # shaping setup
 
@@ -205,54 +263,53 @@ class Guide(Script):
     def _target_dist(self) -> float:
         return float(self.shape_targets[self.target][1])
 
-    def _p_approach(self, robot: Robot) -> None:
-        eligible = ~self.is_guide | self._guide_mask(AFTER_REACHED)
+    def _approach(self, robot: Robot) -> None:
+        eligible = ~self.is_guide | self._guides_in(AFTER_REACHED)
         if (eligible & (self.n_d < self.g["edge_distance"])).any():
-            self._set(robot, "edge")
-            return self._p_edge(robot)
+            self._set(robot, P.EDGE)
+            return self._edge(robot)
         to_c = self.know.get() - self.pos
         n = float(np.hypot(*to_c))
         v = to_c / n * self.g["approach_speed"] if n > 1e-9 else np.zeros(2)
         self._go_world(robot, v + self._repel_guides(self.g["yield_distance"]))
 
-    def _p_edge(self, robot: Robot) -> None:
+    def _edge(self, robot: Robot) -> None:
         rel = self.pos - self.know.get()
         err = wrap(math.atan2(rel[1], rel[0]) - self._target_angle())
-        crossed = self._last_err is not None and abs(err) < 0.2 and \
-            (err > 0) != (self._last_err > 0)
-        self._last_err = err
+        # passing over the target angle within one step counts as reaching it
+        crossed = self.last_err is not None and abs(err) < self.g["crossing_window"] and \
+            (err > 0) != (self.last_err > 0)
+        self.last_err = err
         if abs(err) < self.g["angle_tolerance"] or crossed:
             put_cp(self.cp, rfov=self.cpv["rfov_approach"])
-            self._set(robot, "inward")
-            return self._p_inward(robot)
-        eligible = ~self.is_guide | self._guide_mask(AFTER_REACHED)
-        following = {int(r): self._phase_of(int(r)) == "yield"
+            self._set(robot, P.INWARD)
+            return self._inward(robot)
+        eligible = ~self.is_guide | self._guides_in(AFTER_REACHED)
+        following = {int(r): self.tracker.phase(int(r)) == P.YIELD.value
                      for r, g in zip(self.n_ids.tolist(), self.is_guide.tolist())
-                     if g and self._phase_of(int(r)) in ("edge", "yield")}
+                     if g and self.tracker.phase(int(r)) in (P.EDGE.value, P.YIELD.value)}
         v = self.follower.command(robot.id, robot.time, self.n_ids, self.n_xy, eligible,
-                                  following, self._guide_mask(("inward",)))
-        self.phase = "yield" if self.follower.yielding else "edge"
-        robot.status["phase"] = self.phase
-        self._go(robot, float(v[0]), float(v[1]))
+                                  following, self._guides_in(frozenset({P.INWARD})))
+        self._set(robot, P.YIELD if self.follower.yielding else P.EDGE)
+        robot.goto(float(v[0]), float(v[1]))
 
-    _p_yield = _p_edge
-
-    def _p_inward(self, robot: Robot) -> None:
+    def _inward(self, robot: Robot) -> None:
         to_c = self.know.get() - self.pos
-        touching = int(((~self.is_guide) & (self.n_d < self.g["touch_distance"])).sum()) >= 2
+        touching = int(((~self.is_guide) & (self.n_d < self.g["touch_distance"])).sum()) \
+            >= self.g["touch_count"]
         if touching or self._blocked(to_c):
-            self._set(robot, "reached")
+            self._set(robot, P.REACHED)
             return
         n = float(np.hypot(*to_c))
         self._go_world(robot, to_c / max(n, 1e-9) * self.g["approach_speed"])
 
-    def _p_reached(self, robot: Robot) -> None:
+    def _reached(self, robot: Robot) -> None:
         if self._barrier(robot, "reached"):
-            self._set(robot, "pulse")
+            self._set(robot, P.PULSE)
 
     # shaping
 
-    def _p_pulse(self, robot: Robot) -> None:
+    def _pulse(self, robot: Robot) -> None:
         t = robot.time - self.since
         if t < self.cpv["pulse_seconds"]:
             put_cp(self.cp, fov=self.cpv["pulse_fov"], density=self.cpv["pulse_density"])
@@ -260,24 +317,24 @@ class Guide(Script):
             put_cp(self.cp, fov=self.cpv["fov"], density=self.cpv["density"])
         else:
             put_cp(self.cp, mode="shape", rfov=self.cpv["rfov"])
-            self._set(robot, "press" if self.target is not None else "shaped")
+            self._set(robot, P.PRESS if self.target is not None else P.SHAPED)
 
-    def _p_press(self, robot: Robot) -> None:
+    def _press(self, robot: Robot) -> None:
         to_c = self.know.get() - self.pos
         n = float(np.hypot(*to_c))
         if n <= self._target_dist() or self._blocked(to_c):
-            self._set(robot, "shaped")
+            self._set(robot, P.SHAPED)
             return
         self._go_world(robot, to_c / max(n, 1e-9) * self.g["shaping_speed"])
 
-    def _p_shaped(self, robot: Robot) -> None:
+    def _shaped(self, robot: Robot) -> None:
         if self._barrier(robot, "shaped"):
             self.goal = 0
-            self._set(robot, "loose")
+            self._set(robot, P.LOOSE)
 
     # movement
 
-    def _p_loose(self, robot: Robot) -> None:
+    def _loose(self, robot: Robot) -> None:
         if robot.time - self.since < self.g["loose_seconds"]:
             put_cp(self.cp, mode="loose")
             return
@@ -286,38 +343,37 @@ class Guide(Script):
         goals = np.asarray(self.stages[self.stage]["goals"], dtype=float)
         self.waypoints = self.pos + (goals - ref)
         self.final_centroid = goals[-1]
-        w = self._workers_xy()
-        to_c = self.rot @ w.mean(axis=0) if len(w) else ref - self.pos
-        self.dist0 = float(np.hypot(*to_c))
+        to_c = self._to_heard_centroid(ref - self.pos)
+        self.keep = float(np.hypot(*to_c)) + self.g["formation_margin"]
         self.angle0 = math.atan2(-to_c[1], -to_c[0])  # world angle of (centroid -> guide)
-        self._set(robot, "moving")
+        self._set(robot, P.MOVING)
 
-    def _p_moving(self, robot: Robot) -> None:
+    def _moving(self, robot: Robot) -> None:
         put_cp(self.cp, mode="rigid")
         to_wp = self.waypoints[self.goal] - self.pos
         if float(np.hypot(*to_wp)) < self.g["target_tolerance"]:
-            self._set(robot, "arrived")
+            self._set(robot, P.ARRIVED)
             return
-        w = self._workers_xy()
-        to_c = self.rot @ w.mean(axis=0) if len(w) else np.zeros(2)
-        u = movement_command(to_wp, to_c, self.dist0, 0.0, self.angle0,
-                             speed=self.g["move_speed"], k=self.k, alpha_g=self.g["alpha_g"],
-                             beta_g=self.g["beta_g"], gamma_g=self.g["gamma_g"])
+        u = movement_command(to_wp, self._to_heard_centroid(np.zeros(2)), self.keep,
+                             self.angle0, speed=self.g["move_speed"], k=self.k,
+                             alpha_g=self.g["alpha_g"], beta_g=self.g["beta_g"],
+                             gamma_g=self.g["gamma_g"])
         self._go_world(robot, u)
 
-    def _p_arrived(self, robot: Robot) -> None:
+    def _arrived(self, robot: Robot) -> None:
         if not self._barrier(robot, f"goal{self.goal}"):
             return
-        self.goal += 1
-        if self.goal < len(self.waypoints):
-            self._set(robot, "moving")
+        if self.goal + 1 < len(self.waypoints):
+            self.goal += 1
+            self._set(robot, P.MOVING)
         elif self.stage + 1 < len(self.stages):
             self.stage += 1
+            self.goal = 0
             self.know.reset(self.final_centroid)
             self._start_allocation(robot)
         else:
-            self._set(robot, "done")
+            self._set(robot, P.DONE)
             robot.finish("done")
 
-    def _p_done(self, robot: Robot) -> None:
+    def _done(self, robot: Robot) -> None:
         pass

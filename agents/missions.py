@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.placement import place
+from agents.potential import LAWS
 from agents.shapes import SHAPES, shape_targets
 
 MISSION_DIR = Path(__file__).with_name("missions")
@@ -50,6 +51,9 @@ TOP = {
     "loss": ("num", 0.0, _PROB), "range": ("num", 4.0, _POS), "range_noise": ("num", 0.0, _NONNEG),
     "vmax": ("num", 0.10, _POS), "radius": ("num", 0.0704, _POS),
     "centroid": ("str", "given", ("given", "estimated")),
+    # how far (m) the workers' centroid may be from a goal when the guides reach it for the
+    # mission to count as completed
+    "arrival_tolerance": ("num", 0.5, _POS),
 }
 SECTIONS: dict[str, dict[str, tuple]] = {
     "placement": {
@@ -65,10 +69,11 @@ SECTIONS: dict[str, dict[str, tuple]] = {
     },
     # Worker law (SPEC.md section 3): k in (m/s)/m², speeds in m/s, distances in m.
     "worker": {
+        "law": ("str", "reference", LAWS),
         "k": ("num", 2.0, _POS), "alpha": ("num", 0.1, _NONNEG), "beta": ("num", 0.9, _NONNEG),
+        "guide_speed": ("num", 0.01, _POS),
         "safety": ("num", 0.30, _NONNEG), "rigid_gain": ("num", 5.0, _POS),
         "fov_margin": ("num", 0.20, _NONNEG), "shape_table": ("str", "grow", ("grow", "fixed")),
-        "steering": ("str", "turn_first", ("turn_first", "plain")),
     },
     # Guide behaviour (SPEC.md section 4): distances m, speeds m/s, angles rad, times s.
     "guide": {
@@ -76,13 +81,14 @@ SECTIONS: dict[str, dict[str, tuple]] = {
         "edge_speed": ("num", 0.10, _POS), "approach_speed": ("num", 0.10, _POS),
         "touch_distance": ("num", 0.70, _POS), "shaping_speed": ("num", 0.02, _POS),
         "block_angle": ("num", math.pi / 8, _ANGLE), "block_distance": ("num", 0.80, _POS),
-        "move_speed": ("num", 0.02, _POS), "alpha_g": ("num", 1.0, _NONNEG),
+        "move_speed": ("num", 0.01, _POS), "alpha_g": ("num", 1.0, _NONNEG),
         "beta_g": ("num", 0.1, _NONNEG), "gamma_g": ("num", 0.1, _NONNEG),
         "target_tolerance": ("num", 0.1, _POS), "loose_seconds": ("num", 5.0, _NONNEG),
         "recent_size": ("int", 10, _COUNT), "recent_forget": ("num", 60.0, _POS),
         "yield_distance": ("num", 0.70, _POS), "yield_angle": ("num", math.pi / 4, _ANGLE),
         "yield_timeout": ("num", 20.0, _POS), "auction_eps": ("num", 0.2, _POS),
-        "steering": ("str", "plain", ("plain", "turn_first")),
+        "formation_margin": ("num", 0.05, _NONNEG), "crossing_window": ("num", 0.2, _ANGLE),
+        "touch_count": ("int", 2, _COUNT),
     },
     "timeouts": {
         "barrier": ("num", 900.0, _POS), "allocation_quiet": ("num", 3.0, _POS),
@@ -92,6 +98,12 @@ SECTIONS: dict[str, dict[str, tuple]] = {
 STAGE = {"shape": ("str", "clover", SHAPES), "distance": ("num", None, _POS)}
 STAGE_LISTS = ("targets", "points")
 OVERRIDES = ("shape", "workers", "guides", "seed", "robot", "loss", "max_time")
+
+
+def section_defaults(section: str) -> dict[str, Any]:
+    """The default values of one mission section (``"worker"``, ``"guide"``, ``"cp"``, ...):
+    the one place the controller's defaults live; scripts fill what their params lack from it."""
+    return {k: spec[1] for k, spec in SECTIONS[section].items()}
 
 
 def _check(where: str, spec: tuple, value: Any) -> Any:

@@ -1,13 +1,17 @@
-"""The shaped harmonic potential and the worker control law, on numpy arrays.
+"""The shaped harmonic potential and the worker control law (docs/algorithm.md, "Worker law").
 
 phi(x) = a0 + k·x³ / (2|x|) = sign(x)·k·x²/2 (a0 = 0): a speed in m/s for a distance error x
 in m, k in (m/s)/m². Negative below the rest distance (repulsion), positive above
-(attraction). The worker law (SPEC.md section 3) is evaluated on all of a worker's
-neighbours at once: positions are in the worker's own frame (m), so no localization is needed.
+(attraction). Every position here is in the worker's own frame (m): the law needs no
+localization, only range and bearing to neighbours.
 """
 from __future__ import annotations
 
 import numpy as np
+
+#: The worker laws: ``"reference"`` (the magnitudes of the paper's own code, the default) and
+#: ``"paper"`` (both terms as means, as the paper's text writes them).
+LAWS = ("reference", "paper")
 
 
 def phi(x: np.ndarray | float, k: float) -> np.ndarray:
@@ -17,66 +21,56 @@ def phi(x: np.ndarray | float, k: float) -> np.ndarray:
 
 
 def units(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit vectors (k, 2) toward relative positions ``xy`` (k, 2) m, and their distances
-    (k,) m. Element-wise: the rows of a subset equal the subset's own, so a step computes
-    them once for all its neighbours."""
+    """Unit vectors (n, 2) toward relative positions ``xy`` (n, 2) m, and their distances (n,) m."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     d = np.hypot(xy[:, 0], xy[:, 1])
     safe = np.where(d > 1e-9, d, 1.0)  # a neighbour at distance 0 has no direction
     return xy / safe[:, None], d
 
 
-def _mean_rows(v: np.ndarray) -> np.ndarray:
-    # what ndarray.mean(axis=0) computes (the sum over rows, then one division), without
-    # its per-call overhead
-    return np.add.reduce(v, axis=0) / len(v)
+def bond_terms(xy: np.ndarray, rest: np.ndarray | float, k: float) -> np.ndarray:
+    """phi(d_j − rest_j)·unit(x_j) per bonded neighbour (n, 2) m/s."""
+    u, d = units(xy)
+    return phi(d - rest, k)[:, None] * u
 
 
-Rows = "np.ndarray | slice"   # row selection of the units: an index array or a slice
+def _mean(v: np.ndarray) -> np.ndarray:
+    return v.sum(axis=0) / len(v) if len(v) else np.zeros(2)
 
 
-def command(u: np.ndarray, d: np.ndarray, safe_rows: Rows, bond_rows: Rows,
-            bond_rest: np.ndarray | float, guide_rows: Rows, *, k: float, alpha: float,
-            beta: float, rfov: float, density: float, safety: float,
-            gain: float = 1.0) -> np.ndarray:
-    """The worker law on precomputed ``units`` (``u``, ``d``): the rows ``safe_rows`` are
-    every neighbour (the safety override), ``bond_rows`` the bonded worker neighbours with
-    rest distances ``bond_rest`` (m, an array or one value), ``guide_rows`` the guides.
-    Returns the command (m/s, own frame); see :func:`worker_command`."""
-    ds = d[safe_rows]
-    close = ds < safety
-    if close.any():
-        return (phi(ds[close] - density, k)[:, None] * u[safe_rows][close]).sum(axis=0)
-    ub = u[bond_rows]
-    if len(ub):
-        w = _mean_rows(phi(d[bond_rows] - bond_rest, k)[:, None] * ub)
-    else:
-        w = np.zeros(2)
-    g = np.zeros(2)
-    dg = d[guide_rows]
-    if len(dg):
-        near = dg < rfov
-        if near.any():
-            g = -_mean_rows(u[guide_rows][near])
-    if g.any():
-        return gain * (alpha * w + beta * g)
-    return gain * w
+def worker_command(bonds_xy: np.ndarray, bonds_rest: np.ndarray | float, guides_xy: np.ndarray,
+                   near_xy: np.ndarray, *, mode: str, law: str = "reference", k: float,
+                   alpha: float, beta: float, rfov: float, density: float, safety: float,
+                   rigid_gain: float, guide_speed: float) -> np.ndarray:
+    """The worker's velocity command (m/s, own frame), before the robot's speed limit.
 
+    ``bonds_xy`` are the bonded worker neighbours (which ones depends on the mode; the caller
+    chooses) with rest distances ``bonds_rest`` (m), ``guides_xy`` the guides heard,
+    ``near_xy`` every neighbour. With w_j = phi(d_j − rest_j)·x̂_j and G = ``rigid_gain`` in
+    ``rigid`` mode, else 1:
 
-def worker_command(bond_xy: np.ndarray, bond_rest: np.ndarray, guide_xy: np.ndarray,
-                   all_xy: np.ndarray, *, k: float, alpha: float, beta: float, rfov: float,
-                   density: float, safety: float, gain: float = 1.0) -> np.ndarray:
-    """The worker's velocity command (m/s, own frame): u = α·w + β·g, or w with no guide near;
-    replaced by the safety repulsion when any neighbour is closer than ``safety`` m.
-
-    w: mean of phi(d − rest)·unit(x_j) over the bonded worker neighbours ``bond_xy`` with
-    rest distances ``bond_rest`` (m); g: mean unit vector away from the guides ``guide_xy``
-    closer than ``rfov`` (phi⁺ of the paper as the reference implemented it: a unit push,
-    the speed limit clamps it); safety: the sum of phi(d − density)·unit(x_j) over the
-    neighbours of ``all_xy`` closer than ``safety``. ``gain`` scales the result (the rigid
-    mode's 5×). The worker script calls :func:`command` on its neighbours' units instead.
+    - safety: if any neighbour is closer than ``safety``, u = Σ_{d_j < safety}
+      phi(d_j − density)·x̂_j, whatever the law and mode;
+    - ``law = "reference"``: with no guide within ``rfov``, u = G·Σ_j w_j; otherwise
+      u = G·(α·mean_j w_j − β·Σ_g v_g) over the guides within ``rfov``, v_g pointing at the
+      guide with length ``guide_speed`` (m/s) in ``loose`` and ``rigid``, and the guide's
+      distance read as a speed (d m → d m/s) in ``shape``;
+    - ``law = "paper"``: the means of the paper's text: u = G·mean_j w_j, or
+      G·(α·mean_j w_j + β·mean_g(−x̂_g)) with a guide within ``rfov``.
     """
-    na, nb = len(all_xy), len(bond_xy)
-    u, d = units(np.concatenate([all_xy, bond_xy, guide_xy]).reshape(-1, 2))
-    return command(u, d, slice(0, na), slice(na, na + nb), bond_rest, slice(na + nb, None),
-                   k=k, alpha=alpha, beta=beta, rfov=rfov, density=density, safety=safety,
-                   gain=gain)
+    nu, nd = units(near_xy)
+    close = nd < safety
+    if close.any():
+        return (phi(nd[close] - density, k)[:, None] * nu[close]).sum(axis=0)
+    gain = rigid_gain if mode == "rigid" else 1.0
+    w = bond_terms(bonds_xy, bonds_rest, k)
+    gu, gd = units(guides_xy)
+    near = gd < rfov
+    if not near.any():
+        return gain * (w.sum(axis=0) if law == "reference" else _mean(w))
+    if law == "reference":
+        length = gd[near] if mode == "shape" else np.full(int(near.sum()), guide_speed)
+        flee = -(length[:, None] * gu[near]).sum(axis=0)
+    else:
+        flee = -_mean(gu[near])
+    return gain * (alpha * _mean(w) + beta * flee)

@@ -4,7 +4,8 @@ Guides press the cluster in at their target angles, so there the outline is inde
 the workers bulge out into lobes between them. :func:`lobe_ratio` compares the outline
 radius (a high percentile of the workers' distances to their centroid, m) in the sectors
 between neighbouring target angles with the radius in the sectors at the target angles;
-a round, unshaped cluster gives about 1, a clover clearly more.
+a round, unshaped cluster gives about 1, a clover clearly more; :data:`FORMED` is where a
+shape counts as formed.
 """
 from __future__ import annotations
 
@@ -14,6 +15,10 @@ from typing import Sequence
 import numpy as np
 
 from agents.movement import wrap
+
+#: lobe ratio above which a shape counts as formed (a round cluster gives about 1; guides
+#: standing at its edge before pressing indent it a little, to about 1.3)
+FORMED = 1.4
 
 
 def sector_radius(xy: np.ndarray, centre: np.ndarray, angle: float, half_width: float,

@@ -26,7 +26,8 @@ Failures: ``forget(robot_id)`` removes a member known dead (the VM does it for e
 in ``TickIn.dead``). With ``timeout`` (s, counted from this robot's ``ready()``) the barrier
 reports ``timed_out()`` and ``missing()`` lists the members not ready; the VM logs a
 ``barrier_timeout`` event naming them once per epoch. A timed-out barrier does not pass:
-the script decides (forget the missing members, or give up).
+the script decides (forget the missing members, or give up); ``arrive()`` is the common
+choice in one call: ready, and on a timeout forget the missing members and go on.
 """
 from __future__ import annotations
 
@@ -156,6 +157,24 @@ class Barrier:
         return (self.timeout is not None and self._since is not None
                 and self._passed_epoch != self.epoch
                 and self._hub.time - self._since > self.timeout)
+
+    def arrive(self) -> bool:
+        """Ready, then passed: the usual pattern in one call (call it every step).
+
+        Marks this robot ready and returns True once the barrier passed. When it times out,
+        the members still missing are forgotten, so one broken member cannot hold the rest
+        forever (the VM has logged ``barrier_timeout`` naming them), and it passes with those
+        left.
+        """
+        if not self.is_ready():
+            self.ready()
+        if self.passed():
+            return True
+        if self.timed_out():
+            for rid in self.missing():
+                self.forget(rid)
+            return self.passed()
+        return False
 
     def wait(self, fn: Callable[[], Any]) -> None:
         """Call ``fn()`` (before a step) once the current epoch passes."""

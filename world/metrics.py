@@ -13,7 +13,11 @@ A recording directory holds ``config.json``, ``robots.csv``, ``trajectory.csv``,
   multi-shape mission also gets Υ per stage: stage k runs from the first guide's status with
   ``stage = k`` to the start of stage k + 1 (or t_f), and its Υ spans that stage's movement
   only, so it does not count the reshaping between stages as distortion.
-- movement speed (m/s): displacement of the worker centroid from t_s to t_f over t_f − t_s.
+- movement speed (m/s, the formation's): displacement of the worker centroid from t_s to
+  t_f over t_f − t_s.
+- arrival: for each goal, the distance (m) from the workers' centroid to it when the guides
+  reached it; a run whose formation ended farther than the mission's ``arrival_tolerance``
+  did not complete, whatever the guides did.
 - completion and failure reasons, and counts of faults, errors, lost robots, missed deadlines.
 
 :func:`summarize` gives the ``states`` and ``distortion`` fields of ``summary.json`` (the
@@ -328,6 +332,59 @@ def movement_speed(rec: Recording) -> float | None:
 
 
 # ---------------------------------------------------------------------------------------------
+# Arrival: did the formation, not only the guides, reach each goal?
+
+
+def goal_times(rec: Recording) -> dict[tuple[int, int], float]:
+    """``{(stage, goal): t}``: when the last guide that got there arrived at each goal (s).
+
+    From the guides' status fields ``phase = "arrived"``, ``stage`` and ``goal`` (status events
+    carry only the fields that changed, so each guide's current values are tracked)."""
+    guides = {int(i) for i, r in rec.roles.items() if r == "guide"}
+    current: dict[int, dict[str, Any]] = {}
+    first: dict[tuple[int, int], dict[int, float]] = {}
+    for ev in rec.events:
+        robot = ev.get("robot")
+        if ev["kind"] != "status" or robot not in guides:
+            continue
+        st = current.setdefault(robot, {})
+        st.update({k: ev[k] for k in ("phase", "stage", "goal") if k in ev})
+        if st.get("phase") == "arrived" and isinstance(st.get("stage"), int) \
+                and isinstance(st.get("goal"), int):
+            first.setdefault((st["stage"], st["goal"]), {}).setdefault(robot, float(ev["time"]))
+    return {key: max(per.values()) for key, per in sorted(first.items())}
+
+
+def arrival(rec: Recording) -> dict[str, Any]:
+    """The workers' centroid against each goal when the guides reached it.
+
+    ``{"goals": [{"stage", "goal", "target", "time", "error"}], "error", "tolerance"}``:
+    ``target`` the goal (m, world frame), ``time`` from :func:`goal_times`, ``error`` the
+    distance (m) from the workers' centroid to the goal then; the top-level ``error`` is the
+    largest (None when no goal was reached) and ``tolerance`` the mission's
+    ``arrival_tolerance`` (m; None for a run without one).
+    """
+    mission = rec.config.get("mission") or {}
+    stages = mission.get("stage") or []
+    workers = rec.ids_with_role("worker")
+    goals = []
+    for (stage, goal), t in goal_times(rec).items():
+        try:
+            target = [float(v) for v in stages[stage]["targets"][goal]]
+        except (IndexError, KeyError, TypeError):
+            continue
+        err = None
+        if len(workers):
+            c = np.nanmean(rec.positions(t, workers), axis=0)
+            err = round(float(np.hypot(c[0] - target[0], c[1] - target[1])), 6)
+        goals.append({"stage": stage, "goal": goal, "target": target, "time": t, "error": err})
+    errors = [g["error"] for g in goals if g["error"] is not None]
+    tol = mission.get("arrival_tolerance")
+    return {"goals": goals, "error": max(errors) if errors else None,
+            "tolerance": float(tol) if isinstance(tol, (int, float)) else None}
+
+
+# ---------------------------------------------------------------------------------------------
 # Completion
 
 
@@ -352,9 +409,20 @@ def event_counts(rec: Recording) -> dict[str, int]:
 
 
 def summarize(out_dir: str | Path) -> dict[str, Any]:
-    """The ``states`` and ``distortion`` fields of summary.json for a recording directory."""
+    """The metric fields of summary.json for a recording directory: ``states``,
+    ``distortion``, ``arrival`` and ``formation_speed``; and ``completed: false`` with the
+    reason when the guides finished but the workers' centroid ended farther than the
+    mission's ``arrival_tolerance`` from a goal (the formation was left behind)."""
     rec = load_recording(out_dir)
-    return {"states": state_seconds(rec), "distortion": distortion_of(rec)}
+    out: dict[str, Any] = {"states": state_seconds(rec), "distortion": distortion_of(rec),
+                           "arrival": arrival(rec), "formation_speed": movement_speed(rec)}
+    arr = out["arrival"]
+    if rec.summary and rec.summary.get("completed") and arr["error"] is not None \
+            and arr["tolerance"] is not None and arr["error"] > arr["tolerance"]:
+        out["completed"] = False
+        out["reason"] = (f"formation left behind: the workers' centroid ended {arr['error']:.2f} m "
+                         f"from a goal (arrival_tolerance {arr['tolerance']:g} m)")
+    return out
 
 
 def run_metrics(out_dir: str | Path) -> dict[str, Any]:
@@ -362,7 +430,7 @@ def run_metrics(out_dir: str | Path) -> dict[str, Any]:
 
     Columns: ``completed`` (bool), ``reason``, ``workers``, ``guides``, ``sim_seconds`` (s),
     ``wall_seconds`` (s), ``time_<state>`` (s) per guide state, ``distortion`` (Υ, m),
-    ``speed`` (m/s), and the counts ``n_fault``, ``n_error``, ``n_lost``, ``n_deadline_missed``.
+    ``speed`` (m/s, the formation's), ``arrival_error`` (m, :func:`arrival`), and the counts ``n_fault``, ``n_error``, ``n_lost``, ``n_deadline_missed``.
     """
     rec = load_recording(out_dir)
     completed, reason = completion(rec)
@@ -382,6 +450,7 @@ def run_metrics(out_dir: str | Path) -> dict[str, Any]:
     row["t_s"] = _float_or_nan(dist["t_s"])
     row["t_f"] = _float_or_nan(dist["t_f"])
     row["speed"] = _float_or_nan(movement_speed(rec))
+    row["arrival_error"] = _float_or_nan(arrival(rec)["error"])
     for kind, n in event_counts(rec).items():
         row[f"n_{kind}"] = n
     return row

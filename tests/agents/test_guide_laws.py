@@ -6,7 +6,13 @@ import pytest
 
 from agents.centroid import CentroidKnowledge
 from agents.edgefollow import EdgeFollower, tangent
-from agents.movement import HOLD, movement_command
+from agents.missions import section_defaults
+from agents.movement import movement_command
+
+_G = section_defaults("guide")
+EDGE = dict(distance=_G["edge_distance"], speed=_G["edge_speed"], size=_G["recent_size"],
+            forget=_G["recent_forget"], yield_distance=_G["yield_distance"],
+            yield_angle=_G["yield_angle"], yield_timeout=_G["yield_timeout"])
 
 
 class Dict:
@@ -34,7 +40,7 @@ def test_tangent_moves_clockwise_and_keeps_the_distance():
 
 
 def test_edge_follower_never_recommits_to_a_recent_neighbour():
-    f = EdgeFollower(distance=0.8, speed=0.1)
+    f = EdgeFollower(**EDGE)
     ids = np.array([1, 2])
     xy = np.array([[0.7, 0.0], [0.0, 0.9]])
     elig = np.array([True, True])
@@ -54,14 +60,14 @@ def test_edge_follower_yields_to_a_guide_ahead_lower_id_first():
     ids = np.array([1, 7])
     elig = np.array([True, False])
     xy = np.array([[0.0, 0.8], [-0.5, 0.3]])  # worker on the left, guide 7 ahead (-x)
-    f = EdgeFollower()
+    f = EdgeFollower(**EDGE)
     v = f.command(5, 0.0, ids, xy, elig, {7: False}, np.zeros(2, bool))
     assert f.yielding and not v.any()
     # both yielding: the lower id (5) goes first
     v = f.command(5, 0.1, ids, xy, elig, {7: True}, np.zeros(2, bool))
     assert not f.yielding and v.any()
     # never forever
-    g = EdgeFollower(yield_timeout=1.0)
+    g = EdgeFollower(**{**EDGE, "yield_timeout": 1.0})
     g.command(9, 0.0, ids, xy, elig, {7: False}, np.zeros(2, bool))
     g.command(9, 2.0, ids, xy, elig, {7: False}, np.zeros(2, bool))
     assert not g.yielding
@@ -71,23 +77,24 @@ LAW = dict(speed=0.01, k=2.0, alpha_g=1.0, beta_g=0.1, gamma_g=0.1)
 
 
 def test_movement_heads_for_the_waypoint_when_the_formation_holds():
-    u = movement_command(np.array([5.0, 0.0]), np.array([1.5, 0.0]), 1.5, 0.0, math.pi, **LAW)
+    # centroid 1.5 m ahead, kept at 1.5 m, on the bearing held (guide behind it: angle pi)
+    u = movement_command(np.array([5.0, 0.0]), np.array([1.5, 0.0]), 1.5, -math.pi, **LAW)
     assert u == pytest.approx([0.01, 0.0])
 
 
-def test_movement_slows_for_a_lagging_cluster_but_never_runs_back():
-    # front guide 2 m ahead of a centroid it held at 1.5 m: the pull back is clamped
-    u = movement_command(np.array([5.0, 0.0]), np.array([-3.5, 0.0]), 1.5, 0.0, 0.0, **LAW)
-    assert u[0] == pytest.approx(0.01 * (1 - HOLD), abs=1e-12) and u[0] > 0
-    v = movement_command(np.array([5.0, 0.0]), np.array([-1.8, 0.0]), 1.5, 0.0, 0.0, **LAW)
-    assert 0 < v[0] < 0.01
+def test_movement_waits_for_a_lagging_cluster_unclamped():
+    # front guide 2 m ahead of a centroid it keeps at 1.5 m: phi(0.5) = 0.25 m/s, times 0.1,
+    # pulls it back (no clamp): 0.01 - 0.025 m/s
+    u = movement_command(np.array([5.0, 0.0]), np.array([-2.0, 0.0]), 1.5, 0.0, **LAW)
+    assert u == pytest.approx([0.01 - 0.025, 0.0])
 
 
 def test_movement_turns_back_to_the_initial_bearing():
-    # started at angle 0 (in front); now 0.5 rad CCW of it: move clockwise (-y)
+    # held angle 0 (in front of the centroid); now 0.5 rad CCW of it: a tangential
+    # 0.1 * 0.01 m/s clockwise, along (sin 0.5, -cos 0.5)
     c = -1.5 * np.array([math.cos(0.5), math.sin(0.5)])
-    u = movement_command(np.zeros(2), c, 1.5, 0.0, 0.0, **LAW)
-    assert u[1] < 0
+    u = movement_command(np.zeros(2), c, 1.5, 0.0, **LAW)
+    assert u == pytest.approx([0.001 * math.sin(0.5), -0.001 * math.cos(0.5)])
 
 
 def test_estimated_centroid_pools_the_guides_observations():
@@ -100,14 +107,3 @@ def test_estimated_centroid_pools_the_guides_observations():
     assert a.get() == pytest.approx([5.0 / 3.0, 2.0 / 3.0])
     given = CentroidKnowledge("given", [1.0, 2.0], 1, [1], None)
     assert given.get() == pytest.approx([1.0, 2.0])
-
-
-def test_steering_turns_a_differential_robot_on_the_spot_first():
-    from agents.steering import steer
-    assert steer(0.0, 0.05, False) == (0.0, 0.05)            # holonomic: unchanged
-    vx, vy = steer(0.0, 0.05, True)                          # 90 deg to the left
-    assert math.atan2(vy, vx) > math.radians(90) and math.hypot(vx, vy) == pytest.approx(0.05)
-    vx, vy = steer(0.01, -0.02, True)                        # right side stays right
-    assert math.atan2(vy, vx) < -math.radians(90)
-    assert steer(0.05, 0.01, True) == (0.05, 0.01)           # nearly ahead: drive
-    assert steer(0.0, 0.001, True) == (0.0, 0.001)           # too slow to bother

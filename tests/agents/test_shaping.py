@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from agents.missions import load_mission
-from agents.shapecheck import lobe_ratio
+from agents.shapecheck import FORMED, lobe_ratio
 from runtime import VM, LocalSwarm, Medium
 
 CLOVER = (0.0, math.pi / 2, math.pi, -math.pi / 2)
@@ -63,13 +63,13 @@ def test_guides_shape_a_clover(shaped_run):
     assert sum(errors) == 0
     assert all(p in ("shaped", "loose", "moving") for p in phases(vms)), f"stuck: {phases(vms)}"
     assert seen[:3] == ["task_allocation", "shaping_setup", "shaping"]
-    assert lobe_ratio(swarm.xy[:n], CLOVER) > 1.4
+    assert lobe_ratio(swarm.xy[:n], CLOVER) > FORMED + 0.3
 
 
 def test_the_check_rejects_the_unshaped_cluster(shaped_run):
     _, _, n, unshaped, *_ = shaped_run
     assert unshaped is not None
-    assert lobe_ratio(unshaped, CLOVER) < 1.25
+    assert lobe_ratio(unshaped, CLOVER) < FORMED
 
 
 def test_guides_stand_at_their_target_angles(shaped_run):
