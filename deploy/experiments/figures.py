@@ -115,3 +115,47 @@ def cp_propagation(cp: pd.DataFrame, path: Path) -> Path:
     ax.legend()
     ax.grid(alpha=0.3, which="both")
     return _save(fig, path)
+
+
+def distortion_vs_workers(results: pd.DataFrame, path: Path) -> Path:
+    """Mean Υ (m, one std as error bars) against the number of workers, one line per shape;
+    ``results`` needs the columns ``shape``, ``workers``, ``distortion_mean`` and
+    ``distortion_std``."""
+    fig, ax = plt.subplots(figsize=(5.0, 3.8))
+    for shape, group in results.sort_values("workers").groupby("shape", sort=True):
+        ax.errorbar(group["workers"], group["distortion_mean"],
+                    yerr=group["distortion_std"].fillna(0.0), marker="o", capsize=3, label=shape)
+    ax.set_xscale("log")
+    ax.set_xlabel("workers")
+    ax.set_ylabel("distortion Υ (m)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def snapshots(recordings: dict[str, Recording], times: dict[str, float], path: Path) -> Path:
+    """One panel per label: workers (grey) and guides (red) at ``times[label]`` (s), with the
+    guides' target directions from the workers' centroid."""
+    n = max(1, len(recordings))
+    cols = min(n, 4)
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.6 * rows), squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    for ax, (label, rec) in zip(axes.flat, recordings.items()):
+        t = times[label]
+        w = rec.positions(t, rec.ids_with_role("worker"))
+        g = rec.positions(t, rec.ids_with_role("guide"))
+        c = np.nanmean(w, axis=0)
+        ax.plot(w[:, 0], w[:, 1], "o", color="0.45", ms=3)
+        ax.plot(g[:, 0], g[:, 1], "^", color="#c44e52", ms=6)
+        targets = ((rec.config.get("mission") or {}).get("stage") or [{}])[0].get("shape_targets", [])
+        reach = float(np.nanmax(np.hypot(*(w - c).T))) * 1.3 if len(w) else 1.0
+        for angle, _ in targets:
+            ax.plot([c[0], c[0] + reach * np.cos(angle)], [c[1], c[1] + reach * np.sin(angle)],
+                    ":", color="#c44e52", lw=0.8)
+        ax.set_title(f"{label} (t = {t:.0f} s)", fontsize=9)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    return _save(fig, path)

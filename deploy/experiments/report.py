@@ -12,14 +12,20 @@ from pathlib import Path
 
 import pandas as pd
 
-from world.metrics import GUIDE_STATES, load_recording
+from world.metrics import GUIDE_STATES, Recording, all_in_state_time, load_recording
 
 from . import figures
 from .runner import FAILED_FILE
 from .table import config_columns
 
 TABLE_METRICS = [(f"time_{s}", s.replace("_", " ") + " (s)") for s in GUIDE_STATES] + [
-    ("distortion", "Υ (m)"), ("speed", "speed (m/s)"), ("sim_seconds", "sim time (s)")]
+    ("distortion", "Υ (m)"), ("distortion_pair", "Υ/(N−1) (m)"), ("speed", "speed (m/s)"),
+    ("arrival_error", "arrival error (m)"), ("lobes_shaped", "lobes shaped"),
+    ("lobes_goal", "lobes at goal"), ("sim_seconds", "sim time (s)")]
+DIGITS = {"speed": 4, "distortion": 2, "distortion_pair": 3, "arrival_error": 2,
+          "lobes_shaped": 2, "lobes_goal": 2}
+#: the paper's grid missions: "<shape>-<workers>", goal 10 m along +x
+GRID_MISSION = r"^(clover|dumbbell|circle)-\d+$"
 
 
 class ReportError(ValueError):
@@ -56,7 +62,7 @@ def markdown_table(results: pd.DataFrame, labels: list[str]) -> str:
     for label, (_, row) in zip(labels, results.iterrows()):
         cells = [label, str(int(row["runs"])), f"{row['completed_rate']:.0%}"]
         for col, _ in TABLE_METRICS:
-            digits = 4 if col == "speed" else (3 if col == "distortion" else 1)
+            digits = DIGITS.get(col, 1)
             cells.append(_fmt(row.get(f"{col}_mean"), row.get(f"{col}_std"), digits))
         cells.append(_fmt(row.get("distortion_norm"), None, 2))
         lines.append("| " + " | ".join(cells) + " |")
@@ -74,9 +80,10 @@ def cp_table(cp: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def representative_runs(runs: pd.DataFrame, out: Path) -> dict[str, Path]:
-    """Per shape (or mission), the completed run with the fewest workers and lowest seed."""
-    by = "shape" if "shape" in runs.columns else "mission"
+def representative_runs(runs: pd.DataFrame, out: Path, by: str | None = None) -> dict[str, Path]:
+    """Per value of ``by`` (default: the shape, else the mission), the completed run with the
+    fewest workers and lowest seed."""
+    by = by or ("shape" if "shape" in runs.columns else "mission")
     picked: dict[str, Path] = {}
     ordered = runs.sort_values([c for c in ("workers", "seed") if c in runs.columns])
     for label, group in ordered.groupby(by, sort=True):
@@ -84,6 +91,92 @@ def representative_runs(runs: pd.DataFrame, out: Path) -> dict[str, Path]:
         row = (done if len(done) else group).iloc[0]
         picked[str(label)] = out / "runs" / str(row["run"])
     return picked
+
+
+def grid_table(results: pd.DataFrame) -> pd.DataFrame:
+    """The paper-grid configurations (missions ``<shape>-<workers>``), one row each, sorted by
+    shape and workers; empty when the results hold none."""
+    if "mission" not in results.columns or "workers" not in results.columns:
+        return pd.DataFrame()
+    grid = results[results["mission"].astype(str).str.match(GRID_MISSION)].copy()
+    if grid.empty:
+        return grid
+    grid["shape"] = grid["mission"].astype(str).str.split("-").str[0]
+    return grid.sort_values(["shape", "workers"]).reset_index(drop=True)
+
+
+def _series(grid: pd.DataFrame, shape: str, col: str) -> list[tuple[int, float]]:
+    rows = grid[grid["shape"] == shape]
+    return [(int(w), float(v)) for w, v in zip(rows["workers"], rows[col]) if math.isfinite(v)]
+
+
+def _trend(points: list[tuple[int, float]], rising: bool) -> bool | None:
+    if len(points) < 2:
+        return None
+    vals = [v for _, v in points]
+    return all((b > a) if rising else (b < a) for a, b in zip(vals, vals[1:]))
+
+
+def _show(points: list[tuple[int, float]], digits: int = 1) -> str:
+    return ", ".join(f"N={w}: {v:.{digits}f}" for w, v in points) or "no data"
+
+
+def paper_claims(grid: pd.DataFrame) -> list[tuple[str, bool | None, str]]:
+    """The paper's qualitative claims checked on the grid: ``(claim, holds, evidence)``;
+    ``holds`` is None where the grid lacks the data to decide."""
+    out: list[tuple[str, bool | None, str]] = []
+    shapes = sorted(set(grid["shape"])) if len(grid) else []
+    alloc = [(sh, _series(grid, sh, "time_task_allocation_mean")) for sh in shapes]
+    verdicts = [_trend(p, True) for _, p in alloc]
+    out.append(("Task allocation time grows with N",
+                None if not verdicts or None in verdicts else all(verdicts),
+                "; ".join(f"{sh}: {_show(p)} s" for sh, p in alloc)))
+    sizes = sorted(set(grid["workers"])) if len(grid) else []
+    wins, evidence = [], []
+    for n in sizes:
+        at = grid[grid["workers"] == n].set_index("shape")["time_movement_mean"].dropna()
+        if len(at) < 2 or "circle" not in at:
+            continue
+        wins.append(bool(at.idxmin() == "circle"))
+        evidence.append(f"N={n}: " + ", ".join(f"{sh} {v:.0f}" for sh, v in at.items()) + " s")
+    out.append(("The circle has the shortest movement", all(wins) if wins else None,
+                "; ".join(evidence) or "no data"))
+    for sh in ("clover", "circle"):
+        pts = _series(grid, sh, "distortion_mean")
+        out.append((f"{sh.capitalize()} distortion grows with N", _trend(pts, True),
+                    f"Υ (m): {_show(pts, 2)}"))
+    pts = _series(grid, "dumbbell", "distortion_mean")
+    highest, ev = [], []
+    for n in sizes:
+        at = grid[grid["workers"] == n].set_index("shape")["distortion_mean"].dropna()
+        if len(at) >= 2 and "dumbbell" in at:
+            highest.append(bool(at.idxmax() == "dumbbell"))
+            ev.append(f"N={n}: highest {at.idxmax()}")
+    falls = _trend(pts, False)
+    holds = None if falls is None or not highest else (falls and all(highest))
+    out.append(("Dumbbell distortion falls with N and is the highest", holds,
+                f"dumbbell Υ (m): {_show(pts, 2)}; " + ("; ".join(ev) or "no data")))
+    return out
+
+
+def claims_section(grid: pd.DataFrame) -> list[str]:
+    lines = ["## The paper's claims", "",
+             "Checked on the means above (missions `<shape>-<N>`, goal 10 m along +x).", "",
+             "| claim | verdict | evidence |", "|---|---|---|"]
+    for claim, holds, evidence in paper_claims(grid):
+        verdict = "not decided (too few configurations)" if holds is None else \
+            ("holds" if holds else "does not hold")
+        lines.append(f"| {claim} | {verdict} | {evidence} |")
+    return lines + [""]
+
+
+def formed_times(recs: dict[str, Recording]) -> dict[str, float]:
+    """Per recording, the end of shaping (every guide in movement), or its last frame."""
+    out = {}
+    for label, rec in recs.items():
+        t = all_in_state_time(rec, "movement")
+        out[label] = t if t is not None else float(rec.times[-1]) if len(rec.times) else 0.0
+    return out
 
 
 def _last_line(path: Path) -> str:
@@ -116,6 +209,10 @@ def write_report(out: Path, cp_csv: Path | None = None, title: str | None = None
         figures.trajectories(recs, fig_dir / "trajectories.png")
         figures.state_times(results, labels, fig_dir / "state_times.png")
         figures.distortion(results, labels, fig_dir / "distortion.png")
+        shaped = {k: load_recording(p) for k, p in representative_runs(
+            runs, out, "mission" if "mission" in runs.columns else None).items()}
+        figures.snapshots(shaped, formed_times(shaped), fig_dir / "shapes.png")
+        grid = grid_table(results)
         sections += [
             "## Results per configuration", "",
             "Mean ± sample std over seeds; times are simulated seconds per guide state (first "
@@ -126,7 +223,15 @@ def write_report(out: Path, cp_csv: Path | None = None, title: str | None = None
             "![trajectories](figures/trajectories.png)", "",
             "## Time per state", "", "![time per state](figures/state_times.png)", "",
             "## Distortion", "", "![distortion](figures/distortion.png)", "",
+            "## Formed shapes", "", "One run per mission at the end of shaping: workers grey, "
+            "guides red, the guides' target directions dotted.", "",
+            "![formed shapes](figures/shapes.png)", "",
         ]
+        if len(grid):
+            figures.distortion_vs_workers(grid, fig_dir / "distortion_vs_workers.png")
+            sections += ["## Distortion against swarm size", "",
+                         "![distortion vs N](figures/distortion_vs_workers.png)", ""]
+            sections += claims_section(grid)
         reasons = results[results["completed_rate"] < 1.0]
         if len(reasons):
             sections += ["## Runs that did not complete", ""]

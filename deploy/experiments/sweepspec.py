@@ -8,6 +8,7 @@ A sweep file is TOML::
     [fixed]                      # mission fields set for every run
     max_time = 600.0
     [[grid]]                     # one cross product; several [[grid]] blocks are unioned
+    seeds = {first = 1, count = 5}   # optional: this block's own seeds
     mission = ["paper"]          # an axis: a list of values for one field
     shape = ["clover", "dumbbell"]
     size = [{workers = 50, guides = 4}, {workers = 100, guides = 8}]   # linked fields
@@ -15,7 +16,8 @@ A sweep file is TOML::
 Every key of a ``[[grid]]`` block is an axis; a list of scalars sets the field named by the
 key, a list of tables sets all the table's fields together (so guide counts can follow worker
 counts, as in the paper's grid). The runs are the union over blocks of the cross product of
-the block's axes and the seeds. ``mission`` names a mission (or a mission file); every other
+the block's axes and the seeds (the block's own ``seeds`` if it has them, else the top-level
+ones). ``mission`` names a mission (or a mission file); every other
 field is passed to the mission as an override. A *configuration* is a run's fields without
 its seed: the results table has one row per configuration.
 """
@@ -100,10 +102,15 @@ def parse_sweep(data: dict[str, Any], default_name: str = "sweep") -> Sweep:
         raise SweepError("sweep field 'grid': expected [[grid]] tables of axes")
     runs: list[RunSpec] = []
     seen: set[str] = set()
-    combos = [(bi, dict(c)) for bi, block in enumerate(blocks) for c in _cross(block, f"grid[{bi}]")]
+    block_seeds = [_seeds(b["seeds"], f"grid[{bi}].seeds") if "seeds" in b else seeds
+                   for bi, b in enumerate(blocks)]
+    combos = [(bi, dict(c)) for bi, block in enumerate(blocks)
+              for c in _cross({k: v for k, v in block.items() if k != "seeds"}, f"grid[{bi}]")]
     # Seeds outermost: a sweep stopped half-way has every configuration at the first seeds.
-    for seed in seeds:
+    for seed in sorted({s for bs in block_seeds for s in bs}):
         for bi, varying in combos:
+            if seed not in block_seeds[bi]:
+                continue
             params = {**fixed, **varying, "seed": seed}
             if "mission" not in params:
                 raise SweepError(f"sweep grid[{bi}]: no 'mission' field (in [fixed] or an axis)")
@@ -116,19 +123,20 @@ def parse_sweep(data: dict[str, Any], default_name: str = "sweep") -> Sweep:
     return Sweep(name=name, runner=runner, runs=runs)
 
 
-def _seeds(value: Any) -> list[int]:
+def _seeds(value: Any, where: str = "seeds") -> list[int]:
+    bad = f"sweep field {where!r}: expected a list of ints or {{first = int, count = int >= 1}}"
     if isinstance(value, dict):
         first, count = value.get("first", 1), value.get("count")
         if set(value) - {"first", "count"} or not isinstance(first, int) or not isinstance(count, int) \
                 or count < 1:
-            raise SweepError("sweep field 'seeds': expected a list of ints or {first = int, count = int >= 1}")
+            raise SweepError(bad)
         return list(range(first, first + count))
     if isinstance(value, int) and not isinstance(value, bool):
         return [value]
     if isinstance(value, list) and value and all(isinstance(s, int) and not isinstance(s, bool)
                                                  for s in value):
         return list(dict.fromkeys(value))
-    raise SweepError("sweep field 'seeds': expected a list of ints or {first = int, count = int >= 1}")
+    raise SweepError(bad)
 
 
 def _check_value(field: str, value: Any) -> None:

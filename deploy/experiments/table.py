@@ -2,8 +2,11 @@
 
 Columns of ``runs.csv``: the run's fields (``mission``, ``seed``, mission overrides such as
 ``workers``, ``guides``, ``shape``), then :func:`world.metrics.run_metrics`'s columns (times in
-s, ``distortion`` Υ in m, ``speed`` in m/s) and ``distortion_norm`` (Υ over the largest Υ of
-the sweep). ``results.csv`` and ``results.parquet`` hold, per configuration (the fields without
+s, ``distortion`` Υ in m, ``speed`` in m/s, ``arrival_error`` in m), ``distortion_pair`` (Υ/(N−1),
+m: the mean change of one worker's distance to another), ``lobes_shaped`` and ``lobes_goal``
+(the shape check, :func:`agents.shapecheck.lobe_ratio` of the workers around the first
+stage's target angles at the end of shaping and at the end of the run) and ``distortion_norm``
+(Υ over the largest Υ of the sweep). ``results.csv`` and ``results.parquet`` hold, per configuration (the fields without
 the seed), ``<metric>_mean``, ``<metric>_std`` and ``<metric>_n`` (runs with a value) for every
 numeric metric, ``runs`` (runs in the configuration), ``completed_rate`` and ``reasons``
 (``reason:count`` pairs), and ``distortion_norm`` (the configuration's mean Υ over the largest
@@ -15,14 +18,17 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
+from agents.shapecheck import lobe_ratio
 from world import metrics
 
 from .runner import RUN_FILE
 
 METRIC_COLUMNS = ("sim_seconds", "wall_seconds", "time_task_allocation", "time_shaping_setup",
-                  "time_shaping", "time_movement", "distortion", "speed", "n_fault", "n_error",
+                  "time_shaping", "time_movement", "distortion", "distortion_pair", "speed",
+                  "arrival_error", "lobes_shaped", "lobes_goal", "n_fault", "n_error",
                   "n_lost", "n_deadline_missed")
 
 
@@ -38,11 +44,36 @@ def collect_runs(out: Path) -> pd.DataFrame:
         row.setdefault("shape", _mission_shape(run_dir))
         for key, value in metrics.run_metrics(run_dir).items():
             row.setdefault(key, value)  # a field named like a metric (workers) keeps its value
+        n = row.get("workers")
+        row["distortion_pair"] = row["distortion"] / (n - 1) if isinstance(n, (int, np.integer)) \
+            and n > 1 else float("nan")
+        row.update(shape_checks(run_dir))
         rows.append(row)
     df = pd.DataFrame(rows)
     if not df.empty:
         df["distortion_norm"] = metrics.normalize(df["distortion"].tolist())
     return df
+
+
+def shape_checks(run_dir: Path) -> dict[str, float]:
+    """``lobes_shaped`` and ``lobes_goal``: the workers' lobe ratio around the first stage's
+    target angles at the end of shaping (t_s) and at the end of the run (t_f); NaN without a
+    movement phase or with fewer than two distinct target angles."""
+    out = {"lobes_shaped": float("nan"), "lobes_goal": float("nan")}
+    try:
+        rec = metrics.load_recording(run_dir)
+        angles = [t[0] for t in rec.config["mission"]["stage"][0]["shape_targets"]]
+    except (metrics.RecordingError, KeyError, IndexError, TypeError):
+        return out
+    t_s, t_f = metrics.all_in_state_time(rec, "movement"), metrics.completion_time(rec)
+    workers = rec.ids_with_role("worker")
+    # a handful of workers has no outline to measure
+    if t_s is None or len(workers) < 10 or len({round(a, 6) for a in angles}) < 2:
+        return out
+    for key, t in (("lobes_shaped", t_s), ("lobes_goal", t_f)):
+        xy = rec.positions(t, workers)
+        out[key] = lobe_ratio(xy[~np.isnan(xy).any(axis=1)], angles)
+    return out
 
 
 def _mission_shape(run_dir: Path) -> str:

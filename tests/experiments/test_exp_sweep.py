@@ -55,8 +55,19 @@ def test_cross_product_with_linked_fields_and_union_of_blocks():
     assert {r.params["seed"] for r in sweep.runs} == {1, 2, 3}
 
 
+def test_a_block_can_have_its_own_seeds_and_seeds_stay_outermost():
+    sweep = sweepspec.parse_sweep({
+        "seeds": {"first": 1, "count": 3},
+        "grid": [{"mission": ["small-a", "small-b"]},
+                 {"mission": ["big"], "seeds": [1]}]})
+    got = [(r.params["seed"], r.params["mission"]) for r in sweep.runs]
+    assert got == [(1, "small-a"), (1, "small-b"), (1, "big"), (2, "small-a"), (2, "small-b"),
+                   (3, "small-a"), (3, "small-b")]
+
+
 @pytest.mark.parametrize("data, field", [
     ({"fixed": {"mission": "m"}, "seeds": "1..3"}, "'seeds'"),
+    ({"fixed": {"mission": "m"}, "grid": [{"seeds": 0.5, "workers": [5]}]}, "grid[0].seeds"),
     ({"fixed": {"mission": "m"}, "grid": [{"workers": []}]}, "grid[0].workers"),
     ({"fixed": {"mission": "m"}, "gird": []}, "'gird'"),
     ({"grid": [{"workers": [5]}]}, "'mission'"),
