@@ -1,4 +1,4 @@
-"""Decentralized task allocation: an auction over the virtual stigmergy (SPEC.md section 4.1).
+"""Decentralized task allocation: an auction over the virtual stigmergy (docs/algorithm.md).
 
 Guides solve min Σ c_ij·a_ij (c_ij = distance in m from guide i to target j), each guide at
 most one target and each target at most one guide, with Bertsekas' auction run through a
@@ -14,10 +14,9 @@ With more guides than targets, G − T stand-by objects of equal cost fill the g
 guides left over stand by; bids on these identical objects rise by a larger step so that they
 do not start a price war of ε increments); with fewer, the surplus targets stay unassigned. Among
 objects of equal value (stand-by objects, copies of one shape point when several guides share
-it) each guide bids on its own, chosen by its rank among the guides: every bid is a
-stigmergy version the whole swarm relays, and the 64 guides of a 2000-worker clover (16
-copies of 4 points) sent 10,723 bids over 377 steps before, 1,655 over 86 now
-(``python -m bench.auction 2000 64``). A guide considers the auction over once its replica shows every guide
+it) each guide bids on its own, chosen by its rank among the guides, rather than all on the
+first: every bid is a stigmergy version the whole swarm relays (``python -m bench.auction``
+counts them; bench/README.md has the figures). A guide considers the auction over once its replica shows every guide
 holding a distinct object and nothing has changed for ``quiet`` steps; the caller then meets
 the others at a barrier.
 """
@@ -40,11 +39,12 @@ class Auction:
     """One guide's side of one allocation round.
 
     ``costs[j]``: this guide's cost (m) for target j; ``guides``: every guide's id;
-    ``stig``: the shared stigmergy replica (``get``/``put``); ``eps``: bid increment (m).
+    ``stig``: the shared stigmergy replica (``get``/``put``); ``eps``: bid increment (m);
+    ``quiet``: steps without a change before the auction counts as settled.
     """
 
     def __init__(self, me: int, guides: Sequence[int], costs: Sequence[float], stig: Any,
-                 round_id: int | str, eps: float = 0.01, quiet: int = 30) -> None:
+                 round_id: int | str, eps: float, quiet: int) -> None:
         self.me = int(me)
         self.guides = sorted(int(g) for g in guides)
         self.rank = self.guides.index(self.me) if self.me in self.guides else 0

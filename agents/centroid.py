@@ -1,4 +1,4 @@
-"""What a guide knows of the worker centroid (SPEC.md section 4, "centroid knowledge").
+"""What a guide knows of the worker centroid (docs/algorithm.md, "centroid knowledge").
 
 ``given``: the mission tells the guides where the workers' centroid is at the start (and,
 for later shapes, it is where the last goal put it). ``estimated``: every guide shares, in a

@@ -1,7 +1,7 @@
 """The workers' control parameters (CP) as they travel in the virtual stigmergy.
 
 Guides put, workers read every step. Distances in m; ``mode`` is one of :data:`MODES`.
-``fov`` is the value the guides set; workers add their own margin (SPEC.md section 2).
+``fov`` is the value the guides set; workers add their own margin (docs/algorithm.md).
 """
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Edge following around the worker cluster (docs/algorithm.md, "Shaping setup"), on the guide's own sensing.
+"""Edge following around the worker cluster, on the guide's own sensing (docs/algorithm.md,
+"Shaping setup").
 
 The guide keeps ``distance`` m to the nearest eligible neighbour (a worker, or a guide that
 has already reached its target) and moves tangentially, clockwise around the cluster:

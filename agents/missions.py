@@ -1,7 +1,7 @@
 """Missions: TOML files describing one run of the paper's controller, and their run configs.
 
 A mission gives the swarm (worker and guide counts, robot model, radio), the placement
-(SPEC.md section 6), the workers' control parameters and gains, the guides' parameters, the
+(docs/algorithm.md), the workers' control parameters and gains, the guides' parameters, the
 centroid knowledge ("given": the initial worker centroid is mission knowledge; "estimated":
 guides share what they observe), timeouts, and one or more ``[[stage]]`` tables: a shape and the
 sequence of goals (m, world frame) the worker centroid is moved to. After a stage's last goal,
@@ -67,7 +67,7 @@ SECTIONS: dict[str, dict[str, tuple]] = {
         "pulse_density": ("num", 0.60, _POS), "pulse_fov": ("num", 1.10, _POS),
         "pulse_seconds": ("num", 25.0, _NONNEG), "settle_seconds": ("num", 45.0, _NONNEG),
     },
-    # Worker law (SPEC.md section 3): k in (m/s)/m², speeds in m/s, distances in m.
+    # Worker law (docs/algorithm.md): k in (m/s)/m², speeds in m/s, distances in m.
     "worker": {
         "law": ("str", "reference", LAWS),
         "k": ("num", 2.0, _POS), "alpha": ("num", 0.1, _NONNEG), "beta": ("num", 0.9, _NONNEG),
@@ -75,7 +75,7 @@ SECTIONS: dict[str, dict[str, tuple]] = {
         "safety": ("num", 0.30, _NONNEG), "rigid_gain": ("num", 5.0, _POS),
         "fov_margin": ("num", 0.20, _NONNEG), "shape_table": ("str", "grow", ("grow", "fixed")),
     },
-    # Guide behaviour (SPEC.md section 4): distances m, speeds m/s, angles rad, times s.
+    # Guide behaviour (docs/algorithm.md): distances m, speeds m/s, angles rad, times s.
     "guide": {
         "edge_distance": ("num", 0.80, _POS), "angle_tolerance": ("num", 0.01, _ANGLE),
         "edge_speed": ("num", 0.10, _POS), "approach_speed": ("num", 0.10, _POS),

@@ -1,4 +1,4 @@
-"""Initial placement of workers and guides (SPEC.md section 6).
+"""Initial placement of workers and guides (docs/algorithm.md).
 
 Workers are uniform in a square of half-side h = sqrt(A·N / f) / 2 centred on the origin
 (A = π·0.085037² m², area fraction f = 0.1); guides uniform in a square of half-side

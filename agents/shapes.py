@@ -2,7 +2,7 @@
 
 A shape is a list of targets ``(angle, distance)`` relative to the worker centroid, angle in
 rad (world frame, CCW from +x, the goal direction of the paper's experiments), distance in m.
-The paper's shapes (SPEC.md section 5) are built here; user shapes are given as lists of
+The paper's shapes (docs/algorithm.md) are built here; user shapes are given as lists of
 ``(angle, distance)`` pairs and only validated.
 """
 from __future__ import annotations

@@ -17,7 +17,7 @@ class Bidder(Script):
     def init(self, robot):
         p = robot.params
         self.auction = Auction(robot.id, p["ids"], p["costs"], robot.stigmergy(3, merge=MERGE),
-                               round_id=0, quiet=p["quiet"], eps=p.get("eps", 0.01))
+                               round_id=0, quiet=p["quiet"], eps=p.get("eps", 0.01))  # fine bids: near-optimal
 
     def step(self, robot):
         if robot.finished is None and self.auction.step():
