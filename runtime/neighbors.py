@@ -11,6 +11,9 @@ Messages: ``broadcast(topic, value)`` queues ``value`` for every robot in range,
 before their next step; ``listen(topic, fn)`` calls ``fn(topic, value, sender_id)`` for each
 one heard. A second broadcast of a topic in the same step replaces the first (the latest
 value wins, so a robot re-announcing its state every step cannot flood the queue).
+
+The VM's side: ``runtime/vm.py`` refreshes the table (``vm_refresh``) and hands over what was
+heard (``vm_deliver``); scripts do not call them.
 """
 from __future__ import annotations
 
@@ -150,7 +153,10 @@ class Neighbors(NeighborView):
         self._listeners: dict[Hashable, Listener] = {}
         self._own_swarms = own_swarms
 
-    def _update(self, ids: np.ndarray, dist: np.ndarray, azi: np.ndarray) -> None:
+    # -- the VM's side (runtime/vm.py calls these; scripts do not) --
+
+    def vm_refresh(self, ids: np.ndarray, dist: np.ndarray, azi: np.ndarray) -> None:
+        """This step's table: ``ids`` int32[k], ``dist`` m, ``azi`` rad (robot frame)."""
         self._ids = ids
         self._dist = dist
         self._azi = azi
@@ -176,7 +182,8 @@ class Neighbors(NeighborView):
         """Stop listening to ``topic``."""
         self._listeners.pop(topic, None)
 
-    def _deliver(self, topic: Hashable, value: Any, sender: int) -> None:
+    def vm_deliver(self, topic: Hashable, value: Any, sender: int) -> None:
+        """Hand a broadcast heard from ``sender`` to the listener of ``topic``, if any."""
         fn = self._listeners.get(topic)
         if fn is not None:
             if isinstance(value, (list, dict)):

@@ -12,6 +12,10 @@ Read-write: ``status`` (dict of scalars the world records when it changes).
 Actions: ``goto(vx, vy)`` (m/s, robot frame; last call in a step wins, no call stands still),
 ``log(kind, **fields)``, ``finish(reason)``, and the primitives ``stigmergy(sid, merge=...)``,
 ``swarm(sid)``, ``barrier(name, members=..., timeout=...)``.
+
+The VM's side: ``runtime/vm.py`` drives the robot through the ``vm_*`` methods only (start a
+step, report lost robots, poll the barriers, collect the step's output); a script never
+calls them.
 """
 from __future__ import annotations
 
@@ -54,6 +58,7 @@ class Robot:
         self._cmd = (0.0, 0.0)
         self._events: list[tuple[str, dict]] = []
         self._done: str | None = None
+        self._done_reported = False
 
     def goto(self, vx: float, vy: float) -> None:
         """Command the velocity vector ``(vx, vy)`` m/s in the robot frame (x forward, y left)."""
@@ -112,3 +117,54 @@ class Robot:
         else:
             b.configure(self._swarms, members, timeout, count)
         return b
+
+    # -- the VM's side (runtime/vm.py calls these; scripts do not) --
+
+    def vm_begin(self, step: int, time: float, pose: Pose | None) -> None:
+        """Start control step ``step`` at ``time`` s with ``pose`` (``None`` without
+        localization); the command is reset to stand still."""
+        self.step_count = step
+        self.time = time
+        self.pose = pose
+        self._cmd = (0.0, 0.0)
+
+    def vm_lost(self, rid: int) -> bool:
+        """Robot ``rid`` is reported lost: barriers stop waiting for it. ``True`` if that is
+        news (it was not known lost)."""
+        if rid in self._dead:
+            return False
+        self._dead.add(rid)
+        for b in self._barriers.values():
+            b.forget(rid)
+        return True
+
+    def vm_forget(self, rid: int) -> None:
+        """Barriers stop waiting for robot ``rid`` (without marking it lost)."""
+        for b in self._barriers.values():
+            b.forget(rid)
+
+    def vm_poll_barriers(self) -> None:
+        """Poll every barrier (timeouts are logged as events); an exception propagates."""
+        if self._barriers:
+            log = self.log
+            for b in self._barriers.values():
+                b.poll(log)
+
+    def vm_output(self) -> tuple[tuple[float, float], list[tuple[str, dict]], str | None]:
+        """The step's ``(cmd, events, done)``: the last ``goto`` (m/s, robot frame), the
+        events logged since the last call (handed over, the log starts empty again), and the
+        ``finish`` reason the first time it is asked after ``finish`` (else ``None``)."""
+        events = self._events
+        if events:
+            self._events = []
+        else:
+            events = []
+        done = None
+        if self._done is not None and not self._done_reported:
+            self._done_reported = True
+            done = self._done
+        return self._cmd, events, done
+
+    def vm_barriers(self) -> dict[str, dict]:
+        """``{name: snapshot}`` of every barrier, for ``VM.snapshot``."""
+        return {n: b.snapshot() for n, b in self._barriers.items()}

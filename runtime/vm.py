@@ -143,7 +143,6 @@ class VM:
         self.stats = {"ticks": 0, "packets_in": 0, "malformed": 0, "errors": 0, "overruns": 0}
         self._overrun_logged = -(10**9)
         self._last_status: dict = {}
-        self._done_reported = False
         self._pending_error: str | None = None
         self._last_error: tuple | None = None
         self._started = False
@@ -184,8 +183,7 @@ class VM:
 
     def forget(self, rid: int) -> None:
         """Stop waiting for robot ``rid`` in barriers and drop its swarm gossip."""
-        for b in self.robot._barriers.values():
-            b.forget(rid)
+        self.robot.vm_forget(rid)
         self.swarms.table.forget(rid)
 
     # -- one step --
@@ -194,39 +192,29 @@ class VM:
         """Listeners, then ``step()``; returns the command and the outgoing packet."""
         r = self.robot
         step = t.step
-        r.step_count = step
-        r.time = t.time
-        if self.localization and t.pose is not None:
-            p = t.pose
-            r.pose = Pose(float(p[0]), float(p[1]), float(p[2]))
-        else:
-            r.pose = None
-        self.neighbors._update(t.nbr_ids, t.nbr_dist, t.nbr_azi)
+        p = t.pose
+        r.vm_begin(step, t.time, Pose(float(p[0]), float(p[1]), float(p[2]))
+                   if self.localization and p is not None else None)
+        self.neighbors.vm_refresh(t.nbr_ids, t.nbr_dist, t.nbr_azi)
         if t.dead:
-            dead = self.robot._dead
+            forget = self.swarms.table.forget
             for d in t.dead:
-                if d not in dead:
-                    dead.add(d)
-                    self.forget(d)
+                if r.vm_lost(d):
+                    forget(d)
         c = self.config
         self.hub.tick(step, t.time, (step + self.id) % c.digest_period == 0, t.nbr_ids)
         if (step + self.id) % c.swarm_period == 0:
             self.swarms.table.age(step)
             if self.swarms.mine:
                 self.swarms.gossip()
-        r._cmd = _ZERO
         t0 = perf_counter()
         if t.inbox:
             self._receive(t.inbox, step)
         self.hub.resend()
-        if r._barriers:
-            log = r.log
-            for b in r._barriers.values():
-                try:
-                    b.poll(log)
-                except Exception:
-                    self._fail()
-                    break
+        try:
+            r.vm_poll_barriers()
+        except Exception:
+            self._fail()
         ok = self._guard(self.script.step)
         self.stats["ticks"] += 1
         took = perf_counter() - t0
@@ -248,7 +236,7 @@ class VM:
         stats["packets_in"] += len(inbox)
         hub = self.hub
         heard = self.swarms.table.heard
-        deliver = self.neighbors._deliver
+        deliver = self.neighbors.vm_deliver
         me = self.id
         for pkt in inbox:
             try:
@@ -290,7 +278,9 @@ class VM:
 
     def _out(self, ok: bool) -> TickOut:
         r = self.robot
-        cmd = r._cmd if ok else _ZERO
+        cmd, events, done = r.vm_output()
+        if not ok:
+            cmd = _ZERO
         status = None
         if r.status != self._last_status:
             status = {k: (v.item() if isinstance(v, np.generic) else v)
@@ -304,15 +294,6 @@ class VM:
                     f"robot {self.id}: status[{k!r}] = {status[k]!r}: expected str keys and "
                     f"scalar values (int, float, str, bool, None)")
                 status = {k: v for k, v in status.items() if k not in bad}
-        events = r._events
-        if events:
-            r._events = []
-        else:
-            events = []
-        done = None
-        if r._done is not None and not self._done_reported:
-            self._done_reported = True
-            done = r._done
         error = self._pending_error
         self._pending_error = None
         return TickOut(cmd, self.outbox.build(), status, events, done, error)
@@ -329,9 +310,9 @@ class VM:
         stats["relay_oversize_dropped"] = self.outbox.oversize_dropped
         stats["queue_dropped"] = {c: q.dropped for c, q in self.outbox.queues.items()}
         return {"id": self.id, "role": r.role, "step": r.step_count, "time": r.time,
-                "status": dict(r.status), "done": r._done,
+                "status": dict(r.status), "done": r.finished,
                 "stigmergy": self.hub.snapshot(),
                 "swarms": {"mine": sorted(self.swarms.mine),
                            "heard": {str(k): v for k, v in self.swarms.table.snapshot().items()}},
-                "barriers": {n: b.snapshot() for n, b in r._barriers.items()},
+                "barriers": r.vm_barriers(),
                 "stats": stats}

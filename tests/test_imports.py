@@ -1,7 +1,8 @@
 """The dependency direction of docs/CONTRACTS.md, checked on the parsed imports of every module.
 
 agents -> runtime; world -> runtime; deploy and bench -> anything; runtime -> nothing of ours.
-zenoh only in runtime/transport.py, runtime/host.py and deploy/. Imports inside functions count.
+zenoh only in runtime/transport.py (everything else reaches zenoh through it). Imports inside
+functions count.
 """
 import ast
 from pathlib import Path
@@ -17,7 +18,7 @@ ALLOWED = {
     "deploy": set(PARTS),
     "bench": set(PARTS),
 }
-ZENOH_OK = {"runtime/transport.py", "runtime/host.py"}
+ZENOH_OK = {"runtime/transport.py"}
 
 
 def imported(path: Path) -> set[str]:
@@ -43,7 +44,7 @@ def test_dependency_direction(path):
     ours = names & set(PARTS)
     assert ours <= ALLOWED[part], f"{rel} imports {sorted(ours - ALLOWED[part])}"
     if "zenoh" in names:
-        assert rel in ZENOH_OK or part == "deploy", f"{rel} imports zenoh"
+        assert rel in ZENOH_OK, f"{rel} imports zenoh"
 
 
 def test_checker_sees_imports(tmp_path):

@@ -158,3 +158,27 @@ def test_a_raising_listener_does_not_lose_the_rest_of_the_packet():
     assert got == [2]
     assert vm.robot.stigmergy(1).get("k") == "theirs" and vm.robot.stigmergy(1).get("k2") == "more"
     assert "ZeroDivisionError" in out.error and vm.stats["errors"] == 2
+
+
+
+def _foreign_private(tree) -> list[str]:
+    """Every ``x._name`` (not dunder) whose ``x`` is not ``self``."""
+    import ast
+    return [n.attr for n in ast.walk(tree)
+            if isinstance(n, ast.Attribute) and n.attr.startswith("_")
+            and not n.attr.startswith("__")
+            and not (isinstance(n.value, ast.Name) and n.value.id == "self")]
+
+
+def test_vm_uses_only_the_public_side_of_robot_and_neighbors():
+    """runtime/vm.py drives Robot and Neighbors through their methods (the ``vm_*`` side), never
+    through another object's private fields."""
+    import ast
+    from pathlib import Path
+
+    import runtime.vm
+
+    assert _foreign_private(ast.parse(Path(runtime.vm.__file__).read_text())) == []
+    # the check can fail: the old form is caught
+    assert _foreign_private(ast.parse("def f(self):\n    r = self.robot\n    return r._cmd\n")) \
+        == ["_cmd"]
