@@ -1,4 +1,4 @@
-"""The bench's fixed scenarios (issue 6), each with a fixed seed.
+"""The bench's fixed scenarios, each with a fixed seed.
 
 A scenario is a swarm (a shipped mission with its worker and guide counts), a mode and a
 group. Modes:
@@ -13,7 +13,7 @@ group. Modes:
 - ``realtime-packed``: the same with K VMs per host process (K as for ``packed``), each host
   on its own 10 Hz clock.
 
-Groups: ``main`` (the issue's scenarios) and ``scale`` (steps/s and memory against the robot
+Groups: ``main`` (the scenarios with the platform's targets, ``bench.suite.TARGETS``) and ``scale`` (steps/s and memory against the robot
 count, per mode). Selecting a group name selects all its scenarios; ``all`` selects both.
 """
 from __future__ import annotations

@@ -41,7 +41,7 @@ from bench.scenarios import DT, REALTIME_STEPS, SEED, STEPS, WARMUP_STEPS, Scena
 
 MIB = 1024.0  # KiB per MiB
 CPU_EVERY = 2.0  # s between CPU snapshots of a run's processes
-# The issue's targets on a 2-core machine: (description, check(record) -> bool).
+# The platform's targets on a 2-core machine: (description, check(record) -> bool).
 TARGETS: dict[str, tuple[str, Callable[[dict], bool]]] = {
     "clover-50-process": (">= 150 steps/s", lambda r: r["steps_per_second"] >= 150),
     "clover-300-packed": (">= 50 steps/s", lambda r: r["steps_per_second"] >= 50),
@@ -354,7 +354,7 @@ def run_scenario(sc: Scenario, *, steps: int = STEPS, warmup: int = WARMUP_STEPS
 
 
 def apply_target(rec: dict, name: str) -> dict:
-    """Set ``target`` and ``target_met`` if scenario ``name`` has one of the issue's targets."""
+    """Set ``target`` and ``target_met`` if scenario ``name`` has one of the platform's targets."""
     rec.pop("target", None)
     rec.pop("target_met", None)
     target = TARGETS.get(name)

@@ -147,7 +147,10 @@ def _run(args: argparse.Namespace, chosen: list, steps: int, warmup: int, pack: 
     from bench import scenarios as scn
     from bench import suite
 
+    from world.environment import environment
+
     commit = suite.git_commit()
+    env = environment()
     print(f"smartswarm bench: {len(chosen)} scenario(s), seed {scn.SEED}, {warmup} warm-up + "
           f"{steps} measured steps, dt {scn.DT} s, {os.cpu_count()} cores"
           + (f", commit {commit}" if commit else ""), flush=True)
@@ -168,6 +171,7 @@ def _run(args: argparse.Namespace, chosen: list, steps: int, warmup: int, pack: 
                                          realtime_steps=rt_steps)
                 done[key] = rec
             rec["commit"] = commit
+            rec["environment"] = env  # a figure compares only with records of the same one
             rec["bench_seconds"] = round(_time.perf_counter() - t0, 1)
             records.append(rec)
             print(suite.row(rec), flush=True)

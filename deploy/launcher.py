@@ -1,8 +1,7 @@
 """The forking launcher: ``python -m deploy.launcher --config OUT/config.json --hosts h0,h1,...``.
 
 Start-up of a few hundred robot processes is dominated by each one starting Python and
-importing numpy, the runtime and the scripts (about 0.3 s of CPU each: 316 processes on two
-cores took about 40 s). The launcher does that once, then ``os.fork()``s one child per host;
+importing numpy, the runtime and the scripts (bench/README.md has the figures). The launcher does that once, then ``os.fork()``s one child per host;
 each child only builds its VMs, opens its own zenoh session (never one opened before the fork:
 the launcher opens none) and runs :func:`runtime.host.run_host`, exactly as
 ``python -m runtime.host`` would. A child's command line reads

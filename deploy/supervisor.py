@@ -44,13 +44,12 @@ def default_pack(robots: int, cores: int | None = None, clock: str = "lockstep")
     ``PROCESSES_PER_CORE`` robots per core, else ``HOSTS_PER_CORE[clock]`` host processes per
     core.
 
-    Why: a robot process costs about 20 MiB and a wake-up per step, so a few hundred of them
-    saturate a small machine. In lockstep the hosts step in parallel and the world waits for
-    all of them: one host per core keeps both cores busy, and every host more routes the
-    world's state again and adds messages and switches (2 cores, ``smartswarm bench --pack``:
-    316 robots 61-65 steps/s with 4 hosts, 81-86 with 2; 1032 robots 12.0-13.5 and 15.4-15.5).
-    In real time a host must step all its VMs within one period, and smaller hosts finish
-    sooner (``realtime-300-packed``: 0 % missed deadlines with 4 hosts, 1.8 % with 2).
+    Why: a robot process costs its own interpreter's memory and a wake-up per step, so a few
+    hundred of them saturate a small machine. In lockstep the hosts step in parallel and the
+    world waits for all of them: one host per core keeps every core busy, and every host more
+    routes the world's state again and adds messages and switches. In real time a host must
+    step all its VMs within one period, and smaller hosts finish sooner. The measurements
+    behind both numbers are in bench/README.md ("Packing").
     """
     if clock not in HOSTS_PER_CORE:
         raise ValueError(f"clock: {clock!r}; accepted: {', '.join(HOSTS_PER_CORE)}")

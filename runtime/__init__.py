@@ -8,8 +8,8 @@ The names a script author needs: ``Script``, ``Robot``, ``Pose``, ``Neighbor``, 
 ``Medium``, ``Delivery``, ``LocalSwarm``.
 
 ``Medium``, ``Delivery`` and ``LocalSwarm`` are imported on first use: they need scipy, and a
-robot host process (one per robot, hundreds at once) must not pay for it (about 0.5 s of CPU
-and 20 MiB per process).
+robot host process (one per robot, hundreds at once) must not pay scipy's import time and
+memory in every process.
 """
 from typing import TYPE_CHECKING, Any
 

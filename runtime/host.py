@@ -61,7 +61,7 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
              zenoh_config: str | None = None, ready: Callable[[], None] | None = None) -> int:
     """Serve ``host`` of the run config ``cfg`` until the run ends; the exit code.
 
-    ``python -m runtime.host`` and the forking launcher (``runtime.launch``) both end here.
+    ``python -m runtime.host`` and the forking launcher (``deploy.launcher``) both end here.
     The clock is the config's ``clock``: ``lockstep`` (the world's ticks) or ``realtime``
     (every host on its own ``dt`` period, :mod:`runtime.realtime`). ``ready()`` is called
     once the host is up (its liveliness token declared).

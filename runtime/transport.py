@@ -1,4 +1,4 @@
-"""The zenoh transport: the only runtime module (with ``runtime.host``) that imports zenoh.
+"""The zenoh transport: the only module of the project that imports zenoh.
 
 One :class:`Transport` is one zenoh session. ``Transport.router(listen)`` opens the embedded
 router the supervisor runs on loopback; ``Transport.client(connect)`` the sessions of the world

@@ -7,7 +7,7 @@ are spread over hosts (the world orders everything by robot id), so the result, 
 ``trajectory_sha256``, are those of the distributed run with the same seed, whatever its
 ``hosts``: use it to develop scripts and for fast determinism checks. One host instead of the
 config's (one per robot below a few hundred robots) makes one tick and one act per step, not
-one per robot: at 108 robots the per-host codec calls were a quarter of the run's CPU.
+one per robot, so the codec is paid once per step rather than once per host.
 ``split_hosts=True`` keeps the config's hosts (to check that packing does not matter).
 The recording (``robots.csv``) still names the config's hosts.
 """

@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from world.environment import environment
+
 TRAJECTORY_HEADER = "step,time,id,x,y,theta\n"
 
 
@@ -38,12 +40,13 @@ def dumps(obj: Any) -> str:
 
 
 def write_config(out_dir: str, config: dict) -> None:
-    """Write ``config.json`` (the resolved run config), atomically: processes read it."""
+    """Write ``config.json`` (the resolved run config, with the ``environment`` it runs in:
+    :func:`world.environment.environment`), atomically: processes read it."""
     os.makedirs(out_dir, exist_ok=True)
     path = os.path.join(out_dir, "config.json")
     tmp = f"{path}.{os.getpid()}.tmp"
     with open(tmp, "w") as f:
-        json.dump(config, f, indent=1, default=_jsonable)
+        json.dump({**config, "environment": environment()}, f, indent=1, default=_jsonable)
         f.write("\n")
     os.replace(tmp, path)
 

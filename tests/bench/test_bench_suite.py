@@ -108,6 +108,8 @@ def test_cli_json_and_list(tmp_path, monkeypatch, capsys):
     records = json.loads(out.read_text())
     assert [r["scenario"] for r in records] == ["tiny-inprocess"]
     check_rates(records[0])
+    from world.environment import environment
+    assert records[0]["environment"] == environment()  # the same record as config.json's
     assert "tiny-inprocess" in capsys.readouterr().out
     assert main(["bench", "nope"]) == 2
 

@@ -1,0 +1,70 @@
+"""The software and hardware a run or a benchmark ran on, recorded with its results.
+
+Float results (and so ``trajectory_sha256``) are bit-identical between runs of one commit on
+the same machine with the same library versions, whatever the mode or packing; another CPU
+(another SIMD level picks other numpy kernels) or another numpy, scipy or pymunk build may
+round differently. :func:`environment` is what ``config.json`` (``"environment"``) and the
+bench's JSON records carry, so two digests are compared only where these fields match.
+Versions are read from the installed distributions' metadata: nothing is imported for it (no
+zenoh outside ``runtime/transport.py``, no scipy in a process that does not use it).
+"""
+from __future__ import annotations
+
+import os
+import platform
+from functools import lru_cache
+from importlib import metadata
+from typing import Any
+
+#: distribution name -> the key it is recorded under
+PACKAGES = {"numpy": "numpy", "scipy": "scipy", "pymunk": "pymunk", "eclipse-zenoh": "zenoh",
+            "msgpack": "msgpack"}
+# numpy's SIMD feature names, best first, per architecture family
+_SIMD_ORDER = ("AVX512_SPR", "AVX512_ICL", "AVX512_CNL", "AVX512_CLX", "AVX512_KNM",
+               "AVX512_KNL", "AVX512_SKX", "AVX512F", "AVX2", "FMA3", "AVX", "SSE42", "SSE41",
+               "SSSE3", "SSE3", "SSE2", "SSE",
+               "SVE", "ASIMDFHM", "ASIMDDP", "ASIMDHP", "ASIMD", "NEON",
+               "VSX4", "VSX3", "VSX2", "VSX", "VXE2", "VXE", "VX")
+
+
+def _version(dist: str) -> str | None:
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith(("model name", "Processor", "cpu model")):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _numpy_cpu_features() -> dict[str, bool]:
+    try:  # numpy 2 moved the extension module to numpy._core
+        from numpy._core import _multiarray_umath as umath
+    except ImportError:
+        from numpy.core import _multiarray_umath as umath  # type: ignore[no-redef]
+    return dict(getattr(umath, "__cpu_features__", {}))
+
+
+@lru_cache(maxsize=1)
+def environment() -> dict[str, Any]:
+    """``{"python", "numpy", "scipy", "pymunk", "zenoh", "msgpack", "machine", "cpu", "simd",
+    "cpu_features", "openblas_coretype"}``: versions (None when not installed), the CPU model,
+    the best SIMD level numpy uses on it and every SIMD feature numpy found on it."""
+    env: dict[str, Any] = {"python": platform.python_version()}
+    env.update({key: _version(dist) for dist, key in PACKAGES.items()})
+    feats = _numpy_cpu_features()
+    have = sorted(k for k, v in feats.items() if v)
+    env["machine"] = platform.machine()
+    env["cpu"] = _cpu_model()
+    env["simd"] = next((k for k in _SIMD_ORDER if feats.get(k)), None)
+    env["cpu_features"] = have
+    env["openblas_coretype"] = os.environ.get("OPENBLAS_CORETYPE")
+    return env
