@@ -78,7 +78,8 @@ class Scenario:
 
 
 def adhoc(robots: list[int], modes: list[str], script: str) -> list[Scenario]:
-    """Ad-hoc swarms: ``script`` on every robot, placed as SPEC.md section 6 says."""
+    """Ad-hoc swarms: ``script`` on every robot, placed as docs/algorithm.md says ("Placement
+    and experiments")."""
     return [Scenario(f"{script.rsplit(':', 1)[-1].lower()}-{n}-{mode}", mode, n, 0, group="adhoc",
                      mission="", script=script, description=f"{script} on {n} robots, {mode}")
             for n in robots for mode in modes]

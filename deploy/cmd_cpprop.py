@@ -1,4 +1,5 @@
-"""`smartswarm cp-propagation`: steps for a CP change to reach every worker (SPEC.md section 6).
+"""`smartswarm cp-propagation`: steps for a CP change to reach every worker (docs/algorithm.md,
+"Placement and experiments").
 
     smartswarm cp-propagation --workers 5000 --guides 4 --seed 1 [--loss 0.1]
     smartswarm cp-propagation --sweep --seeds 5 --jobs 2 --out DIR     # 10..5000 x 1..4

@@ -3,7 +3,8 @@
 Without ``--script``, the mission (a TOML file, a shipped mission name, or the default demo)
 gives the robots and their scripts (``agents.missions``); the options override its fields.
 With ``--script [ROLE=]SPEC`` (repeatable), that script runs on every robot (or on the robots
-of ROLE) instead; with no mission file the robots are then placed as SPEC.md section 6 says,
+of ROLE) instead; with no mission file the robots are then placed as docs/algorithm.md says
+("Placement and experiments"),
 ``--workers`` workers and ``--guides`` guides. Everything is checked before any process starts:
 bad input is a one-line error and exit code 2.
 """
@@ -94,7 +95,8 @@ def _scripts(specs: list[str]) -> dict[str, str]:
 
 
 def _placed_config(workers: int, guides: int, seed: int, script_roles: dict[str, str]) -> dict:
-    """Robots placed as SPEC.md section 6 says, no mission: for ``--script`` runs."""
+    """Robots placed as docs/algorithm.md says ("Placement and experiments"), no mission: for
+    ``--script`` runs."""
     from agents.placement import place
 
     wpose, gpose = place(workers, guides, seed)

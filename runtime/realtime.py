@@ -1,4 +1,4 @@
-"""The real-time clock's transport-free parts (DESIGN.md "Two clocks", second bullet).
+"""The real-time clock's transport-free parts (docs/architecture.md, "Real-time clock").
 
 In real-time mode every robot host steps on its own fixed-period clock (``dt`` = 0.1 s, wall
 time) instead of waiting for the world's tick. :class:`PeriodClock` schedules the periods and

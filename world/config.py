@@ -21,7 +21,8 @@ WORLD_DEFAULTS: dict[str, Any] = {
     "range_noise": 0.0, "record_every": 10, "deadline": 10.0,
 }
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
-CLOCKS = ("lockstep", "realtime")  # DESIGN.md "Two clocks"; lockstep is the default
+# docs/architecture.md, "Real-time clock"; lockstep is the default
+CLOCKS = ("lockstep", "realtime")
 
 
 class ConfigError(ValueError):

@@ -32,7 +32,7 @@ import numpy as np
 import pandas as pd
 from scipy.spatial.distance import pdist
 
-# The guide states of SPEC.md section 4, in mission order; "done" is the terminal state.
+# The guide states of docs/algorithm.md, "Guides", in mission order; "done" is the terminal state.
 GUIDE_STATES: tuple[str, ...] = ("task_allocation", "shaping_setup", "shaping", "movement")
 DONE_STATE = "done"
 # Event kinds counted in a run's row (CONTRACTS.md section 6).
@@ -211,9 +211,9 @@ def _union_length(intervals: list[tuple[float, float]]) -> float:
 def state_seconds(rec: Recording) -> dict[str, float | None]:
     """Seconds of simulated time spent in each guide state (see the module docs).
 
-    Always holds the four states of SPEC.md section 4 (None when no robot ever entered it, so
-    a script without guide states, or a run that stopped early, is not read as "took 0 s"),
-    plus any other non-terminal state a robot reported.
+    Always holds the four states of docs/algorithm.md, "Guides" (None when no robot ever
+    entered it, so a script without guide states, or a run that stopped early, is not read as
+    "took 0 s"), plus any other non-terminal state a robot reported.
     """
     per_state: dict[str, list[tuple[float, float]]] = {s: [] for s in GUIDE_STATES}
     for intervals in state_intervals(rec).values():

@@ -1,6 +1,7 @@
 """Rigid-body physics of the robots: a pymunk space of discs and the two robot models.
 
-Models (SPEC.md section 1), both taking a velocity vector in the robot frame (m/s):
+Models (docs/algorithm.md, "Robots and world"), both taking a velocity vector in the robot
+frame (m/s):
 
 - ``holonomic``: the command is the body's velocity, clamped to ``vmax``; the heading never
   changes (a point-mass double integrator with ideal velocity control, as in the paper's

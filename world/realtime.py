@@ -1,4 +1,5 @@
-"""The world in real-time mode (config ``"clock": "realtime"``, DESIGN.md "Two clocks").
+"""The world in real-time mode (config ``"clock": "realtime"``; docs/architecture.md,
+"Real-time clock").
 
 The world simulates physics in wall-clock time, one step of ``dt`` per period of its own
 :class:`runtime.realtime.PeriodClock`, while every robot host steps on its own clock. Nothing

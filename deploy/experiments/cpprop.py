@@ -1,5 +1,5 @@
-"""The CP propagation experiment (SPEC.md section 6): how fast a change of a worker control
-parameter spreads through the virtual stigmergy.
+"""The CP propagation experiment (docs/algorithm.md, "Placement and experiments"): how fast a
+change of a worker control parameter spreads through the virtual stigmergy.
 
 Workers stand uniformly at random in a square at ``DENSITY`` robots/m² (side
 L = sqrt(N / DENSITY) m, centred on the origin); no robot moves. Guide k of G (G = 1..4)
@@ -27,7 +27,7 @@ from runtime.localsim import LocalSwarm
 from runtime.medium import Medium
 from runtime.vm import VM, VMConfig
 
-DENSITY = 0.5            # robots per m² (SPEC.md section 6)
+DENSITY = 0.5            # robots per m² (docs/algorithm.md, "Placement and experiments")
 RANGE = 4.0              # m, communication range
 DT = 0.1                 # s per step
 CP_SID = 1               # the CP stigmergy id (as agents.cp.CP_STIGMERGY)

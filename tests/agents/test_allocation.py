@@ -37,7 +37,7 @@ def run_auction(xy, costs, quiet=20, max_steps=3000, loss=0.0, seed=0, eps=0.2):
 
 
 def _case(rng, g, t):
-    # guides in a square as SPEC.md's placement puts them, targets around a cluster
+    # guides in a square as the placement of docs/algorithm.md puts them, targets around a cluster
     side = np.sqrt(np.pi * 0.085 ** 2 * g / 0.1)
     xy = rng.uniform(0, side, (g, 2))
     targets = rng.uniform(-6, 6, (t, 2))

@@ -1,4 +1,4 @@
-"""Shaping targets (SPEC.md section 5) and the shape-formed check."""
+"""Shaping targets (docs/algorithm.md, "Shapes") and the shape-formed check."""
 import math
 
 import numpy as np
