@@ -1,4 +1,4 @@
-"""The zenoh transport: the only module of the project that imports zenoh.
+"""The zenoh transport: the only module of runtime/ and world/ that imports zenoh.
 
 One :class:`Transport` is one zenoh session. ``Transport.router(listen)`` opens the embedded
 router the supervisor runs on loopback; ``Transport.client(connect)`` the sessions of the world

@@ -1,8 +1,8 @@
 """The dependency direction of docs/CONTRACTS.md, checked on the parsed imports of every module.
 
 agents -> runtime; world -> runtime; deploy and bench -> anything; runtime -> nothing of ours.
-zenoh only in runtime/transport.py (everything else reaches zenoh through it). Imports inside
-functions count.
+zenoh only in runtime/transport.py among runtime, world, agents and bench (they reach zenoh
+through it); deploy/ may import it (its command-line checks). Imports inside functions count.
 """
 import ast
 from pathlib import Path
@@ -44,7 +44,7 @@ def test_dependency_direction(path):
     ours = names & set(PARTS)
     assert ours <= ALLOWED[part], f"{rel} imports {sorted(ours - ALLOWED[part])}"
     if "zenoh" in names:
-        assert rel in ZENOH_OK, f"{rel} imports zenoh"
+        assert rel in ZENOH_OK or part == "deploy", f"{rel} imports zenoh"
 
 
 def test_checker_sees_imports(tmp_path):
