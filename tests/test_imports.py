@@ -1,7 +1,8 @@
 """The dependency direction of docs/CONTRACTS.md, checked on the parsed imports of every module.
 
 agents -> runtime; world -> runtime; deploy and bench -> anything; runtime -> nothing of ours.
-zenoh only in runtime/transport.py, runtime/host.py and deploy/. Imports inside functions count.
+zenoh only in runtime/transport.py among runtime, world, agents and bench (they reach zenoh
+through it); deploy/ may import it (its command-line checks). Imports inside functions count.
 """
 import ast
 from pathlib import Path
@@ -17,7 +18,7 @@ ALLOWED = {
     "deploy": set(PARTS),
     "bench": set(PARTS),
 }
-ZENOH_OK = {"runtime/transport.py", "runtime/host.py"}
+ZENOH_OK = {"runtime/transport.py"}
 
 
 def imported(path: Path) -> set[str]:
