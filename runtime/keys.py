@@ -58,6 +58,35 @@ def control(run: str) -> str:
     return f"{ROOT}/{run}/control"
 
 
+def radio(run: str, robot: int | str) -> str:
+    """Robot -> robots in range: its beacon of each step (pose estimate and packet,
+    ``runtime.rab``; ``*`` for all)."""
+    return f"{ROOT}/{run}/robot/{robot}/radio"
+
+
+def end(run: str) -> str:
+    """Bridge world -> robots: the run is over (``runtime.robotwire`` end message)."""
+    return f"{ROOT}/{run}/end"
+
+
+# The drive keys: between a robot process's driver and its robot's stack. Outside any run
+# (a robot's stack does not know the run) so any robot stack can plug in; payloads and their
+# schema in ``runtime.robotwire``.
+def drive_odom(robot: int | str) -> str:
+    """Robot stack -> driver: odometry (pose estimate, velocities)."""
+    return f"{ROOT}/drive/{robot}/odom"
+
+
+def drive_cmd(robot: int | str) -> str:
+    """Driver -> robot stack: velocity command in the robot frame."""
+    return f"{ROOT}/drive/{robot}/cmd"
+
+
+def drive_truth(robot: int | str) -> str:
+    """A ground-truth pose source (motion capture, a fake robot) -> the bridge world."""
+    return f"{ROOT}/drive/{robot}/truth"
+
+
 def last_chunk(key: str) -> str:
     """The last ``/``-separated chunk of a key (a host name, ...)."""
     return key.rsplit("/", 1)[-1]
