@@ -21,6 +21,10 @@ COMMANDS: list[str] = [
     "deploy.cmd_report",
     "deploy.cmd_replay",
     "deploy.cmd_bench",
+    "deploy.cmd_robot",
+    "deploy.cmd_fakerobot",
+    "deploy.cmd_world",
+    "deploy.cmd_router",
 ]
 
 

@@ -109,7 +109,7 @@ class Transport:
         Not zenoh's ``transport/unicast/lowlatency`` mode: it was faster for small lockstep
         messages but cannot fragment, and a packed host's tick exceeds one batch (64 KiB).
         """
-        return cls(_config("router", "listen/endpoints", [listen], config_file,
+        return cls(_config("router", "listen/endpoints", [listen] if listen else [], config_file,
                            {"adminspace/enabled": True}))
 
     def __enter__(self) -> "Transport":
@@ -141,6 +141,16 @@ class Transport:
         sub = self.session.declare_subscriber(key, on_sample)
         self._resources.append(sub)
         return Subscription(q, sub)
+
+    def subscribe_callback(self, key: str, on_payload: Callable[[bytes], None]) -> None:
+        """Call ``on_payload(payload bytes)`` on zenoh's thread for every sample of ``key``
+        (for a latest-value holder such as a driver's odometry; keep it short)."""
+        sub = self.session.declare_subscriber(key, lambda s: on_payload(s.payload.to_bytes()))
+        self._resources.append(sub)
+
+    def connected(self) -> bool:
+        """True while this session has a router to talk to (a client's link is up)."""
+        return bool(list(self.session.info.routers_zid()))
 
     def channel(self, key: str, wake_key: str | None = None, capacity: int = 1024) -> "Channel":
         """Samples of ``key`` received by a blocking :meth:`Channel.recv` in the caller's thread.
