@@ -100,16 +100,20 @@ def main(args: argparse.Namespace) -> int:
     try:
         lab = FakeLab(tx, starts, protocol=args.protocol, dropout=dropout, frame=args.frame,
                       seed=seed, namespaces={i: args.namespace.format(id=i) for i in starts},
-                      **nums)
+                      ros_connect=args.listen or args.connect or DEFAULT_CONNECT, **nums)
         watch = signals.SignalWatch(on_signal=stopping.set, poll=0.2)
         watch.start()
         where = f"listening on {args.listen}" if args.listen else f"on {args.connect or DEFAULT_CONNECT}"
         print(f"fake-robot: {len(starts)} robot(s) {sorted(starts)} ({args.protocol}) {where}",
               flush=True)
-        lab.run(stopping)
+        try:
+            lab.run(stopping)
+        finally:
+            lab.close()
         watch.stop()
+        commands = sum(r.commands for r in lab.robots.values())
         print(f"fake-robot: stopped; odometry published {lab.published}, dropped {lab.dropped}, "
-              f"malformed commands {lab.malformed}", flush=True)
+              f"commands {commands}, malformed commands {lab.malformed}", flush=True)
     finally:
         tx.close()
     return 0

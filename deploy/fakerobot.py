@@ -23,6 +23,7 @@ import math
 import threading
 import time as _time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -76,7 +77,8 @@ class FakeLab:
                  protocol: str = "zenoh", rate: float = 20.0, vmax: float = 0.10,
                  noise: float = 0.0, drift: float = 0.0, latency: float = 0.0,
                  dropout: float = 0.0, frame: str = "world", cmd_timeout: float = 0.5,
-                 seed: int = 0, namespaces: dict[int, str] | None = None) -> None:
+                 seed: int = 0, namespaces: dict[int, str] | None = None,
+                 ros_connect: str | None = None) -> None:
         if protocol not in PROTOCOLS:
             raise ValueError(f"protocol: {protocol!r}; accepted: {', '.join(PROTOCOLS)}")
         self.tx = tx
@@ -88,7 +90,7 @@ class FakeLab:
         self.cmd_timeout = cmd_timeout
         self.rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xFA4E]))
         self.lock = threading.Lock()
-        self.delayed: list[tuple[float, int, str, bytes]] = []  # (due, n, key, payload) heap
+        self.delayed: list[tuple[float, int, Callable[[], None]]] = []  # (due, n, send) heap
         self._n = 0
         self.published = self.dropped = self.malformed = 0
         self.ros = None
@@ -97,7 +99,8 @@ class FakeLab:
             from deploy.ros2 import Ros2Robot
 
             ns = namespaces or {}
-            self.ros = {rid: Ros2Robot(tx, ns.get(rid, f"robot{rid}")) for rid in self.robots}
+            self.ros = {rid: Ros2Robot(ros_connect, ns.get(rid, f"robot{rid}"))
+                        for rid in self.robots}
             for rid, ros in self.ros.items():
                 ros.on_twist(lambda v, w, rid=rid: self._twist(rid, v, w))
         else:
@@ -169,24 +172,32 @@ class FakeLab:
         if self.frame == "start":  # as ROS odometry: the starting pose is the origin
             pose = _relative(r.start, pose)
         if self.ros is not None:
-            payload = self.ros[r.rid].odometry_bytes(r.seq, now, pose, v, w)
-            key = self.ros[r.rid].odom_key
+            ros, stamp = self.ros[r.rid], _time.time()
+            send: Callable[[], None] = lambda: ros.publish_odometry(stamp, pose, v, w)  # noqa: E731
         else:
-            payload = encode_odometry(Odometry(r.rid, r.seq, now, *pose, v, w))
-            key = keys.drive_odom(r.rid)
+            key, payload = keys.drive_odom(r.rid), encode_odometry(Odometry(r.rid, r.seq, now, *pose, v, w))
+            send = lambda: self.tx.put(key, payload)  # noqa: E731
         if self.latency > 0:
             self._n += 1
-            heapq.heappush(self.delayed, (now + self.latency, self._n, key, payload))
+            heapq.heappush(self.delayed, (now + self.latency, self._n, send))
         else:
-            self.tx.put(key, payload)
+            send()
             self.published += 1
 
     def flush(self, now: float) -> None:
         """Publish the delayed odometry that is due."""
         while self.delayed and self.delayed[0][0] <= now:
-            _, _, key, payload = heapq.heappop(self.delayed)
-            self.tx.put(key, payload)
+            heapq.heappop(self.delayed)[2]()
             self.published += 1
+
+    def close(self) -> None:
+        """Undeclare the ROS 2 ends (the zenoh session is the caller's)."""
+        if self.ros is not None:
+            from deploy.ros2 import _close_session
+
+            for ros in self.ros.values():
+                ros.close()
+            _close_session()
 
     def run(self, stopping: threading.Event) -> None:
         """Step in wall time until ``stopping`` is set."""

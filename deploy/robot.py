@@ -56,7 +56,7 @@ class RobotOptions:
     driver_connect: str | None = None     # the robot stack's router; None: the swarm's
     driver_zenoh_config: str | None = None
     frame: str = "world"                  # odometry frame: world or start
-    namespace: str = ""                   # ros2: the robot's ROS namespace
+    namespace: str = "robot{id}"          # ros2: the robot's ROS namespace ({id}: its id)
     router_grace: float = 10.0            # s without a router before the process gives up
     odom_timeout: float = 0.5             # s: older odometry stops the wheels
     start: str = "world"
@@ -107,7 +107,8 @@ def make_driver(opts: RobotOptions, robot: dict, cfg: dict):  # noqa: ANN201 - a
 
         w = cfg["world"]
         return Ros2Driver(connect=connect, zenoh_config=opts.driver_zenoh_config,
-                          namespace=opts.namespace, frame=opts.frame, origin=start,
+                          namespace=opts.namespace.format(id=int(robot["id"])), frame=opts.frame,
+                          origin=start,
                           vmax=float(w["vmax"]))
     raise ValueError(f"driver: {opts.driver!r}; accepted: {', '.join(drivers.DRIVERS)}")
 
