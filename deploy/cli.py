@@ -86,4 +86,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # `python -m deploy.cli`: run the imported module's main, so the subcommands' UsageError
+    # (deploy.cli.UsageError) is the class main catches, not a second __main__ copy of it.
+    from deploy.cli import main as _main
+
+    sys.exit(_main())

@@ -8,7 +8,6 @@ robot process's driver then connects there), else ``--connect`` joins one.
 from __future__ import annotations
 
 import argparse
-import math
 import signal
 import threading
 
@@ -40,14 +39,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _num(name: str, raw: str, lo: float, hi: float | None = None, open_lo: bool = False) -> float:
-    try:
-        v = float(raw)
-    except ValueError:
-        v = math.nan
-    if not math.isfinite(v) or v < lo or (open_lo and v == lo) or (hi is not None and v > hi):
-        rng = f"{'>' if open_lo else '>='} {lo}" + (f" and <= {hi}" if hi is not None else "")
-        raise UsageError(f"--{name}: {raw!r}; accepted: numbers {rng}")
-    return v
+    from deploy.cmd_run import _float
+
+    return float(_float(name, raw, lo, hi, open_lo))  # type: ignore[arg-type]
 
 
 def main(args: argparse.Namespace) -> int:

@@ -9,7 +9,6 @@ not, 130 when interrupted, 2 on bad input.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import time as _time
 
@@ -36,13 +35,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _seconds(name: str, raw: str) -> float:
-    try:
-        v = float(raw)
-    except ValueError:
-        v = math.nan
-    if not math.isfinite(v) or v <= 0:
-        raise UsageError(f"--{name}: {raw!r}; accepted: seconds > 0")
-    return v
+    from deploy.cmd_run import _float
+
+    return float(_float(name, raw, 0.0, open_lo=True))  # type: ignore[arg-type]
 
 
 def main(args: argparse.Namespace) -> int:

@@ -79,6 +79,36 @@ class Driver(ABC):
         return {}
 
 
+class LatestOdometry(Driver):
+    """A driver whose odometry arrives on another thread: keeps the latest, in the world
+    frame (``frame`` ``start``: composed with the starting pose ``origin``)."""
+
+    def __init__(self, frame: str, origin: tuple[float, float, float]) -> None:
+        if frame not in FRAMES:
+            raise ValueError(f"driver.frame: {frame!r}; accepted: {', '.join(FRAMES)}")
+        self.frame = frame
+        self.origin = origin
+        self._latest: Reading | None = None
+        self._lock = threading.Lock()
+        self.received = 0
+        self.malformed = 0
+
+    def _take(self, pose: tuple[float, float, float]) -> None:
+        """One odometry pose, as the robot's stack gives it."""
+        if self.frame == "start":
+            pose = compose(self.origin, pose)
+        with self._lock:
+            self._latest = Reading(pose, _time.monotonic())
+            self.received += 1
+
+    def odometry(self) -> Reading | None:
+        with self._lock:
+            return self._latest
+
+    def stats(self) -> dict:
+        return {"odom_received": self.received, "odom_malformed": self.malformed}
+
+
 class SimDriver(Driver):
     """One simulated robot (``world.physics.Physics`` with one body), advanced in wall time."""
 
@@ -111,7 +141,7 @@ class SimDriver(Driver):
         self.cmd[0] = (vx, vy)
 
 
-class ZenohDriver(Driver):
+class ZenohDriver(LatestOdometry):
     """The plain drive keys over a zenoh session of its own (see the module doc).
 
     ``connect`` is the endpoint of the robot stack's router (None: ``zenoh_config`` alone);
@@ -122,18 +152,11 @@ class ZenohDriver(Driver):
 
     def __init__(self, robot: int, *, connect: str | None, zenoh_config: str | None = None,
                  frame: str = "world", origin: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
-        if frame not in FRAMES:
-            raise ValueError(f"driver.frame: {frame!r}; accepted: {', '.join(FRAMES)}")
+        super().__init__(frame, origin)
         self.robot = int(robot)
         self.connect = connect
         self.zenoh_config = zenoh_config
-        self.frame = frame
-        self.origin = origin
         self.tx = None
-        self._latest: Reading | None = None
-        self._lock = threading.Lock()
-        self.received = 0
-        self.malformed = 0
         self.seq = 0
 
     def open(self) -> None:
@@ -155,16 +178,7 @@ class ZenohDriver(Driver):
         if o.robot != self.robot:
             self.malformed += 1
             return
-        pose = (o.x, o.y, o.theta)
-        if self.frame == "start":
-            pose = compose(self.origin, pose)
-        with self._lock:
-            self._latest = Reading(pose, _time.monotonic())
-            self.received += 1
-
-    def odometry(self) -> Reading | None:
-        with self._lock:
-            return self._latest
+        self._take((o.x, o.y, o.theta))
 
     def command(self, vx: float, vy: float) -> None:
         from runtime.robotwire import encode_command
@@ -180,6 +194,3 @@ class ZenohDriver(Driver):
                 self.stop()
             finally:
                 self.tx.close()
-
-    def stats(self) -> dict:
-        return {"odom_received": self.received, "odom_malformed": self.malformed}

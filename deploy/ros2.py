@@ -21,14 +21,12 @@ from __future__ import annotations
 
 import math
 import os
-import threading
-import time as _time
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from deploy.drivers import FRAMES, Driver, Reading, compose
+from deploy.drivers import LatestOdometry
 from world.physics import KHEPERA_WHEEL_BASE, khepera_wheels
 
 try:
@@ -118,7 +116,7 @@ def _close_session() -> None:
         ZenohSession._instance.close()
 
 
-class Ros2Driver(Driver):
+class Ros2Driver(LatestOdometry):
     """Twist out on ``cmd_vel``, Odometry in from ``odom`` (see the module doc)."""
 
     name = "ros2"
@@ -126,16 +124,11 @@ class Ros2Driver(Driver):
     def __init__(self, *, connect: str | None, zenoh_config: str | None = None,
                  namespace: str = "", frame: str = "start",
                  origin: tuple[float, float, float] = (0.0, 0.0, 0.0), vmax: float = 0.10) -> None:
-        if frame not in FRAMES:
-            raise ValueError(f"driver.frame: {frame!r}; accepted: {', '.join(FRAMES)}")
+        super().__init__(frame, origin)
         self.host, self.port = router_of(connect)
         self.zenoh_config = zenoh_config
-        self.namespace, self.frame, self.origin, self.vmax = namespace, frame, origin, vmax
+        self.namespace, self.vmax = namespace, vmax
         self.turn = np.zeros(1, np.int8)
-        self._latest: Reading | None = None
-        self._lock = threading.Lock()
-        self.received = 0
-        self.malformed = 0
         self.pub = self.sub = None
 
     def open(self) -> None:
@@ -159,15 +152,7 @@ class Ros2Driver(Driver):
         except (AttributeError, ValueError, TypeError):
             self.malformed += 1
             return
-        if self.frame == "start":
-            pose = compose(self.origin, pose)
-        with self._lock:
-            self._latest = Reading(pose, _time.monotonic())
-            self.received += 1
-
-    def odometry(self) -> Reading | None:
-        with self._lock:
-            return self._latest
+        self._take(pose)
 
     def twist(self, vx: float, vy: float) -> tuple[float, float]:
         """The (linear.x m/s, angular.z rad/s) of the goto vector (vx, vy)."""
@@ -194,9 +179,6 @@ class Ros2Driver(Driver):
                 if end is not None:
                     end.close()
             _close_session()
-
-    def stats(self) -> dict:
-        return {"odom_received": self.received, "odom_malformed": self.malformed}
 
 
 class Ros2Robot:

@@ -100,3 +100,17 @@ def test_router_gone_longer_than_the_grace_stops_the_wheels_and_exits_3(procs, t
         assert len(after) >= 10 and set(after) == {(0.0, 0.0)}, after
     finally:
         tx.close()
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["fake-robot", "--mission", SQUARE6_QUICK, "--rate", "0"], "--rate: '0'; accepted: numbers > 0"),
+    (["fake-robot", "--mission", SQUARE6_QUICK, "--dropout", "2"], "--dropout: '2'; accepted: numbers >= 0.0 and <= 1.0"),
+    (["fake-robot", "--mission", SQUARE6_QUICK, "--ids", "0,9"], "--ids: '0,9'; accepted: all or"),
+    (["fake-robot", "--mission", SQUARE6_QUICK, "--protocol", "can"], "--protocol: 'can'; accepted: zenoh, ros2"),
+    (["world", "--mission", SQUARE6_QUICK], "--bridge: required"),
+    (["world", "--bridge", "--mission", SQUARE6_QUICK, "--lost-after", "x"], "--lost-after: 'x'"),
+])
+def test_fake_robot_and_bridge_bad_input(capsys, argv, field):
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2 and field in err and len(err.strip().splitlines()) == 1, err
