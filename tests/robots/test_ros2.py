@@ -75,9 +75,10 @@ def test_driver_drives_a_fake_ros2_robot_and_reads_its_odometry(tmp_path):
         assert 0.10 < moved < 0.20, moved     # about 0.15 m, give or take the machine's load
         assert abs(math.remainder(heading - start[2], 2 * math.pi)) < 0.05  # along its heading
         # The robot process reads its odometry (its pose line is its mission pose) and steps.
-        procs.wait_log("robot5", "robot 5 t=", 120)
-        m = re.search(r"robot 5 t=.*pose=\(([-\d.]+), ([-\d.]+), ([-\d.]+)\)", procs.log("robot5"))
-        assert m and [float(v) for v in m.groups()] == pytest.approx(poses[5], abs=6e-3)  # as printed
+        pattern = r"robot 5 t=.*pose=\(([-\d.]+), ([-\d.]+), ([-\d.]+)\)"
+        m = wait_for(lambda: re.search(pattern, procs.log("robot5")), 120,
+                     "a state line of robot 5 with its pose")
+        assert [float(v) for v in m.groups()] == pytest.approx(poses[5], abs=6e-3)  # as printed
         procs.interrupt("robot5")
         assert procs.wait_exit("robot5", 60) == 0
         procs.interrupt("fake")
