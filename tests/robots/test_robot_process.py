@@ -1,4 +1,5 @@
 """`smartswarm robot`: bad input, SIGINT, and a router gone for longer than the grace period."""
+import signal
 import threading
 
 import pytest
@@ -46,14 +47,15 @@ def procs(tmp_path):
 
 
 @pytest.mark.integration
-def test_sigint_stops_the_wheels_and_exits_0(procs):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_stops_the_wheels_and_exits_0(procs, sig):
     router = f"tcp/127.0.0.1:{free_port()}"
     procs.smartswarm("router", "router", "--listen", router)
     procs.wait_log("router", "listening", 60)
     procs.smartswarm("robot", "robot", "--id", "4", "--mission", SQUARE6_QUICK, "--router", router,
                      "--driver", "sim", "--start", "now")
     procs.wait_log("robot", "robot 4 t=", 120)  # a state line: it steps
-    procs.interrupt("robot")
+    procs.procs["robot"].send_signal(sig)
     assert procs.wait_exit("robot", 30) == 0
     assert "robot 4: exit (signal), wheels stopped" in procs.log("robot")
 
