@@ -27,7 +27,12 @@ def heard_workers_world(pose: Sequence[float], wxy: np.ndarray) -> np.ndarray:
 
 
 class CentroidKnowledge:
-    """The centroid a guide uses for setup and shaping, in the world frame (m)."""
+    """The centroid a guide uses for setup and shaping, in the world frame (m).
+
+    :meth:`get` is the centroid of the mode (the hint when ``given``); :meth:`pooled` is the
+    guides' shared estimate in either mode, which movement starts from: in ``given`` mode the
+    guides share their observations only while :meth:`observe` is asked to (``share``).
+    """
 
     def __init__(self, mode: str, hint: Sequence[float], me: int, guides: Sequence[int],
                  stig: Any | None) -> None:
@@ -41,9 +46,11 @@ class CentroidKnowledge:
         """A new stage: the centroid is expected at ``hint``."""
         self.hint = np.asarray(hint, dtype=float)
 
-    def observe(self, step: int, pose: Sequence[float], wxy: np.ndarray) -> None:
-        """Share this guide's observation (estimated mode only)."""
-        if self.mode != "estimated" or self.stig is None or step % SHARE_PERIOD:
+    def observe(self, step: int, pose: Sequence[float], wxy: np.ndarray,
+                share: bool = False) -> None:
+        """Share this guide's observation: always in ``estimated`` mode, when ``share`` in
+        ``given`` mode; every :data:`SHARE_PERIOD` steps."""
+        if self.stig is None or step % SHARE_PERIOD or not (share or self.mode == "estimated"):
             return
         if len(wxy) == 0:
             value = [0.0, 0.0, 0]
@@ -54,7 +61,11 @@ class CentroidKnowledge:
 
     def get(self) -> np.ndarray:
         """The centroid estimate (m, world frame)."""
-        if self.mode != "estimated" or self.stig is None:
+        return self.pooled() if self.mode == "estimated" else self.hint
+
+    def pooled(self) -> np.ndarray:
+        """The guides' shared estimate (m, world frame); the hint while nothing is shared."""
+        if self.stig is None:
             return self.hint
         sx = sy = n = 0.0
         for g in self.guides:

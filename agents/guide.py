@@ -79,6 +79,10 @@ PHASES: dict[Phase, tuple[str, frozenset[Phase]]] = {
     P.ARRIVED: ("movement", frozenset({P.MOVING, P.BIDDING, P.DONE})),
     P.DONE: ("done", frozenset()),
 }
+#: the phases in which guides share what they see of the workers (in every phase with
+#: ``centroid = "estimated"``): movement starts from the shared centroid, not the mission's
+#: initial one, which the cluster has drifted from while it was shaped
+SHARE_CENTROID = frozenset({P.PRESS, P.SHAPED, P.LOOSE})
 #: the phases of a guide that stands at its target: others may edge-follow it
 AFTER_REACHED = frozenset({P.REACHED, P.PULSE, P.PRESS, P.SHAPED, P.LOOSE, P.MOVING, P.ARRIVED})
 
@@ -99,10 +103,8 @@ class Guide(Script):
         robot.swarm(GUIDES).join()
         self.cp = robot.stigmergy(CP_STIGMERGY)
         self.bids = robot.stigmergy(TASK_STIGMERGY, merge=MERGE)
-        mode = params["centroid_mode"]
-        self.know = CentroidKnowledge(
-            mode, params["centroid"], robot.id, self.ids,
-            robot.stigmergy(CENTROID_STIGMERGY) if mode == "estimated" else None)
+        self.know = CentroidKnowledge(params["centroid_mode"], params["centroid"], robot.id,
+                                      self.ids, robot.stigmergy(CENTROID_STIGMERGY))
         self.tracker = GuideTracker(robot)
         self.handlers = {
             P.BIDDING: self._bidding, P.ALLOCATED: self._allocated, P.APPROACH: self._approach,
@@ -208,7 +210,8 @@ class Guide(Script):
     def step(self, robot: Robot) -> None:
         self._sense(robot)
         p = robot.pose
-        self.know.observe(robot.step_count, (p.x, p.y, p.theta), self._workers_xy())
+        self.know.observe(robot.step_count, (p.x, p.y, p.theta), self._workers_xy(),
+                          share=self.phase in SHARE_CENTROID)
         self.handlers[self.phase](robot)
         self.tracker.announce(self.phase.value)
 
@@ -339,7 +342,7 @@ class Guide(Script):
             put_cp(self.cp, mode="loose")
             return
         put_cp(self.cp, mode="rigid")
-        ref = self.know.get()
+        ref = self.know.pooled()
         goals = np.asarray(self.stages[self.stage]["goals"], dtype=float)
         self.waypoints = self.pos + (goals - ref)
         self.final_centroid = goals[-1]
