@@ -166,15 +166,79 @@ def build_config(args: argparse.Namespace) -> tuple[dict, int]:
 
 
 def progress_line(info: dict) -> str:
-    states = ", ".join(f"{k} {v}" for k, v in sorted((info.get("states") or {}).items())) or "-"
-    return (f"t = {info.get('time', 0.0):8.1f} s   robots {info.get('robots', 0):5d}   "
-            f"{info.get('rsps', 0.0):9.0f} robot-steps/s   state: {states}")
+    def num(key: str) -> float:
+        v = info.get(key)
+        return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+
+    st = info.get("states")
+    states = ", ".join(f"{k} {v}" for k, v in sorted((st if isinstance(st, dict) else {}).items(),
+                                                      key=str)) or "-"
+    return (f"t = {num('time'):8.1f} s   robots {num('robots'):5.0f}   "
+            f"{num('rsps'):9.0f} robot-steps/s   state: {states}")
+
+
+# Exit codes of `smartswarm run` (docs/reliability.md, "Endings and exit codes").
+EXIT_COMPLETED = 0      # every finishing robot done, none lost
+EXIT_UNFINISHED = 1     # ended without completing: timeout, lost robots, stopped on request
+EXIT_USAGE = 2          # bad input, nothing started
+EXIT_DEGRADED = 3       # completed by the survivors: robots were lost
+EXIT_FAILED = 4         # the run itself failed: a process crashed or was killed, hosts did not start
+EXIT_INTERRUPTED = 130  # SIGINT or SIGTERM
+FAILURES = ("world crashed", "world killed", "world exited", "world did not start",
+            "supervisor", "hosts did not start", "host ", "the launcher")
+
+
+def exit_code(summary: dict) -> int:
+    """The exit code of a run with this summary (see the table above)."""
+    reason = str(summary.get("reason", ""))
+    if reason == "interrupted":
+        return EXIT_INTERRUPTED
+    if summary.get("completed"):
+        return EXIT_DEGRADED if summary.get("degraded") else EXIT_COMPLETED
+    return EXIT_FAILED if reason.startswith(FAILURES) else EXIT_UNFINISHED
+
+
+def check_outputs(args: argparse.Namespace) -> None:
+    """``--out``, ``--router`` and ``--zenoh-config`` usable, before anything starts; raises
+    UsageError."""
+    out = args.out
+    if out is not None:
+        if os.path.exists(out) and not os.path.isdir(out):
+            raise UsageError(f"--out: {out!r} is a file; accepted: a directory (new or existing)")
+        parent = out if os.path.isdir(out) else _existing_parent(out)
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise UsageError(f"--out: {out!r}: {parent!r} is not writable; accepted: a "
+                             "directory you can write")
+    if args.router is not None:
+        from deploy.endpoints import EndpointError, check_endpoint
+
+        try:
+            check_endpoint(args.router)
+        except EndpointError as exc:
+            raise UsageError(f"--router: {exc}") from None
+    if args.zenoh_config is not None:
+        from deploy.endpoints import EndpointError, check_zenoh_config
+
+        try:
+            check_zenoh_config(args.zenoh_config)
+        except EndpointError as exc:
+            raise UsageError(f"--zenoh-config: {exc}") from None
+
+
+def _existing_parent(path: str) -> str:
+    """The nearest existing ancestor directory of ``path`` (the one a makedirs writes in)."""
+    p = os.path.abspath(path)
+    while not os.path.exists(p):
+        p = os.path.dirname(p)
+    if not os.path.isdir(p):
+        raise UsageError(f"--out: {path!r}: {p!r} is a file; accepted: a directory path")
+    return p
 
 
 def print_summary(summary: dict, out_dir: str) -> None:
-    keys = ("completed", "reason", "clock", "sim_seconds", "steps", "wall_seconds", "robots",
-            "robot_steps_per_second", "missed_deadline_pct", "deadline_misses",
-            "trajectory_sha256", "states", "distortion")
+    keys = ("completed", "reason", "degraded", "lost", "clock", "sim_seconds", "steps",
+            "wall_seconds", "robots", "robot_steps_per_second", "missed_deadline_pct",
+            "deadline_misses", "rejected", "trajectory_sha256", "states", "distortion")
     print("summary:")
     for k in keys:
         if k in summary:
@@ -184,6 +248,7 @@ def print_summary(summary: dict, out_dir: str) -> None:
 
 def main(args: argparse.Namespace) -> int:
     cfg, pack = build_config(args)
+    check_outputs(args)
     from world.config import resolve
 
     resolved = resolve(cfg, pack=pack)
@@ -217,6 +282,4 @@ def main(args: argparse.Namespace) -> int:
     if tty and not args.quiet:
         print()
     print_summary(summary, out_dir)
-    if summary.get("reason") == "interrupted":
-        return 130
-    return 0 if summary.get("completed") else 1
+    return exit_code(summary)

@@ -45,11 +45,15 @@ def shorten(obj: Any) -> Any:
 
 def render(key: str, payload: bytes) -> str:
     """One line for a sample."""
+    tag = ""
     try:
         body: Any = shorten(msgpack.unpackb(payload, raw=False, strict_map_key=False))
+    except msgpack.ExtraData as extra:  # a sealed message: the body, then its tag
+        body = shorten(extra.unpacked)
+        tag = f" +{len(extra.extra)} B tag"
     except Exception:
         body = f"<{len(payload)} B, not msgpack>"
-    return f"{key}: {body}"
+    return f"{key}: {body}{tag}"
 
 
 def _positive(name: str, raw: str | None, kind: type) -> Any:

@@ -11,6 +11,11 @@ hosts (start-up of hundreds of robot processes in seconds, not tens of seconds);
 to ``OUT/logs/<name>.log``. Hosts, the launcher and the world also exit on their own if the
 supervisor dies (they watch their parent).
 
+Every ending leaves a ``summary.json`` whose reason names the cause: the world writes it, and
+if the world could not (killed, crashed before writing) the supervisor writes it from the
+recording so far (``world killed (signal 9)``, ...; docs/reliability.md). The children get the
+run's secret (``runtime.auth``) in their environment; control and progress are sealed with it.
+
 The sweep runner calls :func:`run` from worker processes; ``smartswarm run`` is a thin CLI on it.
 """
 from __future__ import annotations
@@ -22,12 +27,13 @@ import subprocess
 import sys
 import threading
 import time as _time
+import traceback
 from typing import Callable
 
-from runtime import keys, wire
+from runtime import auth, keys, wire
 from runtime.transport import Transport, free_port
 from world.config import resolve
-from world.recording import write_config
+from world.recording import write_config, write_summary
 
 DEFAULT_PORT = 7447
 PROCESSES_PER_CORE = 128  # robots per core that still get one process each by default
@@ -74,7 +80,7 @@ def router_endpoint(port: int | None = None) -> str:
     return f"tcp/127.0.0.1:{port}"
 
 
-def _open_router(listen: str | None) -> tuple[str, Transport]:
+def _open_router(listen: str | None, lease: float | None = None) -> tuple[str, Transport]:
     """Open the embedded router at ``listen`` (or the default), else on a free port.
 
     Several runs may start at once (sweeps): a port found free can be taken meanwhile.
@@ -82,7 +88,7 @@ def _open_router(listen: str | None) -> tuple[str, Transport]:
     endpoint = listen or router_endpoint()
     for attempt in range(5):
         try:
-            return endpoint, Transport.router(endpoint)
+            return endpoint, Transport.router(endpoint, lease=lease)
         except Exception:
             if attempt == 4:
                 raise
@@ -93,14 +99,15 @@ def _open_router(listen: str | None) -> tuple[str, Transport]:
 class _Children:
     """The processes of one run; stops and reaps them all, whatever happened."""
 
-    def __init__(self, out_dir: str) -> None:
+    def __init__(self, out_dir: str, key: str) -> None:
         self.logs = os.path.join(out_dir, "logs")
         os.makedirs(self.logs, exist_ok=True)
         self.procs: dict[str, subprocess.Popen] = {}
+        self.key = key
 
     def spawn(self, name: str, argv: list[str]) -> subprocess.Popen:
         log = open(os.path.join(self.logs, f"{name}.log"), "wb")
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **{auth.ENV: self.key})
         try:
             proc = subprocess.Popen(
                 argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
@@ -225,22 +232,33 @@ def run(
     cfg = resolve(config, pack=pack)
     py = python or sys.executable
     os.makedirs(out_dir, exist_ok=True)
+    summary_path = os.path.join(out_dir, "summary.json")
+    if os.path.exists(summary_path):
+        os.remove(summary_path)  # an earlier run's: this run's ending writes its own
     restore = _sigterm_as_interrupt()
-    children = _Children(out_dir)
+    key = auth.new_key()
+    sealer = auth.Sealer(bytes.fromhex(key))
+    rejects = auth.Rejects("supervisor")
+    children = _Children(out_dir, key)
     tx = None
     interrupted = False
+    crashed: str | None = None
     try:
         if router:
             connect = router
             tx = Transport.client(connect, zenoh_config)
         else:
-            connect, tx = _open_router(listen)
+            connect, tx = _open_router(listen, cfg["world"]["lease"])
         if announce is not None:
             announce(connect)
         cfg["zenoh"] = {"connect": connect}
         path = os.path.join(os.path.abspath(out_dir), "config.json")
         write_config(out_dir, cfg)
         prog = tx.subscribe(keys.progress(cfg["run"]))
+
+        def control(msg: dict) -> None:
+            tx.put(keys.control(cfg["run"]), sealer.seal("control", wire.pack(msg)))
+
         extra = ["--zenoh-config", zenoh_config] if zenoh_config else []
         world = children.spawn("world", [py, "-m", "world", "--config", path,
                                          "--startup-timeout", str(startup_timeout), *extra])
@@ -257,12 +275,9 @@ def run(
         try:
             while world.poll() is None:
                 msg = prog.recv(timeout=0.25)
-                if msg is not None:
+                info = None if msg is None else _progress(sealer, rejects, msg[1])
+                if info is not None:
                     started = True
-                    try:
-                        info = wire.unpack(msg[1], "progress")
-                    except wire.WireError:
-                        continue
                     if progress is not None:
                         progress(info)
                 children.alive()  # reaps hosts that exited (a killed robot is no zombie)
@@ -272,14 +287,17 @@ def run(
                     if failed and now - sent >= 1.0:  # the world would wait until its timeout
                         # Repeated until the world ends: a host can fail before the world
                         # has subscribed to control, and a put nobody hears is lost.
-                        tx.put(keys.control(cfg["run"]), wire.pack({"cmd": "stop", "reason": failed}))
+                        control({"cmd": "stop", "reason": failed})
                         sent = now
         except KeyboardInterrupt:
             interrupted = True
-            tx.put(keys.control(cfg["run"]), wire.pack({"cmd": "stop"}))
-            deadline = _time.monotonic() + STOP_GRACE
-            while world.poll() is None and _time.monotonic() < deadline:
-                _time.sleep(0.05)
+            control({"cmd": "stop"})
+            _wait_exit(world, STOP_GRACE)
+        except Exception as exc:  # a bug here: the world still ends the run and says why
+            traceback.print_exc()
+            crashed = f"supervisor crashed: {type(exc).__name__}: {exc}"
+            control({"cmd": "stop", "reason": crashed})
+            _wait_exit(world, STOP_GRACE)
         children.stop(grace=STOP_GRACE if not interrupted else KILL_GRACE)
     except KeyboardInterrupt:
         interrupted = True
@@ -290,12 +308,86 @@ def run(
             if tx is not None:
                 tx.close()
             restore()
-    summary_path = os.path.join(out_dir, "summary.json")
-    if os.path.exists(summary_path):
-        with open(summary_path) as f:
+    return _summary(out_dir, cfg, children, interrupted, crashed, rejects)
+
+
+def _progress(sealer: auth.Sealer, rejects: auth.Rejects, data: bytes) -> dict | None:
+    """The world's progress message in ``data``, checked; None (counted) if it is not one."""
+    body = sealer.open("progress", data)
+    if body is None:
+        rejects.add("progress", "unauthenticated")
+        return None
+    try:
+        info = wire.unpack(body, "progress")
+    except wire.WireError as exc:
+        rejects.add("progress", "malformed", str(exc))
+        return None
+    for k in ("t", "time", "robots", "rsps"):
+        v = info.get(k)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            rejects.add("progress", "malformed", f"progress.{k}: expected a number")
+            return None
+    if not isinstance(info.get("states"), dict):
+        rejects.add("progress", "malformed", "progress.states: expected a map")
+        return None
+    return info
+
+
+def _lost_in(out_dir: str) -> list[int]:
+    """Robots the recording's ``lost`` events name."""
+    lost: set[int] = set()
+    try:
+        with open(os.path.join(out_dir, "events.jsonl")) as f:
+            for line in f:
+                if '"kind":"lost"' in line:
+                    try:
+                        lost.add(int(json.loads(line)["robot"]))
+                    except (ValueError, KeyError, TypeError):
+                        pass  # a line cut by the kill
+    except OSError:
+        pass
+    return sorted(lost)
+
+
+def _wait_exit(p: subprocess.Popen, grace: float) -> None:
+    end = _time.monotonic() + grace
+    while p.poll() is None and _time.monotonic() < end:
+        _time.sleep(0.05)
+
+
+def _summary(out_dir: str, cfg: dict, children: _Children, interrupted: bool,
+             crashed: str | None, rejects: auth.Rejects) -> dict:
+    """The run's summary: the world's ``summary.json`` (with what the supervisor dropped
+    added), or, when the world wrote none, one written here from the recording so far whose
+    reason names the cause."""
+    path = os.path.join(out_dir, "summary.json")
+    if os.path.exists(path):
+        with open(path) as f:
             summary = json.load(f)
+        if rejects.counts:
+            summary["rejected"] = auth.merge(summary.get("rejected") or {}, rejects.counts)
+            with open(path, "w") as f:
+                json.dump(summary, f, indent=1)
+                f.write("\n")
+        return summary
+    world = children.procs.get("world")
+    code = world.returncode if world is not None else None
+    if crashed:
+        reason = crashed
+    elif code is not None and code < 0 and not (interrupted and code == -signal.SIGTERM):
+        reason = f"world killed (signal {-code})"
+    elif interrupted:
+        reason = "interrupted"
+    elif code is None:
+        reason = "world did not start"
     else:
-        code = children.procs["world"].returncode if "world" in children.procs else None
-        summary = {"completed": False, "reason": "interrupted" if interrupted else f"world exited with {code}",
-                   "robots": len(cfg["robots"])}
+        reason = f"world exited with code {code} without a summary (see logs/world.log)"
+    lost = _lost_in(out_dir)
+    summary = {"completed": False, "reason": reason, "robots": len(cfg["robots"]),
+               "lost": lost, "degraded": bool(lost), "rejected": rejects.counts}
+    if os.path.exists(os.path.join(out_dir, "trajectory.csv")):
+        return write_summary(out_dir, summary)  # digest and metrics of what was recorded
+    with open(path, "w") as f:
+        json.dump(summary, f, indent=1)
+        f.write("\n")
     return summary

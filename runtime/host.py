@@ -9,7 +9,10 @@ step (``runtime.realtime``), and sends one ``act/<host>`` per step.
 It declares liveliness tokens for itself and for each of its robots, serves
 ``robot/<id>/state`` (the VM snapshot, msgpack) and exits cleanly, closing its zenoh session,
 when the world sends ``stop``, when the world's token disappears, when its parent process
-dies, or on SIGINT/SIGTERM. Malformed ticks are counted and dropped.
+dies, or on SIGINT/SIGTERM. Malformed, unauthenticated and replayed ticks are counted and
+dropped (``runtime.auth``; the counts ride on the acts to the world's summary). A host whose
+robots the world declared lost (it stalled past the deadlines or the liveliness lease) exits,
+saying so.
 """
 from __future__ import annotations
 
@@ -21,7 +24,7 @@ import threading
 import time as _time
 from typing import Callable
 
-from runtime import keys, signals, wire
+from runtime import auth, keys, signals, wire
 from runtime.hostcore import HostCore, ScriptError
 from runtime.idlegc import IdleGC
 from runtime.medium import Medium
@@ -72,6 +75,7 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
             print(f"host: --host {host!r} not in config; accepted: {', '.join(hosts)}", file=sys.stderr)
             return 2
         mine = set(int(i) for i in hosts[host]["robots"])
+        sealer = auth.Sealer(auth.key_from_env())
         core = HostCore(host, [r for r in cfg["robots"] if int(r["id"]) in mine],
                         seed=int(cfg["seed"]), medium=Medium.of_run(cfg))
     except (OSError, ValueError, KeyError, ScriptError) as exc:
@@ -85,7 +89,8 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
     realtime = cfg.get("clock", "lockstep") == "realtime"
     parent = os.getppid()
     lock = threading.Lock()  # snapshot queries arrive on zenoh's threads
-    transport = Transport.client(connect or cfg["zenoh"]["connect"], zenoh_config)
+    transport = Transport.client(connect or cfg["zenoh"]["connect"], zenoh_config,
+                                 lease=cfg["world"].get("lease"))
     try:
         ticks = transport.channel(keys.tick(run))
 
@@ -93,8 +98,10 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
             stopping.set()
             ticks.wake()
 
+        world = None  # the watch below may call check() before it returns
+
         def check() -> None:
-            while (ev := world.recv(timeout=0)) is not None:
+            while world is not None and (ev := world.recv(timeout=0)) is not None:
                 if ev[1] == b"0":
                     stop()  # the world is gone
             if os.getppid() != parent:
@@ -116,11 +123,16 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
         transport.token(keys.alive_host(run, host))  # last: the world starts on it
         if ready is not None:
             ready()
-        put = lambda data: transport.put(keys.act(run, host), data)  # noqa: E731
-        if realtime:
-            _realtime_loop(core, ticks, put, stopping, lock, float(cfg["dt"]))
-        else:
-            _lockstep_loop(core, ticks, put, stopping, lock)
+        act_key = keys.act(run, host)
+        put = lambda data: transport.put(act_key, sealer.seal("act", data))  # noqa: E731
+        inbox = _Ticks(core, sealer)
+        try:
+            if realtime:
+                _realtime_loop(core, inbox, ticks, put, stopping, lock, float(cfg["dt"]))
+            else:
+                _lockstep_loop(core, inbox, ticks, put, stopping, lock)
+        except _Lost as lost:
+            print(f"host {host}: {lost}; exiting", file=sys.stderr, flush=True)
         watch.stop()
     finally:
         with lock:
@@ -129,25 +141,57 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
     return 0
 
 
-def _decode(core: HostCore, data: bytes, bad: list[int]) -> wire.TickBatch | None:
-    """This host's tick routed from the world's state ``data``; None for a malformed one
-    (counted in ``bad[0]`` and said on stderr) or once every robot of the host is lost."""
-    try:
-        state = wire.decode_state(data)
-        if core.lost(state) and not state.stop:
+class _Lost(Exception):
+    """The world declared every robot of this host lost."""
+
+
+class _Ticks:
+    """Opens, decodes and routes the world's ticks for this host; counts what it drops."""
+
+    def __init__(self, core: HostCore, sealer: auth.Sealer) -> None:
+        self.core = core
+        self.sealer = sealer
+        self.rejects = auth.Rejects(f"host {core.name}")
+        self.last_t = -1
+
+    def decode(self, data: bytes) -> wire.TickBatch | None:
+        """This host's tick routed from the world's sealed state ``data``; None for a dropped
+        one. Raises :class:`_Lost` once the world lists every robot of the host as lost."""
+        core = self.core
+        body = self.sealer.open("tick", data)
+        if body is None:
+            self.rejects.add("tick", "unauthenticated")
             return None
-        return core.view(state)
-    except ValueError as exc:  # WireError, or a state without this host's robots
-        bad[0] += 1
-        print(f"host {core.name}: dropped malformed tick ({bad[0]}): {exc}", file=sys.stderr)
-        return None
+        try:
+            state = wire.decode_state(body)
+        except ValueError as exc:
+            self.rejects.add("tick", "malformed", str(exc))
+            return None
+        # Steps only go forward: an older tick (or this one again) is a replay; the stop
+        # tick may repeat the last step (a run stopped in the middle of it).
+        if state.t < self.last_t or (state.t == self.last_t and not state.stop):
+            self.rejects.add("tick", "replayed", f"step {state.t} after {self.last_t}")
+            return None
+        self.last_t = state.t
+        if core.lost(state) and not state.stop:
+            raise _Lost(f"the world declared its robots {core.ids.tolist()} lost at step {state.t}")
+        try:
+            return core.view(state)
+        except ValueError as exc:  # a state without this host's robots
+            self.rejects.add("tick", "malformed", str(exc))
+            return None
+
+    def answer(self, act: wire.ActBatch) -> bytes:
+        """``act`` encoded, with this host's counts of dropped messages."""
+        if self.rejects.counts:
+            act.rejected = self.rejects.counts
+        return wire.encode_act(act)
 
 
-def _lockstep_loop(core: HostCore, ticks, put, stopping: threading.Event,  # noqa: ANN001
-                   lock: threading.Lock) -> None:
+def _lockstep_loop(core: HostCore, inbox: _Ticks, ticks, put,  # noqa: ANN001
+                   stopping: threading.Event, lock: threading.Lock) -> None:
     """One step per world tick, answered at once; garbage is collected after the answer,
     while the world steps (``runtime.idlegc``), not inside the step."""
-    bad = [0]
     with IdleGC() as idle:
         while not stopping.is_set():
             data = ticks.recv()
@@ -155,31 +199,30 @@ def _lockstep_loop(core: HostCore, ticks, put, stopping: threading.Event,  # noq
                 break
             if not data:
                 continue  # a wake
-            tick = _decode(core, data, bad)
+            tick = inbox.decode(data)
             if tick is None:
                 continue
             if tick.stop:
                 break
             with lock:
                 act = core.step(tick)
-            put(wire.encode_act(act))
+            put(inbox.answer(act))
             idle.collect()
 
 
-def _realtime_loop(core: HostCore, ticks, put, stopping: threading.Event,  # noqa: ANN001
-                   lock: threading.Lock, period: float) -> None:
+def _realtime_loop(core: HostCore, inbox: _Ticks, ticks, put,  # noqa: ANN001
+                   stopping: threading.Event, lock: threading.Lock, period: float) -> None:
     """Step every ``period`` s of wall time on whatever the world delivered meanwhile.
 
     The clock starts when the world's first delivery arrives (the world starts when every
     host is up). A step ends when its act is encoded; a late one is reported to the world as
     ``deadline_missed`` events of each robot of this host (``missed`` this time, ``total``).
     """
-    bad = [0]
     first = None
     while first is None and not stopping.is_set():
         data = ticks.recv()
         if data and not stopping.is_set():
-            first = _decode(core, data, bad)
+            first = inbox.decode(data)
     if first is None or first.stop:
         return
     clock = PeriodClock(period, _time.monotonic())
@@ -193,7 +236,7 @@ def _realtime_loop(core: HostCore, ticks, put, stopping: threading.Event,  # noq
         while (data := ticks.try_recv()) is not None:
             if not data:
                 continue  # a wake (stop) or an empty sample
-            tick = _decode(core, data, bad)
+            tick = inbox.decode(data)
             if tick is not None:
                 pending.append(tick)
         if any(tk.stop for tk in pending) or stopping.is_set():
@@ -206,7 +249,7 @@ def _realtime_loop(core: HostCore, ticks, put, stopping: threading.Event,  # noq
         tick.t, tick.time = k, round(k * period, 9)
         with lock:
             act = core.step(tick)
-        data = wire.encode_act(act)
+        data = inbox.answer(act)
         deadline = clock.deadline()
         missed = clock.finish(_time.monotonic())
         if missed:
@@ -215,7 +258,7 @@ def _realtime_loop(core: HostCore, ticks, put, stopping: threading.Event,  # noq
                                                 "periods": clock.periods, "late": late,
                                                 "period": k}] for rid in ids]
             act.events.extend(events)
-            data = wire.encode_act(act)
+            data = inbox.answer(act)
         put(data)
 
 

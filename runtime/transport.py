@@ -36,7 +36,7 @@ def free_port(host: str = "127.0.0.1") -> int:
 
 
 def _config(mode: str, endpoints_key: str, endpoints: list[str], config_file: str | None,
-            extra: dict | None = None) -> zenoh.Config:
+            extra: dict | None = None, lease: float | None = None) -> zenoh.Config:
     if config_file:
         cfg = zenoh.Config.from_file(config_file)
     else:
@@ -46,6 +46,8 @@ def _config(mode: str, endpoints_key: str, endpoints: list[str], config_file: st
         cfg.insert_json5("mode", json.dumps(mode))
     if endpoints:
         cfg.insert_json5(endpoints_key, json.dumps(endpoints))
+    if lease is not None:  # the session is dropped after this long without a word from it
+        cfg.insert_json5("transport/link/tx/lease", json.dumps(max(1, round(lease * 1000))))
     return cfg
 
 
@@ -98,19 +100,24 @@ class Transport:
         self.closed = False
 
     @classmethod
-    def client(cls, connect: str, config_file: str | None = None) -> "Transport":
-        """A client session of the router at ``connect`` (e.g. ``tcp/127.0.0.1:7447``)."""
-        return cls(_config("client", "connect/endpoints", [connect] if connect else [], config_file))
+    def client(cls, connect: str, config_file: str | None = None,
+               lease: float | None = None) -> "Transport":
+        """A client session of the router at ``connect`` (e.g. ``tcp/127.0.0.1:7447``);
+        ``lease`` (s): its liveliness lease (zenoh's default, 10 s, if None)."""
+        return cls(_config("client", "connect/endpoints", [connect] if connect else [], config_file,
+                           lease=lease))
 
     @classmethod
-    def router(cls, listen: str, config_file: str | None = None) -> "Transport":
-        """A router session listening on ``listen`` (admin space on).
+    def router(cls, listen: str, config_file: str | None = None,
+               lease: float | None = None) -> "Transport":
+        """A router session listening on ``listen`` (admin space on; ``lease`` as for
+        :meth:`client`).
 
         Not zenoh's ``transport/unicast/lowlatency`` mode: it was faster for small lockstep
         messages but cannot fragment, and a packed host's tick exceeds one batch (64 KiB).
         """
         return cls(_config("router", "listen/endpoints", [listen], config_file,
-                           {"adminspace/enabled": True}))
+                           {"adminspace/enabled": True}, lease=lease))
 
     def __enter__(self) -> "Transport":
         return self

@@ -113,6 +113,9 @@ class ActBatch:
     events: list[list[Any]] = field(default_factory=list)
     done: list[list[Any]] = field(default_factory=list)
     errors: list[list[Any]] = field(default_factory=list)
+    # Messages this host dropped so far, ``{kind: {why: count}}`` (``runtime.auth.Rejects``);
+    # on the wire only when not empty.
+    rejected: dict[str, dict[str, int]] = field(default_factory=dict)
 
 
 def _unpack(data: bytes, what: str) -> dict:
@@ -290,22 +293,21 @@ def _flat(msg: dict, key: str, dtype: np.dtype, what: str) -> np.ndarray:
 
 def encode_act(b: ActBatch) -> bytes:
     """Pack one host's answer."""
-    return msgpack.packb(
-        {
-            "v": VERSION,
-            "t": int(b.t),
-            "host": b.host,
-            "ids": np.ascontiguousarray(b.ids, dtype=_I32).tobytes(),
-            "cmd": np.ascontiguousarray(b.cmd, dtype=_F32).tobytes(),
-            "pkt": b.pkt,
-            "status": b.status,
-            "events": b.events,
-            "done": b.done,
-            "errors": b.errors,
-        },
-        use_bin_type=True,
-        default=_plain,
-    )
+    msg = {
+        "v": VERSION,
+        "t": int(b.t),
+        "host": b.host,
+        "ids": np.ascontiguousarray(b.ids, dtype=_I32).tobytes(),
+        "cmd": np.ascontiguousarray(b.cmd, dtype=_F32).tobytes(),
+        "pkt": b.pkt,
+        "status": b.status,
+        "events": b.events,
+        "done": b.done,
+        "errors": b.errors,
+    }
+    if b.rejected:
+        msg["rejected"] = b.rejected
+    return msgpack.packb(msg, use_bin_type=True, default=_plain)
 
 
 def _plain(obj: Any) -> Any:
@@ -334,17 +336,29 @@ def decode_act(data: bytes) -> ActBatch:
             raise WireError(f"{w}.pkt: expected bytes or nil per robot")
     status = _list(msg, "status", n, w)
     for st in status:
-        if st is not None and type(st) is not dict:
-            raise WireError(f"{w}.status: expected a map or nil per robot")
+        if st is not None and (type(st) is not dict or not _str_keys(st)):
+            raise WireError(f"{w}.status: expected a map with string keys or nil per robot")
     events = _list(msg, "events", None, w)
-    if not all(isinstance(e, list) and len(e) == 3 and isinstance(e[2], dict) for e in events):
-        raise WireError(f"{w}.events: expected [robot, kind, fields] entries")
+    if not all(type(e) is list and len(e) == 3 and type(e[0]) is int and type(e[1]) is str
+               and type(e[2]) is dict and _str_keys(e[2]) for e in events):
+        raise WireError(f"{w}.events: expected [robot id, kind, {{field: value}}] entries")
     done = _list(msg, "done", None, w)
     errors = _list(msg, "errors", None, w)
     for name, lst in (("done", done), ("errors", errors)):
-        if not all(isinstance(e, list) and len(e) == 2 for e in lst):
-            raise WireError(f"{w}.{name}: expected [robot, text] entries")
-    return ActBatch(t, host, ids, cmd, pkt, status, events, done, errors)
+        if not all(type(e) is list and len(e) == 2 and type(e[0]) is int and type(e[1]) is str
+                   for e in lst):
+            raise WireError(f"{w}.{name}: expected [robot id, text] entries")
+    rejected = msg.get("rejected", {})
+    if not (type(rejected) is dict and all(
+            type(k) is str and type(v) is dict and all(
+                type(why) is str and type(c) is int and c >= 0 for why, c in v.items())
+            for k, v in rejected.items())):
+        raise WireError(f"{w}.rejected: expected {{kind: {{reason: count}}}}")
+    return ActBatch(t, host, ids, cmd, pkt, status, events, done, errors, rejected)
+
+
+def _str_keys(d: dict) -> bool:
+    return all(type(k) is str for k in d)
 
 
 def pack(obj: dict) -> bytes:

@@ -18,8 +18,13 @@ VERSION = 1
 DT = 0.1  # s, one control step
 WORLD_DEFAULTS: dict[str, Any] = {
     "model": "khepera", "radius": 0.0704, "vmax": 0.10, "range": 4.0, "loss": 0.0,
-    "range_noise": 0.0, "record_every": 10, "deadline": 10.0,
+    "range_noise": 0.0, "record_every": 10, "deadline": 2.5, "misses_lost": 5, "lease": 10.0,
 }
+# world.deadline (s): how long the world waits for a host's act each step; a host late is
+# reported (deadline_missed) and, after world.misses_lost misses in a row, declared lost.
+# world.lease (s): zenoh's liveliness lease: a process silent that long (paused, hung, cut
+# off) loses its tokens and is lost. deadline < lease, so a stall is first reported late; with
+# misses_lost * deadline >= lease a pause shorter than the lease is late, not lost.
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 CLOCKS = ("lockstep", "realtime")  # DESIGN.md "Two clocks"; lockstep is the default
 
@@ -84,8 +89,12 @@ def resolve(partial: dict, *, pack: int | None = None, run: str | None = None) -
         raise ConfigError(f"world.{unknown[0]}: unknown field; accepted: {', '.join(WORLD_DEFAULTS)}")
     if world["model"] not in MODELS:
         raise ConfigError(f"world.model: {world['model']!r}; accepted: {', '.join(MODELS)}")
-    for key in ("radius", "vmax", "range", "deadline"):
+    for key in ("radius", "vmax", "range", "deadline", "lease"):
         world[key] = _num(f"world.{key}", world[key], 0.0, lo_open=True)
+    world["misses_lost"] = _int("world.misses_lost", world["misses_lost"], 1)
+    if world["deadline"] >= world["lease"]:
+        raise ConfigError(f"world.deadline: {world['deadline']} s; accepted: less than "
+                          f"world.lease ({world['lease']} s), so a stall is reported late first")
     world["loss"] = _num("world.loss", world["loss"], 0.0, 1.0)
     world["range_noise"] = _num("world.range_noise", world["range_noise"], 0.0)
     world["record_every"] = _int("world.record_every", world["record_every"], 1)

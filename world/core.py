@@ -181,7 +181,8 @@ class WorldCore:
             "completed": bool(completed), "reason": reason, "sim_seconds": round(self.time, 6),
             "steps": self.t, "wall_seconds": round(wall, 3), "robots": self.n,
             "robot_steps_per_second": round(self.t * self.n / wall, 1) if wall > 0 else 0.0,
-            "lost": sorted(self.dead), "errors": self.errors, "deadline_misses": self.deadline_misses,
+            "lost": sorted(self.dead), "degraded": bool(self.dead),
+            "errors": self.errors, "deadline_misses": self.deadline_misses,
             "done": {str(k): v for k, v in sorted(self.done.items())},
         }
 

@@ -15,18 +15,16 @@ Missed deadlines are counted, not hidden: hosts report theirs as ``deadline_miss
 (recorded in ``events.jsonl``), the world counts its own late periods, and ``summary.json``
 gets ``clock``, ``deadline_misses`` (robot periods without a step done in time),
 ``deadline_misses_by_robot``, ``robot_periods``, ``missed_deadline_pct`` and
-``world_late_periods``. A host silent for ``world.deadline`` s (in world periods) counts as
-lost.
+``world_late_periods``. A host silent for ``world.misses_lost`` times ``world.deadline`` s (in
+world periods) counts as lost.
 """
 from __future__ import annotations
 
-import sys
 import time as _time
 from collections import deque
 
 import numpy as np
 
-from runtime import keys, wire
 from runtime.realtime import PeriodClock
 from runtime.wire import ActBatch
 from world.core import WorldCore
@@ -130,14 +128,12 @@ class RealtimeWorld(WorldProcess):
             if not data:
                 self._events()  # a wake: liveliness or control
                 continue
-            try:
-                core.take(wire.decode_act(data), now)  # type: ignore[attr-defined]
-            except (wire.WireError, ValueError) as exc:
-                self.malformed += 1
-                print(f"world: dropped malformed act ({self.malformed}): {exc}", file=sys.stderr)
+            act = self.accept(data)
+            if act is not None:
+                core.take(act, now)  # type: ignore[attr-defined]
 
     def _publish(self) -> None:
-        self.tx.put(keys.tick(self.run), wire.encode_state(self.core.state()))
+        self.put_tick(self.core.state())
 
     def run_clock(self, t0: float) -> tuple[bool, str] | None:
         """Real time: one period per dt of wall time until the run ends or a stop (None)."""
@@ -145,7 +141,8 @@ class RealtimeWorld(WorldProcess):
         dt = float(self.cfg["dt"])
         last = t0
         clock = self.clock = PeriodClock(dt, _time.monotonic())
-        silent = max(1, int(round(self.deadline / dt)))  # periods
+        silent_s = self.deadline * self.misses_lost
+        silent = max(1, int(round(silent_s / dt)))  # periods
         for host in core.live_hosts():
             core.last_act[host] = core.t  # type: ignore[attr-defined]
         self._publish()
@@ -166,7 +163,7 @@ class RealtimeWorld(WorldProcess):
                 # Counted in the world's periods, so a world that fell behind (no
                 # drain for a while) does not take every host for silent.
                 if core.t - core.last_act.get(host, core.t) > silent:  # type: ignore[attr-defined]
-                    core.mark_lost(host, f"no act for {self.deadline} s")
+                    core.mark_lost(host, f"no act for {silent_s} s")
             end = core.finished()
             if end is not None:
                 return end

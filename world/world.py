@@ -8,10 +8,13 @@ over zenoh (through ``runtime.transport``). It waits until every host's liveline
 then per step publishes one ``tick`` (the state every host routes its robots from) and waits
 for every ``act/<host>`` up to
 ``world.deadline`` seconds. A host that misses the deadline is reported (``deadline_missed``)
-and its robots get a zero command; a host whose token disappears, or that misses
-``MISSES_LOST`` deadlines in a row, is declared lost. Progress goes out about twice a second on
-``progress``; ``control`` ``{"cmd": "stop"}``, SIGINT or SIGTERM end the run early. At the end
-the hosts get a ``stop`` tick and ``summary.json`` is written (then the process exits).
+and its robots get a zero command; a host whose token disappears (zenoh's liveliness lease,
+``world.lease``), or that misses ``world.misses_lost`` deadlines in a row, is declared lost.
+Progress goes out about twice a second on ``progress``; ``control`` ``{"cmd": "stop"}``, SIGINT or SIGTERM end the run early. At the end
+the hosts get a ``stop`` tick and ``summary.json`` is written (then the process exits), also
+when the world fails: its reason then names the cause (``world crashed: <exception>``,
+``supervisor gone``, ``interrupted`` only for SIGINT/SIGTERM; docs/reliability.md). Every
+message in and out is sealed with the run's secret (``runtime.auth``).
 """
 from __future__ import annotations
 
@@ -21,15 +24,17 @@ import os
 import sys
 import threading
 import time as _time
+import traceback
 from typing import Callable
 
-from runtime import keys, signals, wire
+import numpy as np
+
+from runtime import auth, keys, signals, wire
 from runtime.idlegc import IdleGC
 from world.core import WorldCore
 from world.recording import Recorder
 
 PROGRESS_EVERY = 0.5  # s wall
-MISSES_LOST = 3  # consecutive missed deadlines after which a host counts as lost
 
 
 class _DeadlineTimer(threading.Thread):
@@ -89,8 +94,13 @@ class WorldProcess:
         self.tx = transport
         self.stopping = stopping
         self.deadline = float(cfg["world"]["deadline"])
+        self.misses_lost = int(cfg["world"].get("misses_lost", 5))
+        self.sealer = auth.Sealer(auth.key_from_env())
+        self.rejects = auth.Rejects("world")
+        self.host_rejects: dict[str, dict] = {}  # per host, what it dropped (from its acts)
         self.core = self.make_core(cfg, Recorder(out_dir, cfg, config_written=True))
         self.stop_reason = "interrupted"
+        self.parent = os.getppid()  # the supervisor; a world whose parent changed is orphaned
         # The hot path: a channel read in this thread. Anything that must interrupt the wait
         # for acts (deadline, lost host, stop) wakes it with an empty payload.
         self.acts = transport.channel(keys.acts(self.run), wake_key=keys.act(self.run, "_wake"),
@@ -101,7 +111,6 @@ class WorldProcess:
         self.timer = _DeadlineTimer(self.acts.wake)
         self.up: set[str] = set()
         self.misses: dict[str, int] = {}
-        self.malformed = 0
         self.idle = IdleGC()
 
     def make_core(self, cfg: dict, recorder: Recorder) -> WorldCore:
@@ -126,14 +135,49 @@ class WorldProcess:
         while (ev := self.hosts_alive.recv(timeout=0)) is not None:
             self._alive(ev)
         while (msg := self.control.recv(timeout=0)) is not None:
+            body = self.sealer.open("control", msg[1])
+            if body is None:
+                self.rejects.add("control", "unauthenticated")
+                continue
             try:
-                ctl = wire.unpack(msg[1], "control")
-                if ctl.get("cmd") == "stop":
-                    if isinstance(ctl.get("reason"), str):
-                        self.stop_reason = ctl["reason"]
-                    self.stopping.set()
-            except wire.WireError:
-                self.malformed += 1
+                ctl = wire.unpack(body, "control")
+            except wire.WireError as exc:
+                self.rejects.add("control", "malformed", str(exc))
+                continue
+            if ctl.get("cmd") != "stop":
+                self.rejects.add("control", "malformed", f"control.cmd: {ctl.get('cmd')!r}, "
+                                 "accepted: stop")
+                continue
+            if isinstance(ctl.get("reason"), str):
+                self.stop_reason = ctl["reason"]
+            self.stopping.set()
+
+    def accept(self, data: bytes) -> wire.ActBatch | None:
+        """The act in the sealed ``data`` if it is authentic, well formed and for the robots
+        of its host; else None, counted (so a bad act never takes a host's place)."""
+        body = self.sealer.open("act", data)
+        if body is None:
+            self.rejects.add("act", "unauthenticated")
+            return None
+        try:
+            act = wire.decode_act(body)
+        except wire.WireError as exc:
+            self.rejects.add("act", "malformed", str(exc))
+            return None
+        idx = self.core.hosts.get(act.host)
+        if idx is None or not np.array_equal(act.ids, self.core.ids[idx]):
+            self.rejects.add("act", "wrong_robots", f"host {act.host!r}, robots "
+                             f"{act.ids.tolist()[:8]}")
+            return None
+        if act.rejected:
+            self.host_rejects[act.host] = act.rejected
+        return act
+
+    def put_tick(self, state: wire.StateBatch) -> None:
+        self.tx.put(keys.tick(self.run), self.sealer.seal("tick", wire.encode_state(state)))
+
+    def put_progress(self, info: dict) -> None:
+        self.tx.put(keys.progress(self.run), self.sealer.seal("progress", wire.pack(info)))
 
     def wait_hosts(self, timeout: float) -> bool:
         names = set(self.core.hosts)
@@ -149,7 +193,7 @@ class WorldProcess:
 
     def step(self) -> None:
         core = self.core
-        self.tx.put(keys.tick(self.run), wire.encode_state(core.state()))
+        self.put_tick(core.state())
         self.idle.collect()  # while the hosts step
         waiting = set(core.live_hosts())
         got: dict[str, wire.ActBatch | None] = {}
@@ -165,16 +209,11 @@ class WorldProcess:
                     self._events()
                     waiting &= set(core.live_hosts())
                     continue
-                try:
-                    act = wire.decode_act(data)
-                except wire.WireError as exc:
-                    self.malformed += 1
-                    print(f"world: dropped malformed act ({self.malformed}): {exc}", file=sys.stderr)
-                    continue
-                if act.t != core.t or act.host not in waiting:
-                    continue  # a late answer to an earlier step
-                got[act.host] = act
-                waiting.discard(act.host)
+                self._take(data, waiting, got)
+            # A world paused past the deadline finds the acts sent meanwhile queued: they
+            # were in time.
+            while waiting and not self.stopping.is_set() and (data := self.acts.try_recv()):
+                self._take(data, waiting, got)
         finally:
             self.waiting = False
             self.timer.arm(None)
@@ -186,8 +225,15 @@ class WorldProcess:
             self.misses[host] = 0
         core.apply(got)
         for host, n in self.misses.items():
-            if n >= MISSES_LOST and host in core.live_hosts():
+            if n >= self.misses_lost and host in core.live_hosts():
                 core.mark_lost(host, f"missed {n} deadlines")
+
+    def _take(self, data: bytes, waiting: set[str], got: dict) -> None:
+        act = self.accept(data)
+        if act is None or act.t != self.core.t or act.host not in waiting:
+            return  # dropped, or a late answer to an earlier step
+        got[act.host] = act
+        waiting.discard(act.host)
 
     def loop(self, startup_timeout: float) -> dict:
         """Wait for the hosts, run the clock (:meth:`run_clock`), end the run; the summary.
@@ -199,13 +245,19 @@ class WorldProcess:
                 reason = self.stop_reason if self.stopping.is_set() else "hosts did not start"
             else:
                 t0 = _time.perf_counter()
-                self.tx.put(keys.progress(self.run), wire.pack(self.core.progress(0.0)))  # started
+                self.put_progress(self.core.progress(0.0))  # started
                 end = self.run_clock(t0)
                 if end is not None:
                     completed, reason = end
             if self.stopping.is_set() and reason == "interrupted":
                 reason = self.stop_reason
+        except Exception as exc:  # the summary says what happened, then the error is raised
+            traceback.print_exc()
+            completed, reason = False, f"world crashed: {type(exc).__name__}: {exc}"
+            raise
         finally:
+            if os.getppid() != self.parent and not reason.startswith("world crashed"):
+                completed, reason = False, "supervisor gone"  # its router went with it
             summary = self.end(completed, reason, t0, self.end_extra())
         return summary
 
@@ -234,21 +286,22 @@ class WorldProcess:
         now = _time.perf_counter()
         if now - last < PROGRESS_EVERY:
             return last
-        self.tx.put(keys.progress(self.run), wire.pack(self.core.progress(now - t0)))
+        self.put_progress(self.core.progress(now - t0))
         return now
 
     def end(self, completed: bool, reason: str, t0: float, extra: dict | None = None) -> dict:
         """Stop every host, record the last step, write ``summary.json`` (plus ``extra``
         fields) and publish the final progress; the summary."""
         core = self.core
-        self.tx.put(keys.tick(self.run), wire.encode_state(core.state(stop=True)))
+        self.put_tick(core.state(stop=True))
         core.record()
         wall = _time.perf_counter() - t0
         base = core.summary(completed, reason, wall)
-        base["malformed_acts"] = self.malformed
+        base["rejected"] = auth.merge(self.rejects.counts, *self.host_rejects.values())
+        base["malformed_acts"] = base["rejected"].get("act", {}).get("malformed", 0)
         base.update(extra or {})
         summary = core.recorder.finish(base)
-        self.tx.put(keys.progress(self.run), wire.pack({**core.progress(wall), "final": True}))
+        self.put_progress({**core.progress(wall), "final": True})
         return summary
 
 
@@ -260,13 +313,19 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as exc:
         print(f"world: error: --config: {exc}", file=sys.stderr)
         return 2
+    try:
+        auth.key_from_env()
+    except auth.AuthError as exc:
+        print(f"world: error: {exc}", file=sys.stderr)
+        return 2
     stopping = threading.Event()
     signals.block()  # the main thread blocks in zenoh: signals go to a watch thread
     from runtime.transport import Transport
 
     out_dir = os.path.dirname(os.path.abspath(args.config))
     parent = os.getppid()
-    tx = Transport.client(args.connect or cfg["zenoh"]["connect"], args.zenoh_config)
+    tx = Transport.client(args.connect or cfg["zenoh"]["connect"], args.zenoh_config,
+                          lease=cfg["world"].get("lease"))
     world = None
     try:
         tx.token(keys.alive_world(cfg["run"]))

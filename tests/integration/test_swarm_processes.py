@@ -108,7 +108,7 @@ def test_host_failing_at_startup_stops_the_run(tmp_path):
 
 def test_missed_deadlines_are_reported_then_the_host_is_lost(tmp_path):
     cfg = probe_config(n=3, max_time=3.0)
-    cfg["world"]["deadline"] = 0.4
+    cfg["world"].update(deadline=0.4, misses_lost=3)
     for r in cfg["robots"]:
         r["script"] = os.path.join(os.path.dirname(PROBE), "sleeper.py")
     cfg["robots"][2]["role"] = "sleeper"
@@ -152,7 +152,7 @@ def test_children_exit_when_the_supervisor_is_killed(tmp_path):
             sup.kill()
             sup.wait()
     summary = json.loads((out / "summary.json").read_text())
-    assert not summary["completed"] and summary["reason"] in ("interrupted", "lost robots")
+    assert not summary["completed"] and summary["reason"] == "supervisor gone"
 
 
 def test_packed_hosts_route_dense_swarms(tmp_path):
@@ -167,8 +167,9 @@ def test_packed_hosts_route_dense_swarms(tmp_path):
 
 
 def test_garbage_on_the_tick_key_is_counted_and_dropped(tmp_path):
-    """Anyone on the router can publish on the shared ``tick`` key: every host drops what does
-    not decode, says so in its log, and the run goes on to the same trajectory."""
+    """Anyone on the router can publish on the shared ``tick`` key: every host drops what is
+    not sealed with the run's secret, says so in its log, counts it in the summary, and the
+    run goes on to the same trajectory."""
     import threading
 
     from runtime.transport import Transport, free_port
@@ -196,7 +197,8 @@ def test_garbage_on_the_tick_key_is_counted_and_dropped(tmp_path):
     assert summary["completed"] and summary["steps"] == 30 and summary["lost"] == []
     assert summary["trajectory_sha256"] == clean["trajectory_sha256"]
     logs = [(tmp_path / "run" / "logs" / f"h{i}.log").read_text() for i in range(3)]
-    assert all("dropped malformed tick" in log for log in logs)
+    assert all("dropped unauthenticated tick" in log for log in logs)
+    assert summary["rejected"]["tick"]["unauthenticated"] > 0
     assert processes_mentioning(str(tmp_path)) == []
 
 
