@@ -89,8 +89,8 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
     realtime = cfg.get("clock", "lockstep") == "realtime"
     parent = os.getppid()
     lock = threading.Lock()  # snapshot queries arrive on zenoh's threads
-    transport = Transport.client(connect or cfg["zenoh"]["connect"], zenoh_config,
-                                 lease=cfg["world"].get("lease"))
+    lease = cfg["world"].get("lease")
+    transport = Transport.client(connect or cfg["zenoh"]["connect"], zenoh_config, lease=lease)
     try:
         ticks = transport.channel(keys.tick(run))
 
@@ -102,10 +102,14 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
 
         def check() -> None:
             while world is not None and (ev := world.recv(timeout=0)) is not None:
-                if ev[1] == b"0":
-                    stop()  # the world is gone
-            if os.getppid() != parent:
-                stop()  # the supervisor is gone: do not linger as an orphan
+                if ev[1] == b"0" and not stopping.is_set():
+                    print(f"host {host}: the world's liveliness token is gone (the run ended, "
+                          f"or this host was cut off or paused past the {lease} s lease and the "
+                          "world declared it lost); exiting", file=sys.stderr, flush=True)
+                    stop()
+            if os.getppid() != parent and not stopping.is_set():
+                print(f"host {host}: the supervisor is gone; exiting", file=sys.stderr, flush=True)
+                stop()  # do not linger as an orphan
 
         world = transport.watch(keys.alive_world(run), notify=check)
 
@@ -173,8 +177,8 @@ class _Ticks:
             self.rejects.add("tick", "replayed", f"step {state.t} after {self.last_t}")
             return None
         self.last_t = state.t
-        if core.lost(state) and not state.stop:
-            raise _Lost(f"the world declared its robots {core.ids.tolist()} lost at step {state.t}")
+        if core.lost(state):  # also on the stop tick: a host back too late says so too
+            raise _Lost(f"the world declared its robots {core.ids.tolist()} lost (step {state.t})")
         try:
             return core.view(state)
         except ValueError as exc:  # a state without this host's robots
