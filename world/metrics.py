@@ -16,6 +16,9 @@ A recording directory holds ``config.json``, ``robots.csv``, ``trajectory.csv``,
 - movement speed (m/s): displacement of the worker centroid from t_s to t_f over t_f − t_s.
 - completion and failure reasons, and counts of faults, errors, lost robots, missed deadlines.
 
+Over the survivors: a robot the world declared lost (its ``lost`` event) leaves the state times
+at the time it was lost, is not waited for by "every guide", and is not among the N workers.
+
 :func:`summarize` gives the ``states`` and ``distortion`` fields of ``summary.json`` (the
 recorder calls it when a run ends); :func:`run_metrics` gives one flat row per run for tables.
 """
@@ -191,7 +194,26 @@ def state_intervals(rec: Recording, role: str = "guide") -> dict[int, list[tuple
     end = rec.end_time
     for robot, (state, t) in current.items():
         out[robot].append((state, t, max(t, end)))
+    # A lost robot's last state ends when it was lost: the dead do not count in the metrics.
+    for robot, t_lost in lost_times(rec).items():
+        if robot in out:
+            out[robot] = [(s, a, min(b, t_lost)) for s, a, b in out[robot] if a < t_lost]
     return out
+
+
+def lost_times(rec: Recording) -> dict[int, float]:
+    """Robot id -> the time (s) the world declared it lost (its ``lost`` event)."""
+    lost: dict[int, float] = {}
+    for ev in rec.events:
+        if ev["kind"] == "lost" and isinstance(ev.get("robot"), int):
+            lost.setdefault(int(ev["robot"]), float(ev.get("time", 0.0)))
+    return lost
+
+
+def survivors(rec: Recording, ids: np.ndarray, t: float) -> np.ndarray:
+    """Those of ``ids`` not lost at or before time ``t`` (s)."""
+    lost = lost_times(rec)
+    return np.array([i for i in ids if lost.get(int(i), math.inf) > t], dtype=np.int64)
 
 
 def _union_length(intervals: list[tuple[float, float]]) -> float:
@@ -229,13 +251,15 @@ def all_in_state_time(rec: Recording, state: str, start: float = 0.0,
     intervals = state_intervals(rec)
     if not intervals:
         return None
+    lost = lost_times(rec)
     # Candidate instants are entries into the state; check each in time order.
     entries = sorted(a for ivs in intervals.values() for s, a, _ in ivs
                      if s == state and start <= a < end)
     for t in entries:
-        # Intervals are half-open [enter, leave); a zero-length last one still counts.
+        # Intervals are half-open [enter, leave); a zero-length last one still counts. Guides
+        # lost by then are not waited for.
         if all(any(s == state and (a <= t < b or a == t == b) for s, a, b in ivs)
-               for ivs in intervals.values()):
+               for r, ivs in intervals.items() if lost.get(r, math.inf) > t):
             return t
     return None
 
@@ -289,7 +313,7 @@ def stage_starts(rec: Recording) -> list[float]:
 
 
 def _workers_distortion(rec: Recording, t_s: float | None, t_f: float) -> float | None:
-    workers = rec.ids_with_role("worker")
+    workers = survivors(rec, rec.ids_with_role("worker"), t_f)
     if t_s is None or len(workers) == 0:
         return None
     a, b = rec.positions(t_s, workers), rec.positions(t_f, workers)
@@ -319,7 +343,7 @@ def distortion_of(rec: Recording) -> dict[str, Any]:
 def movement_speed(rec: Recording) -> float | None:
     """Speed (m/s) of the worker centroid between t_s and t_f, or None without a movement phase."""
     t_s, t_f = _distortion_window(rec)
-    workers = rec.ids_with_role("worker")
+    workers = survivors(rec, rec.ids_with_role("worker"), t_f)
     if t_s is None or t_f <= t_s or len(workers) == 0:
         return None
     a = np.nanmean(rec.positions(t_s, workers), axis=0)

@@ -158,3 +158,27 @@ def test_malformed_trajectory_is_a_one_line_error(tmp_path):
         fh.write("10,1.0,zz,0,0,0\n")
     with pytest.raises(metrics.RecordingError, match="trajectory.csv"):
         metrics.load_recording(out)
+
+
+def test_metrics_are_over_the_survivors(tmp_path):
+    # Guide 5 is lost at 30 s in shaping_setup, worker 3 at 15 s (then it drifts away, as a
+    # dead robot's last recorded poses may): neither counts in the state times, in "every
+    # guide in movement" or in the workers' distortion.
+    def xy(t):
+        w3 = [9.0 + max(0.0, t - 10.0), 9.0]
+        return np.array([[0, 0], [1, 0], [0, 1], w3, [5, 5], [6, 6]], dtype=float)
+
+    extra = [
+        {"step": 150, "time": 15.0, "robot": 3, "kind": "lost", "host": "h3", "why": "x"},
+        {"step": 300, "time": 30.0, "robot": 5, "kind": "lost", "host": "h5", "why": "x"},
+        {"step": 1200, "time": 120.0, "robot": 4, "kind": "status", "state": "movement"},
+    ]
+    out = write_recording(tmp_path / "r", workers=4, guides=2, steps=2000, xy=xy,
+                          extra_events=extra, completed=False, reason="timeout",
+                          timeline=[(0.0, "task_allocation"), (10.0, "shaping_setup")])
+    s = metrics.summarize(out)
+    assert s["states"]["shaping_setup"] == pytest.approx(110.0)  # guide 4's 10 .. 120
+    assert s["states"]["movement"] == pytest.approx(80.0)
+    assert s["distortion"]["t_s"] == pytest.approx(120.0)  # the surviving guide is in movement
+    assert s["distortion"]["raw"] == pytest.approx(0.0, abs=1e-9)  # workers 0..2 kept still
+    assert metrics.lost_times(metrics.load_recording(out)) == {3: 15.0, 5: 30.0}
