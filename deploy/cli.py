@@ -15,6 +15,7 @@ import sys
 # Subcommand modules, in the order `smartswarm --help` lists them.
 COMMANDS: list[str] = [
     "deploy.cmd_run",
+    "deploy.cmd_faults",
     "deploy.cmd_tap",
     "deploy.cmd_sweep",
     "deploy.cmd_cpprop",
