@@ -145,3 +145,21 @@ def test_exit_codes():
     assert exit_code({"completed": False, "reason": "world crashed: ValueError: x"}) == 4
     assert exit_code({"completed": False, "reason": "supervisor gone"}) == 4
     assert exit_code({"completed": False, "reason": "interrupted"}) == 130
+
+
+def test_faults_lists_cases_and_rejects_bad_ones(capsys, tmp_path):
+    from deploy.cmd_faults import CASES, table
+
+    assert main(["faults", "--list"]) == 0
+    listed = capsys.readouterr().out
+    assert all(c.name in listed for c in CASES) and len(CASES) >= 13
+    assert main(["faults", "--case", "nope", "--out", str(tmp_path / "f")]) == 2
+    _one_line_error(capsys, "--case")
+    assert main(["faults", "--limit", "-1", "--out", str(tmp_path / "f")]) == 2
+    _one_line_error(capsys, "--limit")
+    assert main(["faults", "--mission", "no-such", "--out", str(tmp_path / "f")]) == 2
+    _one_line_error(capsys, "mission")
+    assert not (tmp_path / "f").exists()
+    md = table([{"case": "kill-world", "reason": "world killed (signal 9)", "completed": False,
+                 "distortion": 1.234, "wall_s": 3.0, "exit": 4}])
+    assert "| kill-world | world killed (signal 9) | False | - | - | - | 1.23 | 3.00 | 4 |" in md

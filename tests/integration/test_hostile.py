@@ -192,3 +192,30 @@ def test_a_killed_world_still_leaves_a_summary_naming_it(tmp_path):
     assert summary["reason"] == "world killed (signal 9)" and not summary["completed"]
     assert len(summary["trajectory_sha256"]) == 64  # the recording so far, digested
     wait_for(lambda: processes_mentioning(str(out)) == [], 30, "every child to exit")
+
+
+def test_a_lost_member_is_forgotten_and_the_survivors_complete_degraded(tmp_path):
+    """Liveliness -> the world's ``lost`` -> every tick's dead list -> ``robot.lost`` and
+    barriers that forget the dead -> completed by the survivors, degraded, exit 3."""
+    waiter = os.path.join(os.path.dirname(PROBE), "barrier_waiter.py")
+    out = tmp_path / "run"
+    sup = subprocess.Popen(
+        [sys.executable, "-m", "deploy", "run", "--script", waiter, "--workers", "4",
+         "--max-time", "100000", "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        traj = out / "trajectory.csv"
+        wait_for(lambda: traj.exists() and traj.stat().st_size > 1_000, 90, "the run to step")
+        assert not any(e["kind"] == "passed" for e in _events(out))  # waiting for robot 3
+        os.kill(_host_pids(out, "h3")[0], signal.SIGKILL)
+        _, err = sup.communicate(timeout=120)
+    finally:
+        if sup.poll() is None:
+            sup.kill()
+            sup.communicate()
+    assert sup.returncode == 3, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["completed"] and summary["degraded"] and summary["lost"] == [3]
+    passed = {e["robot"]: e["lost"] for e in _events(out) if e["kind"] == "passed"}
+    assert passed == {0: [3], 1: [3], 2: [3]}
+    wait_for(lambda: processes_mentioning(str(out)) == [], 30, "every child to exit")
