@@ -145,9 +145,17 @@ def test_a_pause_shorter_than_the_lease_is_late_not_lost(tmp_path):
     def missed_twice(out):
         return sum(e["kind"] == "deadline_missed" for e in _events(out)) >= 2
 
+    def answering_again(out):
+        ev = _events(out)
+        last_miss = max(e["step"] for e in ev if e["kind"] == "deadline_missed")
+        return any(e["kind"] == "nbr" and e["robot"] == 1 and e["step"] > last_miss + 10
+                   for e in ev)
+
     summary, out = _paused_run(tmp_path, "short", missed_twice,
-                               {"deadline": 0.5, "misses_lost": 40, "lease": 30.0})
-    assert summary["completed"] and summary["lost"] == [] and not summary["degraded"]
+                               {"deadline": 0.5, "misses_lost": 40, "lease": 30.0},
+                               until=answering_again)
+    assert summary["reason"] == "interrupted"
+    assert summary["lost"] == [] and not summary["degraded"]
     assert summary["deadline_misses"] >= 2
     log = (out / "logs" / "h1.log").read_text()
     assert "lost" not in log and "Traceback" not in log
