@@ -208,6 +208,10 @@ class Guide(Script):
     # --- the state machine ---------------------------------------------------------------------
 
     def step(self, robot: Robot) -> None:
+        if robot.pose is None:
+            # no localization fix yet (a physical robot before its first odometry): wait
+            self.tracker.announce(self.phase.value)
+            return
         self._sense(robot)
         p = robot.pose
         self.know.observe(robot.step_count, (p.x, p.y, p.theta), self._workers_xy(),

@@ -86,6 +86,8 @@ def main(args: argparse.Namespace) -> int:
     from deploy.robot import STARTS, RobotOptions, mission_config, run_robot
     from world.config import DEFAULT_CONNECT, ConfigError
 
+    from runtime import auth
+
     rid = int_arg("id", args.id, 0)
     raw = load_options(args.config)
     for flag, accepted in (("driver", DRIVERS), ("start", STARTS)):
@@ -118,5 +120,9 @@ def main(args: argparse.Namespace) -> int:
         except ImportError as exc:
             raise UsageError(f"--driver ros2: {exc}; install the extra: pip install "
                              "'smartswarm[ros2]'") from None
+    try:
+        auth.key_from_env()  # the lab's secret: the robot seals its acts with it
+    except auth.AuthError as exc:
+        raise UsageError(f"{exc}; on a robot, set it to the lab's secret (docs/robots.md)") from None
     return run_robot(cfg, rid, RobotOptions(**raw))
 

@@ -51,6 +51,8 @@ def main(args: argparse.Namespace) -> int:
     if not args.bridge:
         raise UsageError("--bridge: required (a simulated world runs under `smartswarm run`); "
                          "accepted: --bridge")
+    from runtime import auth
+
     lost_after = _seconds("lost-after", args.lost_after)
     startup = _seconds("startup-timeout", args.startup_timeout)
     seed = int_arg("seed", args.seed, 0)
@@ -58,6 +60,10 @@ def main(args: argparse.Namespace) -> int:
         cfg = mission_config(args.mission, run=args.run, seed=seed)
     except (MissionError, ConfigError) as exc:
         raise UsageError(str(exc)) from None
+    try:
+        auth.key_from_env()  # the lab's secret: the bridge checks the robots' acts with it
+    except auth.AuthError as exc:
+        raise UsageError(f"{exc}; for a bridge, set it to the lab's secret (docs/robots.md)") from None
     connect = args.router or DEFAULT_CONNECT
     out_dir = args.out or os.path.join("runs", f"{_time.strftime('%Y%m%d-%H%M%S')}-{cfg['run']}")
     print(f"bridge {cfg['run']}: waiting for {len(cfg['robots'])} robots on {connect}, "

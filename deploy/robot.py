@@ -34,7 +34,7 @@ from typing import Callable
 
 import numpy as np
 
-from runtime import keys, signals, wire
+from runtime import auth, keys, signals, wire
 from runtime.hostcore import HostCore, ScriptError
 from runtime.rab import RabMedium, encode_beacon
 from runtime.realtime import PeriodClock
@@ -230,13 +230,17 @@ class _Loop:
         self.dt, self.driver, self.tx, self.radios, self.ends = dt, driver, tx, radios, ends
         self.medium, self.opts, self.stopping, self.lock, self.out = medium, opts, stopping, lock, out
         self.radio_key, self.act_key = keys.radio(run, self.rid), keys.act(run, core.name)
+        self.sealer = auth.Sealer(auth.key_from_env())
         self.why: str | None = None
         self.paused = self.stale = 0
 
     def _ended(self) -> bool:
         while (msg := self.ends.recv(timeout=0)) is not None:
+            body = self.sealer.open("control", msg[1])  # an end is a control message
+            if body is None:
+                continue  # not the bridge's: nobody else may end the run
             try:
-                _, reason = decode_end(msg[1])
+                _, reason = decode_end(bytes(body))
             except RobotWireError:
                 continue
             self.why = f"run ended: {reason}"
@@ -306,7 +310,7 @@ class _Loop:
             act.events.append([rid, "deadline_missed", {
                 "missed": missed, "total": clock.missed, "periods": clock.periods,
                 "late": round(_time.monotonic() - deadline, 6), "period": k}])
-        self.tx.put(self.act_key, wire.encode_act(act))
+        self.tx.put(self.act_key, self.sealer.seal("act", wire.encode_act(act)))
         if report:
             st = self.vm.robot.status.get("state", "-")
             ps = "-" if pose is None else f"({pose[0]:.3f}, {pose[1]:.3f}, {pose[2]:.2f})"

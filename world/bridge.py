@@ -159,7 +159,7 @@ class BridgeWorld(RealtimeWorld):
         return None
 
     def end(self, completed: bool, reason: str, t0: float, extra: dict | None = None) -> dict:
-        self.tx.put(keys.end(self.run), encode_end(completed, reason))
+        self.tx.put(keys.end(self.run), self.sealer.seal("control", encode_end(completed, reason)))
         extra = {**(extra or {}), "malformed_reports": self.bad_reports}
         return super().end(completed, reason, t0, extra)
 

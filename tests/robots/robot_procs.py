@@ -17,11 +17,12 @@ import pytest
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(os.path.dirname(HERE))
-SQUARE6 = os.path.join(HERE, "square6.toml")
+SQUARE6 = os.path.join(REPO, "agents", "missions", "square-6.toml")
 SQUARE6_QUICK = os.path.join(HERE, "square6-quick.toml")
 
 
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), "integration"))
+from runtime import auth  # noqa: E402
 from integration_helpers import wait_for  # noqa: E402  (one poll-until helper for every test)
 
 
@@ -33,6 +34,9 @@ class Procs:
         os.makedirs(logdir, exist_ok=True)
         self.prefix = prefix or []  # e.g. ["ip", "netns", "exec", "ns1"]
         self.procs: dict[str, subprocess.Popen] = {}
+        # the lab's secret, shared by every process of the test: robots seal their acts with
+        # it and the bridge checks them (docs/security.md)
+        self.key = auth.new_key()
 
     def smartswarm(self, name: str, *args: str, prefix: list[str] | None = None) -> subprocess.Popen:
         """Start ``python -m deploy.cli ARGS`` (this checkout first on the path)."""
@@ -41,7 +45,7 @@ class Procs:
         return self.spawn(name, argv)
 
     def spawn(self, name: str, argv: list[str]) -> subprocess.Popen:
-        env = dict(os.environ, PYTHONUNBUFFERED="1",
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **{auth.ENV: self.key},
                    PYTHONPATH=REPO + os.pathsep + os.environ.get("PYTHONPATH", ""))
         with open(self.log_path(name), "wb") as log:
             p = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log,

@@ -2,7 +2,7 @@
 
     python tests/robots/run_square6.py [--mission FILE] [--out DIR] [--noise S] [--drift F]
 
-Runs the mission (default tests/robots/square6.toml: 4 workers, 2 guides, 1 m) twice: as six
+Runs the mission (default agents/missions/square-6.toml: 4 workers, 2 guides, 1 m) twice: as six
 `smartswarm robot` processes with fake robots and the bridge world on a real router in real
 time (several minutes of wall time), and in lockstep simulation (`smartswarm run --inprocess`,
 same seed); then prints both runs' per-state times, distortion and end time side by side.

@@ -2,7 +2,7 @@
 
 Real processes on a real router on loopback, in real time. The mission is the short variant of
 the lab square (tests/robots/square6-quick.toml, about two minutes of wall time); the full
-square6.toml runs behind `python tests/robots/run_square6.py` (the figures in docs/robots.md).
+square-6 runs behind `python tests/robots/run_square6.py` (the figures in docs/robots.md).
 """
 import pytest
 
