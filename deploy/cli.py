@@ -21,6 +21,8 @@ COMMANDS: list[str] = [
     "deploy.cmd_report",
     "deploy.cmd_replay",
     "deploy.cmd_bench",
+    "deploy.cmd_view",
+    "deploy.cmd_export",
 ]
 
 

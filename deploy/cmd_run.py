@@ -49,6 +49,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--inprocess", action="store_true",
                    help="run every robot inside this process, without zenoh (same results)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--view", action="store_true",
+                   help="serve the live web viewer of the run on localhost (URL printed at start)")
+    p.add_argument("--view-port", help="with --view: TCP port on 127.0.0.1 (default 8765; 0: any free)")
     p.set_defaults(func=main)
 
 
@@ -196,9 +199,15 @@ def main(args: argparse.Namespace) -> int:
 
     head = f"run {resolved['run']}: {len(resolved['robots'])} robots"
 
+    from deploy.cmd_view import live_bridge
+
+    view = live_bridge(args, resolved)  # --view: checked before anything starts
+
     def announce(router: str) -> None:
         print(f"{head} on {len(resolved['hosts'])} host process(es), router {router}, out {out_dir}",
               flush=True)
+        if view is not None:
+            print(f"viewer: {view.attach(router)}", flush=True)
 
     if args.inprocess:
         from world.inprocess import run_inprocess
@@ -212,8 +221,12 @@ def main(args: argparse.Namespace) -> int:
     else:
         from deploy.supervisor import run
 
-        summary = run(resolved, out_dir, router=args.router, zenoh_config=args.zenoh_config,
-                      progress=show, announce=announce)
+        try:
+            summary = run(resolved, out_dir, router=args.router, zenoh_config=args.zenoh_config,
+                          progress=show, announce=announce)
+        finally:
+            if view is not None:
+                view.close()
     if tty and not args.quiet:
         print()
     print_summary(summary, out_dir)

@@ -155,6 +155,14 @@ class Transport:
         self._resources.append(sub)
         return Channel(self, wake_key or key, sub)
 
+    def latest(self, key: str, capacity: int = 1) -> "Channel":
+        """Like :meth:`channel`, but a full queue drops its oldest sample instead of holding
+        zenoh back: for observers (the viewer) that must never slow the run. ``try_recv``
+        until ``None`` gives the newest of the last ``capacity`` samples."""
+        sub = self.session.declare_subscriber(key, zenoh.handlers.RingChannel(capacity))
+        self._resources.append(sub)
+        return Channel(self, key, sub)
+
     def watch(self, key: str, notify: Callable[[], None] | None = None) -> Subscription:
         """Liveliness of ``key``: queued ``(token key, b"1")`` on appear, ``b"0"`` on loss.
 

@@ -1,0 +1,1 @@
+"""The web viewer of recordings and live runs, and the MCAP export (``smartswarm view``, ``smartswarm export``)."""

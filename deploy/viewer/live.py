@@ -1,0 +1,177 @@
+"""The live feed of a running swarm, from its own zenoh traffic.
+
+:class:`LiveFeed` subscribes (on its own zenoh session) to the world's per-step ``tick``
+(every robot's pose, ``runtime.wire.StateBatch``) and to the hosts' ``act/*`` answers (their
+robots' status changes and events), both through ring buffers that drop the oldest sample
+when full (``Transport.latest``): the feed never holds zenoh back, so a slow viewer cannot
+slow the run. :meth:`LiveFeed.pump`, called at the viewer's frame rate, keeps only the newest
+tick and turns it into one compact frame (``deploy.viewer.data.pack_frame``). A click on a
+robot queries its ``robot/<id>/state`` (the VM snapshot its host serves).
+"""
+from __future__ import annotations
+
+import collections
+import threading
+from typing import Any
+
+import numpy as np
+
+from deploy.viewer.data import Labels, base_meta, label_of, pack_frame
+from runtime import keys, wire
+
+ACT_RING = 4096  # act messages kept between two pumps (status changes past this are lost)
+QUERY_TIMEOUT = 2.0  # s for a robot's state query
+
+
+def find_runs(transport: Any, timeout: float = 2.0) -> list[str]:
+    """Run ids whose world is alive on the router (from the worlds' liveliness tokens)."""
+    import time as _time
+
+    sub = transport.watch(f"{keys.ROOT}/*/alive/world")
+    runs: set[str] = set()
+    end = _time.monotonic() + timeout
+    while _time.monotonic() < end:
+        ev = sub.recv(timeout=0.1)
+        if ev is not None and ev[1] == b"1":
+            runs.add(ev[0].split("/")[1])
+            end = min(end, _time.monotonic() + 0.3)  # the history comes in one burst
+    return sorted(runs)
+
+
+class LiveFeed:
+    """The live state of run ``run`` on ``transport`` (a ``runtime.transport.Transport``).
+
+    ``config`` (the run config, optional) gives roles and the mission overlay; without it,
+    roles and statuses come from one ``robot/*/state`` query (:meth:`seed`).
+    """
+
+    def __init__(self, transport: Any, run: str, config: dict[str, Any] | None = None) -> None:
+        self.tx = transport
+        self.run = run
+        self.config = dict(config or {"run": run})
+        self.lock = threading.Lock()
+        self.labels = Labels()
+        self.code: dict[int, int] = {}
+        self.status: dict[int, dict[str, Any]] = {}
+        self.roles: dict[int, str] = {int(r["id"]): str(r.get("role", "worker"))
+                                      for r in self.config.get("robots") or []}
+        self.ids: list[int] = sorted(self.roles)
+        self.events: collections.deque = collections.deque(maxlen=50)
+        self.progress: dict[str, Any] = {}
+        self.malformed = 0
+        self.frames = 0
+        self.step: int | None = None
+        self.ended = False
+        self._last: tuple | None = None  # step, time, ids, xy, theta of the newest frame
+        self.version = 0  # bumped when labels, roles or progress change (meta re-sent)
+        self._ticks = transport.latest(keys.tick(run), 1)
+        self._acts = transport.latest(keys.acts(run), ACT_RING)
+        self._progress = transport.subscribe(keys.progress(run))
+
+    def seed(self) -> None:
+        """Roles and current statuses of every robot from their ``robot/*/state`` snapshots
+        (for a feed attached to a run already going, without its config)."""
+        for _key, data in self.tx.get(keys.robot_state(self.run, "*"), timeout=5.0):
+            try:
+                snap = wire.unpack(data, "state").get("state") or {}
+                rid = int(snap["id"])
+            except (wire.WireError, KeyError, TypeError, ValueError):
+                self.malformed += 1
+                continue
+            with self.lock:
+                self.roles.setdefault(rid, str(snap.get("role", "worker")))
+                self._set_status(rid, snap.get("status") or {})
+                self.version += 1
+
+    def _set_status(self, rid: int, changed: dict[str, Any]) -> None:
+        st = self.status.setdefault(rid, {})
+        st.update(changed)
+        lab = label_of(st)
+        n_before = len(self.labels.names)
+        self.code[rid] = self.labels.of(lab) if lab else 0
+        if len(self.labels.names) != n_before:
+            self.version += 1
+
+    def _drain(self) -> None:
+        while (data := self._acts.try_recv()) is not None:
+            if not data:
+                continue
+            try:
+                act = wire.decode_act(data)
+            except wire.WireError:
+                self.malformed += 1
+                continue
+            for rid, st in zip(act.ids.tolist(), act.status):
+                if st:
+                    self._set_status(rid, st)
+            for robot, kind, fields in act.events:
+                self.events.append({"step": act.t, "robot": robot, "kind": kind, **fields})
+        while (msg := self._progress.recv(timeout=0)) is not None:
+            try:
+                self.progress = wire.unpack(msg[1], "progress")
+            except wire.WireError:
+                self.malformed += 1
+                continue
+            self.ended = self.ended or bool(self.progress.get("final"))
+            self.version += 1
+
+    def pump(self) -> bytes | None:
+        """Take in what came since the last call; the newest tick as a frame, or None."""
+        with self.lock:
+            self._drain()
+            latest = None
+            while (data := self._ticks.try_recv()) is not None:
+                if data:
+                    latest = data
+            if latest is None:
+                return None
+            try:
+                state = wire.decode_state(latest)
+            except wire.WireError:
+                self.malformed += 1
+                return None
+            ids = state.ids.tolist()
+            if ids != self.ids:
+                self.ids = ids
+                self.version += 1
+            codes = np.fromiter((self.code.get(i, 0) for i in ids), dtype=np.uint8, count=len(ids))
+            self.step = state.t
+            self._last = (state.t, state.time, ids, state.xy.copy(), state.theta.copy())
+            self.frames += 1
+            self.ended = self.ended or state.stop
+            return pack_frame(state.t, state.time, state.ids, state.xy, state.theta, codes)
+
+    def meta(self) -> dict[str, Any]:
+        with self.lock:
+            ids = list(self.ids)
+            roles = [self.roles.get(i, "robot") for i in ids]
+            m = base_meta(self.config, ids, roles)
+            m.update({"mode": "live", "labels": list(self.labels.names),
+                      "progress": dict(self.progress), "ended": self.ended,
+                      "malformed": self.malformed, "events": list(self.events)[-10:],
+                      "version": self.version})
+        return m
+
+    def robot(self, rid: int) -> dict[str, Any] | None:
+        """The robot's VM snapshot from its host (``robot/<id>/state``), or None."""
+        for _key, data in self.tx.get(keys.robot_state(self.run, rid), timeout=QUERY_TIMEOUT):
+            try:
+                snap = wire.unpack(data, "state").get("state")
+            except wire.WireError:
+                self.malformed += 1
+                continue
+            if isinstance(snap, dict):
+                snap["pose"] = self._pose(rid)
+                snap["source"] = f"live: {keys.robot_state(self.run, rid)}"
+                return snap
+        return None
+
+    def _pose(self, rid: int) -> dict[str, Any] | None:
+        """Robot ``rid``'s pose (m, rad) in the newest frame, with its step and time."""
+        with self.lock:
+            if self._last is None or rid not in self._last[2]:
+                return None
+            t, time, ids, xy, theta = self._last
+            k = ids.index(rid)
+            return {"x": round(float(xy[k, 0]), 6), "y": round(float(xy[k, 1]), 6),
+                    "theta": round(float(theta[k]), 6), "step": t, "time": round(time, 6)}

@@ -1,0 +1,64 @@
+// The run's figures so far, computed in the page from the frames it has (recorded or live):
+// time per guide state (the union over guides, as world/metrics.py: a state counts while at
+// least one guide is in it; at frame resolution) and the distortion of the workers since the
+// first frame with every guide in "movement" (Υ = (1/N) Σ_i Σ_{j≠i} | |x_ij(t_s)| − |x_ij(t)| |).
+
+export class StateClock {
+  constructor(meta) {
+    this.guides = meta.roles.map((r, i) => (r === "guide" ? i : -1)).filter((i) => i >= 0);
+    this.reset(meta);
+  }
+  reset(meta) {
+    this.meta = meta;
+    this.seconds = new Map(); // label -> s
+    this.lastTime = null;
+    this.lastPresent = [];
+  }
+  // add the frame at time t (frames in time order)
+  add(t, codes) {
+    if (this.lastTime !== null && t > this.lastTime) {
+      for (const c of this.lastPresent) {
+        const name = this.meta.labels[c];
+        this.seconds.set(name, (this.seconds.get(name) || 0) + (t - this.lastTime));
+      }
+    }
+    const present = new Set();
+    for (const i of this.guides) if (codes[i]) present.add(codes[i]);
+    this.lastPresent = [...present].filter((c) => this.meta.labels[c] !== "done");
+    this.lastTime = t;
+  }
+  allIn(codes, label) {
+    if (!this.guides.length) return false;
+    const c = this.meta.labels.indexOf(label);
+    return c > 0 && this.guides.every((i) => codes[i] === c);
+  }
+}
+
+export function workerIndex(meta) {
+  return meta.roles.map((r, i) => (r === "worker" ? i : -1)).filter((i) => i >= 0);
+}
+
+export function distortion(ws, xs0, ys0, xs, ys) {
+  const n = ws.length;
+  if (n < 2) return 0;
+  let sum = 0;
+  for (let a = 0; a < n; a++) {
+    const i = ws[a];
+    for (let b = a + 1; b < n; b++) {
+      const j = ws[b];
+      const d0 = Math.hypot(xs0[j] - xs0[i], ys0[j] - ys0[i]);
+      const d1 = Math.hypot(xs[j] - xs[i], ys[j] - ys[i]);
+      const d = Math.abs(d0 - d1);
+      if (Number.isFinite(d)) sum += d;
+    }
+  }
+  return (2 * sum) / n;
+}
+
+export function centroidOf(ws, xs, ys) {
+  let sx = 0, sy = 0, k = 0;
+  for (const i of ws) {
+    if (Number.isFinite(xs[i]) && Number.isFinite(ys[i])) { sx += xs[i]; sy += ys[i]; k++; }
+  }
+  return k ? [sx / k, sy / k] : null;
+}
