@@ -15,7 +15,9 @@ loop in a background thread (for ``smartswarm run --view``) or in the caller's.
 from __future__ import annotations
 
 import asyncio
+import os
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +29,15 @@ from world.recording import dumps
 
 STATIC = Path(__file__).with_name("static")
 MAX_FPS = 10.0  # live frames per second at most
+NICE = 10  # the viewer's threads run at this niceness: the run's processes come first
+
+
+def lower_priority() -> None:
+    """Lower the calling thread's CPU priority (Linux nice is per thread; best effort)."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), NICE)
+    except (AttributeError, OSError):
+        pass
 
 
 class _Client:
@@ -62,6 +73,7 @@ def make_app(source: RecordingView | LiveFeed, max_fps: float = MAX_FPS) -> web.
     app = web.Application()
     live = isinstance(source, LiveFeed)
     clients: set[_Client] = set()
+    last: list[bytes | None] = [None]  # the newest live frame, for a browser that connects
     page = (STATIC / "index.html").read_bytes()
 
     async def index(_: web.Request) -> web.Response:
@@ -101,7 +113,7 @@ def make_app(source: RecordingView | LiveFeed, max_fps: float = MAX_FPS) -> web.
         sock = web.WebSocketResponse(heartbeat=20.0)
         await sock.prepare(request)
         client = _Client(sock)
-        client.offer(app["last_frame"], dumps(source.meta()))
+        client.offer(last[0], dumps(source.meta()))
         clients.add(client)
         task = asyncio.create_task(client.sender())
         try:
@@ -113,29 +125,33 @@ def make_app(source: RecordingView | LiveFeed, max_fps: float = MAX_FPS) -> web.
             task.cancel()
         return sock
 
-    async def pump(app_: web.Application) -> None:
+    async def pump() -> None:
         loop = asyncio.get_running_loop()
         version = -1
-        while True:
-            # decoding a 1000-robot tick takes a few ms: off the event loop
-            frame = await loop.run_in_executor(None, source.pump)
-            meta_text = None
-            if source.version != version:
-                version = source.version
-                meta_text = dumps(source.meta())
-            if frame is not None:
-                app_["last_frame"] = frame
-            if frame is not None or meta_text is not None:
-                for c in list(clients):
-                    c.offer(frame, meta_text)
-            await asyncio.sleep(1.0 / max_fps)
+        # decoding a 1000-robot tick takes a few ms: off the event loop, in a thread that
+        # yields the CPU to the run
+        pool = ThreadPoolExecutor(1, thread_name_prefix="viewer-pump", initializer=lower_priority)
+        try:
+            while True:
+                frame = await loop.run_in_executor(pool, source.pump)
+                meta_text = None
+                if source.version != version:
+                    version = source.version
+                    meta_text = dumps(source.meta())
+                if frame is not None:
+                    last[0] = frame
+                if frame is not None or meta_text is not None:
+                    for c in list(clients):
+                        c.offer(frame, meta_text)
+                await asyncio.sleep(1.0 / max_fps)
+        finally:
+            pool.shutdown(wait=False)
 
     async def start_pump(app_: web.Application) -> Any:
-        task = asyncio.create_task(pump(app_))
+        task = asyncio.create_task(pump())
         yield
         task.cancel()
 
-    app["last_frame"] = None
     app.router.add_get("/", index)
     app.router.add_get("/api/meta", meta)
     app.router.add_get("/api/frames", frames)
@@ -171,6 +187,7 @@ class ViewerServer:
         error: list[BaseException] = []
 
         def main() -> None:
+            lower_priority()
             loop = asyncio.new_event_loop()
             self._loop = loop
             try:

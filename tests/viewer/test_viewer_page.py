@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from viewer_helpers import chromium_or_skip, record, trajectory
+from viewer_helpers import chromium_or_skip, open_page, record, trajectory
 
 
 @pytest.fixture(scope="module")
@@ -17,25 +17,16 @@ def recorded(tmp_path_factory):
 @pytest.fixture(scope="module")
 def page(recorded):
     chromium_or_skip()
-    from playwright.sync_api import sync_playwright
-
-    from deploy.viewer.browser import launch
     from deploy.viewer.data import RecordingView
     from deploy.viewer.server import ViewerServer
 
     server = ViewerServer(RecordingView(recorded), 0)
     url = server.start()
-    with sync_playwright() as p:
-        browser = launch(p)
-        try:
-            pg = browser.new_page(viewport={"width": 1200, "height": 800})
-            pg.goto(url)
-            pg.wait_for_function("window.viewer && window.viewer.ready && window.viewer.robotsDrawn > 0",
-                                 timeout=60_000)
+    try:
+        with open_page(url, "window.viewer && window.viewer.ready && window.viewer.robotsDrawn > 0") as pg:
             yield pg
-        finally:
-            browser.close()
-            server.stop()
+    finally:
+        server.stop()
 
 
 def positions(page) -> dict[int, tuple[float, float]]:

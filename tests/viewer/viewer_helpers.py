@@ -2,9 +2,11 @@
 headless system Chromium (not a conftest: names must not clash with other folders)."""
 from __future__ import annotations
 
+import contextlib
 import csv
 import os
 from collections import defaultdict
+from typing import Iterator
 
 import pytest
 
@@ -37,3 +39,22 @@ def chromium_or_skip() -> str:
         return find_chromium()
     except BrowserError as exc:
         pytest.skip(f"no browser: {exc}")
+
+
+@contextlib.contextmanager
+def open_page(url: str, until: str, timeout: float = 120.0) -> Iterator[object]:
+    """A Playwright page of a headless system Chromium at ``url``, once the JS ``until`` holds."""
+    chromium_or_skip()
+    from playwright.sync_api import sync_playwright
+
+    from deploy.viewer.browser import launch
+
+    with sync_playwright() as p:
+        browser = launch(p)
+        try:
+            page = browser.new_page(viewport={"width": 1200, "height": 800})
+            page.goto(url)
+            page.wait_for_function(until, timeout=timeout * 1000)
+            yield page
+        finally:
+            browser.close()

@@ -1,0 +1,81 @@
+"""LiveFeed over a real zenoh router: the newest tick wins, statuses come from acts, and
+malformed messages are counted and dropped."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from deploy.viewer.data import unpack_frame
+from deploy.viewer.live import LiveFeed, find_runs
+from runtime import keys, wire
+from runtime.transport import Transport, free_port
+
+RUN = "rtest"
+
+
+def _state(t: int, n: int = 5) -> bytes:
+    ids = np.arange(n, dtype=np.int32)
+    xy = np.column_stack([np.full(n, float(t)), np.arange(n, dtype=float)])
+    return wire.encode_state(wire.StateBatch(t, t * 0.1, ids, xy, np.zeros(n), np.zeros(0, np.int32), []))
+
+
+def _act(t: int, status: list) -> bytes:
+    n = len(status)
+    return wire.encode_act(wire.ActBatch(t, "h0", np.arange(n, dtype=np.int32), np.zeros((n, 2), np.float32),
+                                         [None] * n, status, [[1, "allocated", {"target": 2}]]))
+
+
+def _pump_until(feed: LiveFeed, cond, timeout: float = 30.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        frame = feed.pump()
+        if cond(frame):
+            return frame
+        time.sleep(0.05)
+    raise AssertionError("the feed never got there")
+
+
+def test_newest_tick_wins_and_garbage_is_dropped():
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with Transport.router(endpoint) as router, Transport.client(endpoint) as pub, \
+            Transport.client(endpoint) as sub:
+        router.token(keys.alive_world(RUN))
+        assert find_runs(sub) == [RUN]
+        cfg = {"run": RUN, "robots": [{"id": i, "role": "guide" if i == 1 else "worker"} for i in range(5)]}
+        feed = LiveFeed(sub, RUN, cfg)
+        probe = sub.channel(keys.tick(RUN))  # tells when this session has every tick
+        deadline = time.monotonic() + 30
+        while not router.get(f"@/*/router/subscriber/{keys.tick(RUN)}") and time.monotonic() < deadline:
+            time.sleep(0.05)  # until the router knows the subscriptions
+        pub.put(keys.act(RUN, "h0"), _act(0, [None, {"state": "shaping", "phase": "x"}, None, None, None]))
+        pub.put(keys.tick(RUN), b"\x93garbage")
+        for t in range(1, 101):
+            pub.put(keys.tick(RUN), _state(t))
+        last, deadline = -1, time.monotonic() + 30
+        while last < 100 and time.monotonic() < deadline:
+            data = probe.try_recv()
+            if data is None:
+                time.sleep(0.01)
+                continue
+            try:
+                last = wire.decode_state(data).t
+            except wire.WireError:
+                pass
+        assert last == 100
+        # every tick is here: the ring kept the newest, no backlog of older ones
+        got = []
+        frame = _pump_until(feed, lambda f: f is not None and got.append(unpack_frame(f)[0]) is None
+                            and got[-1] == 100)
+        assert all(s >= 99 for s in got) and feed.frames == len(got) <= 2
+        step, tm, ids, pose, codes = unpack_frame(frame)
+        assert ids.tolist() == [0, 1, 2, 3, 4] and tm == 10.0
+        assert pose[:, 0].tolist() == [100.0] * 5 and pose[:, 1].tolist() == [0, 1, 2, 3, 4]
+        assert feed.labels.names[codes[1]] == "shaping" and codes[0] == 0
+        assert feed.pump() is None  # nothing new
+        assert list(feed.events)[-1]["kind"] == "allocated"
+        pub.put(keys.act(RUN, "h0"), b"not msgpack at all")
+        pub.put(keys.tick(RUN), b"\x81\xa1v\x07")  # a map, wrong version
+        _pump_until(feed, lambda f: feed.malformed >= 2)
+        meta = feed.meta()
+        assert meta["mode"] == "live" and meta["roles"][1] == "guide" and meta["malformed"] >= 2
