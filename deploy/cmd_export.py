@@ -15,7 +15,9 @@ from deploy.cli import UsageError
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("export", help="export a recording (MCAP for Foxglove)",
-                              description=__doc__.split("\n\n")[0].strip("`") + ".")
+                              description="Write a recording as MCAP with Foxglove schemas: "
+                              "poses (PosesInFrame, SceneUpdate), per-robot status (JSON), events "
+                              "(Log). Log times: simulated seconds since the run's start.")
     p.add_argument("dir", help="a run's out dir (trajectory.csv, events.jsonl, ...)")
     p.add_argument("--mcap", required=True, metavar="FILE", help="the MCAP file to write")
     p.set_defaults(func=main)

@@ -22,7 +22,9 @@ DEFAULT_PORT = 8765
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "view", help="web viewer of a recording, or of a live run (--router)",
-        description=__doc__.split("\n\n")[0].strip("`") + ". Positions in m, time in s.")
+        description="Serve the viewer page of a recording (DIR) on 127.0.0.1 until Ctrl-C, or "
+        "with --router of a swarm running on that zenoh router; --screenshot saves a PNG of the "
+        "recording at --time and exits. Positions in m, time in s (simulated).")
     p.add_argument("dir", nargs="?", default=None, help="a run's out dir (trajectory.csv, ...)")
     p.add_argument("--port", help=f"TCP port on 127.0.0.1 (default {DEFAULT_PORT}; 0: any free)")
     p.add_argument("--router", help="attach to the live run on this zenoh router, e.g. "

@@ -5,8 +5,10 @@
 robots' status changes and events), both through ring buffers that drop the oldest sample
 when full (``Transport.latest``): the feed never holds zenoh back, so a slow viewer cannot
 slow the run. :meth:`LiveFeed.pump`, called at the viewer's frame rate, keeps only the newest
-tick and turns it into one compact frame (``deploy.viewer.data.pack_frame``). A click on a
-robot queries its ``robot/<id>/state`` (the VM snapshot its host serves).
+tick and turns it into one compact frame (``deploy.viewer.data.pack_frame``), and samples the
+run's figures (seconds per guide state, distortion since every guide is in ``movement``) at
+that rate, whether or not a browser is connected. A click on a robot queries its
+``robot/<id>/state`` (the VM snapshot its host serves).
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ import numpy as np
 
 from deploy.viewer.data import Labels, base_meta, label_of, pack_frame
 from runtime import keys, wire
+from world.metrics import DONE_STATE, distortion
 
 ACT_RING = 4096  # act messages kept between two pumps (status changes past this are lost)
 QUERY_TIMEOUT = 2.0  # s for a robot's state query
@@ -63,6 +66,12 @@ class LiveFeed:
         self.step: int | None = None
         self.ended = False
         self._last: tuple | None = None  # step, time, ids, xy, theta of the newest frame
+        # figures so far, sampled at each pump (so at the feed's rate, not every step)
+        self.state_seconds: dict[str, float] = {}
+        self._present: set[str] = set()
+        self._acc_time: float | None = None
+        self.t_s: float | None = None
+        self._xy_s: np.ndarray | None = None  # the workers at t_s
         self.version = 0  # bumped when labels, roles or progress change (meta re-sent)
         self._ticks = transport.latest(keys.tick(run), 1)
         self._acts = transport.latest(keys.acts(run), ACT_RING)
@@ -137,9 +146,36 @@ class LiveFeed:
             codes = np.fromiter((self.code.get(i, 0) for i in ids), dtype=np.uint8, count=len(ids))
             self.step = state.t
             self._last = (state.t, state.time, ids, state.xy.copy(), state.theta.copy())
+            self._account(state.time, ids, state.xy)
             self.frames += 1
             self.ended = self.ended or state.stop
             return pack_frame(state.t, state.time, state.ids, state.xy, state.theta, codes)
+
+    def _account(self, time: float, ids: list[int], xy: np.ndarray) -> None:
+        """Per-state seconds (the union over guides, as ``world.metrics``) and t_s."""
+        guides = [i for i in ids if self.roles.get(i) == "guide"]
+        labels = [label_of(self.status.get(i, {})) for i in guides]
+        if self._acc_time is not None and time > self._acc_time:
+            for st in self._present:
+                self.state_seconds[st] = self.state_seconds.get(st, 0.0) + time - self._acc_time
+        self._present = {lab for lab in labels if lab and lab != DONE_STATE}
+        self._acc_time = time
+        if self.t_s is None and guides and all(lab == "movement" for lab in labels):
+            self.t_s = time
+            self._xy_s = xy[self._workers(ids)].copy()
+
+    def _workers(self, ids: list[int]) -> np.ndarray:
+        return np.array([self.roles.get(i) == "worker" for i in ids], dtype=bool)
+
+    def figures(self) -> dict[str, Any]:
+        """Seconds per guide state so far, t_s and the workers' distortion since then (m)."""
+        out: dict[str, Any] = {"state_seconds": {k: round(v, 3) for k, v in self.state_seconds.items()},
+                               "t_s": self.t_s, "distortion": None}
+        if self._xy_s is not None and self._last is not None:
+            now = self._last[3][self._workers(self._last[2])]
+            if now.shape == self._xy_s.shape:
+                out["distortion"] = round(distortion(self._xy_s, now), 6)
+        return out
 
     def meta(self) -> dict[str, Any]:
         with self.lock:
@@ -149,7 +185,7 @@ class LiveFeed:
             m.update({"mode": "live", "labels": list(self.labels.names),
                       "progress": dict(self.progress), "ended": self.ended,
                       "malformed": self.malformed, "events": list(self.events)[-10:],
-                      "version": self.version})
+                      "version": self.version, "figures": self.figures()})
         return m
 
     def robot(self, rid: int) -> dict[str, Any] | None:

@@ -73,6 +73,10 @@ def test_newest_tick_wins_and_garbage_is_dropped():
         assert pose[:, 0].tolist() == [100.0] * 5 and pose[:, 1].tolist() == [0, 1, 2, 3, 4]
         assert feed.labels.names[codes[1]] == "shaping" and codes[0] == 0
         assert feed.pump() is None  # nothing new
+        # seconds per guide state accumulate between the frames the feed takes
+        pub.put(keys.tick(RUN), _state(110))
+        _pump_until(feed, lambda f: f is not None)
+        assert feed.figures()["state_seconds"] == {"shaping": 1.0} and feed.figures()["t_s"] is None
         assert list(feed.events)[-1]["kind"] == "allocated"
         pub.put(keys.act(RUN, "h0"), b"not msgpack at all")
         pub.put(keys.tick(RUN), b"\x81\xa1v\x07")  # a map, wrong version

@@ -91,6 +91,8 @@ def test_live_run_in_the_browser_and_attached(tmp_path):
             assert "stigmergy" in st and "swarms" in st and st["status"]["state"]
             assert '"stigmergy"' in page.inner_text("#robot-state")
             assert page.evaluate("viewer.meta.progress.rsps") > 0
+            assert page.evaluate("viewer.meta.figures.state_seconds.task_allocation") > 0
+            assert "task allocation (s)" in page.inner_text("#figures")
             page.screenshot(path=str(tmp_path / "live.png"))
             assert (tmp_path / "live.png").stat().st_size > 10_000
         # a second viewer attached to the running swarm through its router

@@ -1,4 +1,5 @@
-// The run's figures so far, computed in the page from the frames it has (recorded or live):
+// A recording's figures up to the frame shown, computed in the page from its frames (a live
+// run's come from the bridge, deploy/viewer/live.py, which sees every frame since the start):
 // time per guide state (the union over guides, as world/metrics.py: a state counts while at
 // least one guide is in it; at frame resolution) and the distortion of the workers since the
 // first frame with every guide in "movement" (Υ = (1/N) Σ_i Σ_{j≠i} | |x_ij(t_s)| − |x_ij(t)| |).

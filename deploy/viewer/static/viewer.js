@@ -17,7 +17,7 @@ const S = {
   xs: new Float64Array(0), ys: new Float64Array(0), th: new Float64Array(0), cur: new Uint8Array(0),
   colours: [], selected: -1, robotsDrawn: 0, dirty: true,
   opts: { links: false, targets: true, ids: false },
-  clock: null, workers: [], ts: null, tsFrame: -1, distortion: null, distAt: -1,
+  clock: null, workers: [], tsFrame: -1, distortion: null, distAt: -1,
   liveStep: null, liveTime: 0, liveFrames: 0, fitted: false, robotState: null, ready: false,
 };
 
@@ -35,6 +35,7 @@ function setMeta(meta) {
   $("subtitle").textContent = (S.live ? "live · " : "recording · ") + `${meta.ids.length} robots` +
     (meta.description ? ` · ${meta.description}` : "");
   legend();
+  if (S.live) for (const id of ["play", "step-back", "step-fwd", "speed", "timeline"]) $(id).disabled = true;
 }
 
 async function loadRecording(meta) {
@@ -97,10 +98,6 @@ function onLiveFrame(buf) {
   S.cur.set(codes);
   S.liveIds = ids;
   S.liveStep = step; S.liveTime = time; S.liveFrames++;
-  if (S.clock && S.meta.roles.length === n) {
-    S.clock.add(time, codes);
-    if (!S.ts && S.clock.allIn(codes, "movement")) S.ts = [Float64Array.from(S.xs), Float64Array.from(S.ys), time];
-  }
   S.dirty = true;
 }
 
@@ -121,20 +118,26 @@ function fmt(v, unit = "") { return v === null || v === undefined ? "–" : (typ
 function figures() {
   const m = S.meta, rows = [];
   const now = S.live ? S.liveTime : m.times[S.frame];
-  const secs = S.live ? S.clock.seconds : S.stateAt[S.frame];
+  const lf = m.figures || {};  // live: sampled by the bridge since the run's start
+  const secs = S.live ? new Map(Object.entries(lf.state_seconds || {})) : S.stateAt[S.frame];
   for (const st of m.guide_states) rows.push([`${st.replace(/_/g, " ")} (s)`, fmt(secs.get(st) ?? null)]);
   // distortion of the workers since t_s, recomputed at most a few times a second
   let ref = null;
-  if (!S.live && S.tsFrame >= 0 && S.frame >= S.tsFrame) {
+  if (S.live) {
+    rows.push(["distortion Υ so far (m)", lf.t_s === null || lf.t_s === undefined
+      ? "– (not all guides in movement yet)" : `${fmt(lf.distortion)} (since t = ${fmt(lf.t_s)} s)`]);
+  } else if (S.tsFrame >= 0 && S.frame >= S.tsFrame) {
     const b = S.tsFrame * S.n * 3, xs0 = new Float64Array(S.n), ys0 = new Float64Array(S.n);
     for (let i = 0; i < S.n; i++) { xs0[i] = S.frames[b + 3 * i]; ys0[i] = S.frames[b + 3 * i + 1]; }
     ref = [xs0, ys0, m.times[S.tsFrame]];
-  } else if (S.live && S.ts) ref = S.ts;
-  const key = S.live ? S.liveFrames : S.frame;
-  if (ref && S.distAt !== key && performance.now() - (S.distWhen || 0) > 250) {
-    S.distortion = distortion(S.workers, ref[0], ref[1], S.xs, S.ys); S.distAt = key; S.distWhen = performance.now();
   }
-  rows.push(["distortion Υ so far (m)", ref ? fmt(S.distortion) : "– (not all guides in movement yet)"]);
+  if (!S.live) {
+    // O(N²): while playing, at most four times a second
+    if (ref && S.distAt !== S.frame && (!S.playing || performance.now() - (S.distWhen || 0) > 250)) {
+      S.distortion = distortion(S.workers, ref[0], ref[1], S.xs, S.ys); S.distAt = S.frame; S.distWhen = performance.now();
+    }
+    rows.push(["distortion Υ so far (m)", ref ? `${fmt(S.distortion)} (since t = ${fmt(ref[2])} s)` : "– (not all guides in movement yet)"]);
+  }
   if (S.live) {
     const p = m.progress || {};
     rows.push(["robot-steps/s", fmt(p.rsps)]);
@@ -173,7 +176,7 @@ async function selectRobot(i) {
   const st = await r.json();
   S.robotState = st;
   const p = st.pose || {};
-  $("robot-head").innerHTML = `<b>robot ${st.id}</b> · ${st.role} · x ${fmt(p.x)} m, y ${fmt(p.y)} m, θ ${fmt(p.theta)} rad` +
+  $("robot-head").innerHTML = `<b>robot ${st.id}</b> · ${st.role} · x ${p.x?.toFixed(3) ?? "–"} m, y ${p.y?.toFixed(3) ?? "–"} m, θ ${p.theta?.toFixed(2) ?? "–"} rad` +
     `<br><small>${st.source || ""}</small>`;
   const show = { status: st.status };
   if (st.stigmergy) {
