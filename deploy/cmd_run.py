@@ -201,7 +201,7 @@ def main(args: argparse.Namespace) -> int:
 
     from deploy.cmd_view import live_bridge
 
-    view = live_bridge(args, resolved)  # --view: checked before anything starts
+    view = live_bridge(args, resolved, out_dir)  # --view: checked before anything starts
 
     def announce(router: str) -> None:
         print(f"{head} on {len(resolved['hosts'])} host process(es), router {router}, out {out_dir}",

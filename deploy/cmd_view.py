@@ -126,7 +126,7 @@ def _screenshot(args: argparse.Namespace, source: object, server_cls: type) -> i
 
 
 def _live(args: argparse.Namespace, port: int, server_cls: type) -> int:
-    from deploy.viewer.live import LiveFeed, find_runs
+    from deploy.viewer.live import EventsTail, LiveFeed, find_runs
     from runtime.transport import Transport
 
     config = _read_config(os.path.join(args.dir, "config.json")) if args.dir else None
@@ -142,18 +142,23 @@ def _live(args: argparse.Namespace, port: int, server_cls: type) -> int:
                 raise UsageError(f"--run: {'no run' if not runs else 'several runs'} on {args.router}"
                                  f"{': ' + ', '.join(runs) if runs else ''}; accepted: a run id")
             run = runs[0]
-        feed = LiveFeed(tx, run, config)
+        events = os.path.join(args.dir, "events.jsonl") if args.dir else None
+        tail = EventsTail(events) if events and os.path.isfile(events) else None
+        feed = LiveFeed(tx, run, config, events=tail)
         if config is None:
             feed.seed()
-        return serve_forever(server_cls(feed, port), f"live run {run} on {args.router}")
+        try:
+            return serve_forever(server_cls(feed, port), f"live run {run} on {args.router}")
+        finally:
+            feed.close()
     finally:
         tx.close()
 
 
-def live_bridge(args: argparse.Namespace, cfg: dict) -> object | None:
+def live_bridge(args: argparse.Namespace, cfg: dict, out_dir: str) -> object | None:
     """`smartswarm run --view [--view-port P]`: the live viewer's bridge
-    (``deploy.viewer.bridge.LiveBridge``) for run config ``cfg``, else None; raises
-    UsageError on bad flags or a port in use."""
+    (``deploy.viewer.bridge.LiveBridge``) for run config ``cfg`` recorded in ``out_dir``, else
+    None; raises UsageError on bad flags or a port in use."""
     if not getattr(args, "view", False):
         if getattr(args, "view_port", None) is not None:
             raise UsageError("--view-port: only with --view")
@@ -177,4 +182,4 @@ def live_bridge(args: argparse.Namespace, cfg: dict) -> object | None:
         from deploy.viewer.bridge import LiveBridge
     except ModuleNotFoundError as exc:
         raise UsageError(f"--view needs {exc.name}: pip install 'smartswarm[view]'") from None
-    return LiveBridge(cfg, port, zenoh_config=args.zenoh_config)
+    return LiveBridge(cfg, port, out_dir, zenoh_config=args.zenoh_config)

@@ -1,1 +1,2 @@
-"""The web viewer of recordings and live runs, and the MCAP export (``smartswarm view``, ``smartswarm export``)."""
+"""The web viewer of recordings and live runs (``smartswarm view``, ``run --view``) and the
+MCAP export (``smartswarm export``)."""

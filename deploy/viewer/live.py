@@ -1,18 +1,23 @@
 """The live feed of a running swarm, from its own zenoh traffic.
 
 :class:`LiveFeed` subscribes (on its own zenoh session) to the world's per-step ``tick``
-(every robot's pose, ``runtime.wire.StateBatch``) and to the hosts' ``act/*`` answers (their
-robots' status changes and events), both through ring buffers that drop the oldest sample
-when full (``Transport.latest``): the feed never holds zenoh back, so a slow viewer cannot
-slow the run. :meth:`LiveFeed.pump`, called at the viewer's frame rate, keeps only the newest
-tick and turns it into one compact frame (``deploy.viewer.data.pack_frame``), and samples the
-run's figures (seconds per guide state, distortion since every guide is in ``movement``) at
-that rate, whether or not a browser is connected. A click on a robot queries its
-``robot/<id>/state`` (the VM snapshot its host serves).
+(every robot's pose, ``runtime.wire.StateBatch``) through a ring buffer that drops the oldest
+sample when full (``Transport.latest``): the feed never holds zenoh back, so a slow viewer
+cannot slow the run. The robots' status changes and events come from the run's
+``events.jsonl`` when its out dir is on this machine (``smartswarm run --view``), else from the
+hosts' ``act/*`` answers, through a ring buffer too.
+
+:meth:`LiveFeed.pump`, called at the viewer's frame rate, keeps only the newest tick and turns
+it into one compact frame (``deploy.viewer.data.pack_frame``), and samples the run's figures
+(seconds per guide state, distortion since every guide is in ``movement``) at that rate,
+whether or not a browser is connected. A click on a robot queries its ``robot/<id>/state``
+(the VM snapshot its host serves).
 """
 from __future__ import annotations
 
 import collections
+import json
+import os
 import threading
 from typing import Any
 
@@ -41,14 +46,61 @@ def find_runs(transport: Any, timeout: float = 2.0) -> list[str]:
     return sorted(runs)
 
 
+class EventsTail:
+    """The complete lines appended to a growing ``events.jsonl`` since the last read (the file
+    may not exist yet; a line being written is kept until its newline comes). ``newer_than``
+    (a ``time.time()``): ignore the file until it is modified after then (an out dir reused
+    holds the last run's file until the world truncates it); a truncated file is read again
+    from its start."""
+
+    def __init__(self, path: str, newer_than: float | None = None) -> None:
+        self.path = path
+        self.newer_than = newer_than
+        self._f: Any = None
+        self._rest = ""
+        self.malformed = 0
+
+    def read(self) -> list[dict[str, Any]]:
+        try:
+            st = os.stat(self.path)
+        except FileNotFoundError:
+            return []
+        if self._f is None:
+            if self.newer_than is not None and st.st_mtime < self.newer_than:
+                return []
+            self._f = open(self.path, encoding="utf-8")
+        elif st.st_size < self._f.tell():
+            self._f.seek(0)
+            self._rest = ""
+        text = self._rest + self._f.read()
+        lines = text.split("\n")
+        self._rest = lines.pop()
+        out = []
+        for line in lines:
+            try:
+                ev = json.loads(line)
+            except ValueError:
+                self.malformed += 1
+                continue
+            if isinstance(ev, dict):
+                out.append(ev)
+        return out
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.close()
+
+
 class LiveFeed:
     """The live state of run ``run`` on ``transport`` (a ``runtime.transport.Transport``).
 
     ``config`` (the run config, optional) gives roles and the mission overlay; without it,
-    roles and statuses come from one ``robot/*/state`` query (:meth:`seed`).
+    roles and statuses come from one ``robot/*/state`` query (:meth:`seed`). ``events``: the
+    run's events.jsonl, for statuses and events (else they come from the acts).
     """
 
-    def __init__(self, transport: Any, run: str, config: dict[str, Any] | None = None) -> None:
+    def __init__(self, transport: Any, run: str, config: dict[str, Any] | None = None,
+                 events: EventsTail | None = None) -> None:
         self.tx = transport
         self.run = run
         self.config = dict(config or {"run": run})
@@ -74,7 +126,12 @@ class LiveFeed:
         self._xy_s: np.ndarray | None = None  # the workers at t_s
         self.version = 0  # bumped when labels, roles or progress change (meta re-sent)
         self._ticks = transport.latest(keys.tick(run), 1)
-        self._acts = transport.latest(keys.acts(run), ACT_RING)
+        # Statuses and events: from the world's events.jsonl when the out dir is here (it has
+        # them all, at no cost to the run), else from every act (a copy of each host's answer
+        # to this session per step: with one process per robot that costs the router and
+        # this process a message per robot per step).
+        self._tail = events
+        self._acts = None if events else transport.latest(keys.acts(run), ACT_RING)
         self._progress = transport.subscribe(keys.progress(run))
 
     def seed(self) -> None:
@@ -102,7 +159,15 @@ class LiveFeed:
             self.version += 1
 
     def _drain(self) -> None:
-        while (data := self._acts.try_recv()) is not None:
+        if self._tail is not None:
+            for ev in self._tail.read():
+                rid = ev.get("robot")
+                if ev.get("kind") == "status" and isinstance(rid, int):
+                    self._set_status(rid, {k: v for k, v in ev.items()
+                                           if k not in ("step", "time", "robot", "kind")})
+                elif ev.get("kind") != "status":
+                    self.events.append(ev)
+        while self._acts is not None and (data := self._acts.try_recv()) is not None:
             if not data:
                 continue
             try:
@@ -169,8 +234,8 @@ class LiveFeed:
 
     def figures(self) -> dict[str, Any]:
         """Seconds per guide state so far, t_s and the workers' distortion since then (m)."""
-        out: dict[str, Any] = {"state_seconds": {k: round(v, 3) for k, v in self.state_seconds.items()},
-                               "t_s": self.t_s, "distortion": None}
+        secs = {k: round(v, 3) for k, v in self.state_seconds.items()}
+        out: dict[str, Any] = {"state_seconds": secs, "t_s": self.t_s, "distortion": None}
         if self._xy_s is not None and self._last is not None:
             now = self._last[3][self._workers(self._last[2])]
             if now.shape == self._xy_s.shape:
@@ -184,9 +249,14 @@ class LiveFeed:
             m = base_meta(self.config, ids, roles)
             m.update({"mode": "live", "labels": list(self.labels.names),
                       "progress": dict(self.progress), "ended": self.ended,
-                      "malformed": self.malformed, "events": list(self.events)[-10:],
+                      "malformed": self.malformed + (self._tail.malformed if self._tail else 0),
+                      "events": list(self.events)[-10:],
                       "version": self.version, "figures": self.figures()})
         return m
+
+    def close(self) -> None:
+        if self._tail is not None:
+            self._tail.close()
 
     def robot(self, rid: int) -> dict[str, Any] | None:
         """The robot's VM snapshot from its host (``robot/<id>/state``), or None."""
