@@ -85,3 +85,25 @@ def test_newest_tick_wins_and_garbage_is_dropped():
         _pump_until(feed, lambda f: feed.malformed >= 2)
         meta = feed.meta()
         assert meta["mode"] == "live" and meta["roles"][1] == "guide" and meta["malformed"] >= 2
+
+
+def test_events_tail_reads_complete_lines_only(tmp_path):
+    from deploy.viewer.live import EventsTail
+
+    path = tmp_path / "events.jsonl"
+    old = time.time() - 100
+    path.write_text('{"kind": "status", "robot": 0, "state": "old run"}\n')
+    import os
+
+    os.utime(path, (old, old))
+    tail = EventsTail(str(path), newer_than=time.time() - 1)
+    assert tail.read() == []  # the last run's file, not yet truncated by the world
+    with open(path, "w") as f:  # the world truncates and appends
+        f.write('{"kind": "status", "robot": 1, "state": "shaping"}\n{"kind": "done", "rob')
+    assert tail.read() == [{"kind": "status", "robot": 1, "state": "shaping"}]
+    with open(path, "a") as f:
+        f.write('ot": 1}\nnot json\n')
+    assert tail.read() == [{"kind": "done", "robot": 1}] and tail.malformed == 1
+    path.write_text('{"kind": "x"}\n')  # truncated: read again from the start
+    assert tail.read() == [{"kind": "x"}]
+    tail.close()
