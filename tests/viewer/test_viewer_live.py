@@ -77,10 +77,12 @@ def test_live_run_in_the_browser_and_attached(tmp_path):
             assert page.evaluate("viewer.meta.mode") == "live"
             step0 = page.evaluate("viewer.step")
             pos0 = page.evaluate("viewer.positions()")
-            page.wait_for_function(f"viewer.step > {step0} + 20", timeout=60_000)
-            pos1 = page.evaluate("viewer.positions()")
             assert [r[0] for r in pos0] == list(range(10))
-            assert any(abs(a[1] - b[1]) + abs(a[2] - b[2]) > 1e-3 for a, b in zip(pos0, pos1))
+            # the robots stand still until the guides have bid for their targets (a few s)
+            page.wait_for_function(
+                "p0 => viewer.positions().some((p, i) => Math.hypot(p[1] - p0[i][1], p[2] - p0[i][2]) > 0.01)",
+                arg=pos0, timeout=120_000)
+            assert page.evaluate("viewer.step") > step0
             # a guide's state comes from its host's robot/<id>/state queryable
             page.evaluate("viewer.fit()")
             x, y = page.evaluate("viewer.screenOf(7)")

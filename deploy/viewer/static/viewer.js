@@ -72,7 +72,7 @@ function showFrame(f) {
   }
   S.cur.set(S.codes.subarray(f * S.n, (f + 1) * S.n));
   $("timeline").value = String(f);
-  S.dirty = true;
+  dirty();
 }
 
 function frameAt(t) { // last frame with time <= t
@@ -98,17 +98,17 @@ function onLiveFrame(buf) {
   S.cur.set(codes);
   S.liveIds = ids;
   S.liveStep = step; S.liveTime = time; S.liveFrames++;
-  S.dirty = true;
+  dirty();
 }
 
 function connectLive() {
   const ws = new WebSocket(`ws://${location.host}/ws`);
   ws.binaryType = "arraybuffer";
   ws.onmessage = (ev) => {
-    if (typeof ev.data === "string") { setMeta(JSON.parse(ev.data)); S.dirty = true; return; }
+    if (typeof ev.data === "string") { setMeta(JSON.parse(ev.data)); dirty(); return; }
     onLiveFrame(ev.data);
   };
-  ws.onclose = () => { S.wsClosed = true; S.dirty = true; };
+  ws.onclose = () => { S.wsClosed = true; dirty(); };
   S.ws = ws;
 }
 
@@ -167,7 +167,7 @@ function legend() {
 }
 
 async function selectRobot(i) {
-  S.selected = i; S.dirty = true;
+  S.selected = i; dirty();
   if (i < 0) { $("robot-head").textContent = "click a robot"; $("robot-state").textContent = ""; S.robotState = null; return; }
   const id = S.live ? S.liveIds[i] : S.meta.ids[i];
   $("robot-head").textContent = `robot ${id} (${S.meta.roles[i]}) · loading…`;
@@ -177,7 +177,7 @@ async function selectRobot(i) {
   S.robotState = st;
   const p = st.pose || {};
   $("robot-head").innerHTML = `<b>robot ${st.id}</b> · ${st.role} · x ${p.x?.toFixed(3) ?? "–"} m, y ${p.y?.toFixed(3) ?? "–"} m, θ ${p.theta?.toFixed(2) ?? "–"} rad` +
-    `<br><small>${st.source || ""}</small>`;
+    `<br><small>${st.source || ""}, at t = ${fmt(st.time ?? p.time)} s</small>`;
   const show = { status: st.status };
   if (st.stigmergy) {
     const cp = st.stigmergy[String(S.meta.cp_stigmergy)];
@@ -189,9 +189,16 @@ async function selectRobot(i) {
 }
 
 // ---- loop ---------------------------------------------------------------------------------
-let lastWall = performance.now();
+// An animation frame is requested only when something changed or while playing: an idle page,
+// or a live page between two frames, costs the browser nothing.
+let lastWall = performance.now(), pending = false;
+function dirty() {
+  S.dirty = true;
+  if (!pending) { pending = true; requestAnimationFrame(tick); }
+}
 function tick(now) {
-  const dt = (now - lastWall) / 1000; lastWall = now;
+  pending = false;
+  const dt = Math.min(0.25, (now - lastWall) / 1000); lastWall = now;
   if (S.meta && !S.live && S.playing && S.k) {
     S.simTime += dt * S.speed;
     const end = S.meta.times[S.k - 1];
@@ -200,7 +207,7 @@ function tick(now) {
     if (f !== S.frame) showFrame(f);
   }
   if (S.meta && S.dirty && S.xs.length === S.meta.roles.length) render();
-  requestAnimationFrame(tick);
+  if (S.playing) { pending = true; requestAnimationFrame(tick); }
 }
 
 function render() {
@@ -218,7 +225,9 @@ function render() {
   $("clock").textContent = S.live ? `live · step ${S.liveStep ?? "–"} · t = ${t.toFixed(1)} s`
     : `t = ${t.toFixed(1)} s / ${S.meta.times[S.k - 1].toFixed(1)} s · frame ${S.frame + 1}/${S.k}`;
   $("hud").textContent = `${S.robotsDrawn} robots drawn · ${view.scale.toFixed(1)} px/m · drag to pan, wheel to zoom`;
-  figures();
+  // the figures table (a DOM update): at most four times a second while frames stream in
+  const now = performance.now();
+  if (!(S.live || S.playing) || now - (S.figWhen || 0) > 250) { figures(); S.figWhen = now; }
 }
 
 // ---- input --------------------------------------------------------------------------------
@@ -240,30 +249,32 @@ window.addEventListener("mousemove", (e) => {
   const r = canvas.getBoundingClientRect(), x = e.clientX - r.left, y = e.clientY - r.top;
   if (Math.hypot(x - drag.x, y - drag.y) > 3) drag.moved = true;
   view.cx = drag.cx - (x - drag.x) / view.scale; view.cy = drag.cy + (y - drag.y) / view.scale;
-  S.dirty = true;
+  dirty();
 });
 window.addEventListener("mouseup", (e) => {
   if (drag && !drag.moved && e.target === canvas) selectRobot(nearest(e.offsetX, e.offsetY));
   drag = null;
 });
-canvas.addEventListener("wheel", (e) => { e.preventDefault(); view.zoomAt(e.offsetX, e.offsetY, Math.exp(-e.deltaY * 0.0015)); S.dirty = true; }, { passive: false });
-window.addEventListener("resize", () => { view.resize(); S.dirty = true; });
+canvas.addEventListener("wheel", (e) => { e.preventDefault(); view.zoomAt(e.offsetX, e.offsetY, Math.exp(-e.deltaY * 0.0015)); dirty(); }, { passive: false });
+window.addEventListener("resize", () => { view.resize(); dirty(); });
 
 function togglePlay() {
   if (S.live) return;
   if (!S.playing && S.frame >= S.k - 1) seekFrame(0);
   S.playing = !S.playing;
   $("play").innerHTML = S.playing ? "&#10074;&#10074;" : "&#9654;";
+  lastWall = performance.now();
+  dirty();
 }
 $("play").onclick = togglePlay;
 $("step-back").onclick = () => { S.playing = false; $("play").innerHTML = "&#9654;"; seekFrame(S.frame - 1); };
 $("step-fwd").onclick = () => { S.playing = false; $("play").innerHTML = "&#9654;"; seekFrame(S.frame + 1); };
 $("speed").onchange = (e) => { S.speed = parseFloat(e.target.value); };
 $("timeline").oninput = (e) => seekFrame(parseInt(e.target.value, 10));
-$("show-links").onchange = (e) => { S.opts.links = e.target.checked; S.dirty = true; };
-$("show-targets").onchange = (e) => { S.opts.targets = e.target.checked; S.dirty = true; };
-$("show-ids").onchange = (e) => { S.opts.ids = e.target.checked; S.dirty = true; };
-$("fit").onclick = () => { view.fit(S.xs, S.ys); S.dirty = true; };
+$("show-links").onchange = (e) => { S.opts.links = e.target.checked; dirty(); };
+$("show-targets").onchange = (e) => { S.opts.targets = e.target.checked; dirty(); };
+$("show-ids").onchange = (e) => { S.opts.ids = e.target.checked; dirty(); };
+$("fit").onclick = () => { view.fit(S.xs, S.ys); dirty(); };
 window.addEventListener("keydown", (e) => {
   // the timeline (a range input) and the speed box handle their own keys
   if ((e.target.tagName === "INPUT" && e.target.type !== "checkbox") || e.target.tagName === "SELECT") return;
@@ -308,6 +319,6 @@ async function main() {
   else await loadRecording(meta);
   S.ready = true;
   document.body.dataset.ready = "1";
-  requestAnimationFrame(tick);
+  dirty();
 }
 main().catch((err) => { $("subtitle").textContent = `error: ${err}`; console.error(err); });
