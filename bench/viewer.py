@@ -4,7 +4,10 @@ Runs each mission (``NAME:WORKERS:GUIDES:MAX_TIME``) as ``smartswarm run`` proce
 modes, interleaved R times: ``plain`` (no viewer), ``view`` (``--view``, the bridge subscribed
 but no browser) and ``browser`` (``--view`` with a headless Chromium on the page, receiving
 the live frames). Steps/s is the summary's steps over its wall seconds (the stepping, without
-start-up). Prints one line per run and the median per mode.
+start-up); CPU is the user + system seconds of every process of the run, start-up included,
+which a busy machine disturbs less than wall time, and in browser mode that of the browser
+(Chromium and Playwright's driver) as well. Prints one line per run
+and the medians per mode.
 
 ``--render N`` instead measures the page: a synthetic recording of N robots (200 frames of
 random motion) opened in headless Chromium, milliseconds per drawn frame (``viewer.seekFrame``
@@ -15,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -25,25 +29,33 @@ DEFAULT = ["demo:30:4:100", "clover-1000:1000:32:10"]
 MODES = ("plain", "view", "browser")
 
 
-def one(mission: str, mode: str, out: str) -> float:
+def _cpu() -> float:
+    """CPU seconds (user + system) of this process's waited-for descendants so far."""
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def one(mission: str, mode: str, out: str) -> tuple[float, float]:
     name, workers, guides, max_time = mission.split(":")
     argv = [sys.executable, "-m", "deploy", "run", name, "--workers", workers, "--guides", guides,
             "--max-time", max_time, "--out", out, "--quiet"]
     if mode != "plain":
         argv += ["--view", "--view-port", "0"]
+    cpu0 = _cpu()
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=dict(os.environ, PYTHONUNBUFFERED="1"))
     browser: list = []
-    frames: list[int] = []
+    frames: list = []
     done = threading.Event()
     for line in proc.stdout:  # type: ignore[union-attr]
         if mode == "browser" and line.startswith("viewer: "):
-            t = threading.Thread(target=_watch, args=(line.split()[1], done, frames, browser))
+            t = threading.Thread(target=_watch, args=(line.split()[1], done, frames, browser, proc.pid))
             t.start()
             browser.append(t)
         if line.startswith("summary:"):
             break
     proc.wait()
+    cpu = _cpu() - cpu0  # every process of the run (reaped), not the browser (still open)
     done.set()
     for t in browser:
         if isinstance(t, threading.Thread):
@@ -51,14 +63,40 @@ def one(mission: str, mode: str, out: str) -> float:
     with open(os.path.join(out, "summary.json")) as f:
         s = json.load(f)
     sps = s["steps"] / s["wall_seconds"]
-    extra = f"  frames in the browser {frames[0]}" if frames else ""
+    extra = f"  browser: {frames[0]} frames, CPU {frames[1]:.1f} s" if frames else ""
     print(f"{mission:24s} {mode:8s} {s['robots']:5d} robots {s['steps']:5d} steps "
-          f"{s['wall_seconds']:7.2f} s  {sps:7.1f} steps/s{extra}", flush=True)
-    return sps
+          f"{s['wall_seconds']:7.2f} s  {sps:7.1f} steps/s  CPU {cpu:6.1f} s{extra}", flush=True)
+    return sps, cpu
 
 
-def _watch(url: str, done: threading.Event, frames: list[int], out: list) -> None:
-    """A headless Chromium on the viewer until the run ends; the frames it drew."""
+def _tree_cpu(root: int, skip: int) -> float:
+    """CPU seconds so far of the live descendants of ``root`` outside ``skip``'s subtree (the
+    browser and Playwright's driver: they are not reaped yet when this is read), from /proc."""
+    parent, cpu = {}, {}
+    tick = os.sysconf("SC_CLK_TCK")
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parent[int(entry)] = int(fields[1])
+        cpu[int(entry)] = (int(fields[11]) + int(fields[12])) / tick
+
+    def under(pid: int, top: int) -> bool:
+        while pid > 1:
+            if pid == top:
+                return True
+            pid = parent.get(pid, 1)
+        return False
+
+    return sum(c for pid, c in cpu.items() if pid != root and under(pid, root) and not under(pid, skip))
+
+
+def _watch(url: str, done: threading.Event, frames: list, out: list, run_pid: int) -> None:
+    """A headless Chromium on the viewer until the run ends; the frames it drew and its CPU."""
     from playwright.sync_api import sync_playwright
 
     from deploy.viewer.browser import launch
@@ -74,7 +112,7 @@ def _watch(url: str, done: threading.Event, frames: list[int], out: list) -> Non
                     n = page.evaluate("window.viewer ? viewer.liveFrames : 0")
                 except Exception:  # the server went away with the run
                     break
-            frames.append(n)
+            frames.extend([n, _tree_cpu(os.getpid(), skip=run_pid)])
         finally:
             b.close()
 
@@ -133,13 +171,15 @@ def main(argv: list[str] | None = None) -> int:
         render_cost(args.render)
         return 0
     for mission in args.missions:
-        got: dict[str, list[float]] = {m: [] for m in MODES}
+        got: dict[str, list[tuple[float, float]]] = {m: [] for m in MODES}
         for _ in range(args.reps):
             for mode in MODES:
                 with tempfile.TemporaryDirectory(prefix="smartswarm-bench-") as tmp:
                     got[mode].append(one(mission, mode, os.path.join(tmp, "run")))
         print(f"{mission}: median steps/s " + ", ".join(
-            f"{m} {statistics.median(v):.1f}" for m, v in got.items()), flush=True)
+            f"{m} {statistics.median(r[0] for r in v):.1f}" for m, v in got.items())
+            + "; median CPU s " + ", ".join(
+            f"{m} {statistics.median(r[1] for r in v):.1f}" for m, v in got.items()), flush=True)
     return 0
 
 

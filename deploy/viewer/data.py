@@ -20,12 +20,14 @@ from typing import Any
 
 import numpy as np
 
-from deploy.experiments import figures
 from world.metrics import GUIDE_STATES, Recording, load_recording
 
 MAGIC = b"SSF1"
 HEADER = struct.Struct("<4sIdII")
-STATE_COLOURS = {**figures.STATE_COLOURS, "done": "#8c8c8c"}  # the report's colours
+# The report's colours (deploy/experiments/figures.py, not imported: it loads matplotlib,
+# a second of CPU at the start of every live run).
+STATE_COLOURS = {"task_allocation": "#4c72b0", "shaping_setup": "#dd8452",
+                 "shaping": "#55a868", "movement": "#c44e52", "done": "#8c8c8c"}
 CP_STIGMERGY = 1  # the stigmergy that carries the control parameters (agents.cp)
 
 
