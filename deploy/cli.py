@@ -26,6 +26,8 @@ COMMANDS: list[str] = [
     "deploy.cmd_fakerobot",
     "deploy.cmd_world",
     "deploy.cmd_router",
+    "deploy.cmd_view",
+    "deploy.cmd_export",
 ]
 
 
