@@ -1,7 +1,7 @@
 """What sealing costs a lockstep step: ``python -m bench.auth [ROBOTS ...]``.
 
 For a world of N robots every one of which sent a packet last step (the largest tick), times
-encoding the world's state, sealing it (``runtime.auth.Sealer.seal``), opening it (what every
+encoding the world's state, sealing it (``runtime.platform.auth.Sealer.seal``), opening it (what every
 host does once per step) and decoding it, and the same for one host's act (1 robot). Prints
 microseconds per call (best of 7 runs of ``timeit``) and the seal + open share of the
 encode + decode time. Units: us, bytes.
@@ -13,7 +13,7 @@ import timeit
 
 import numpy as np
 
-from runtime import auth, wire
+from runtime.platform import auth, wire
 
 PACKET = 48  # bytes of a typical robot packet (a few stigmergy entries)
 

@@ -42,7 +42,7 @@ def inprocess(config: dict, warmup: int, steps: int,
     ``split_hosts`` keeps the config's hosts (the layout before the single-host driver).
 
     ``on_measure()`` (for profilers) is called when the measured steps begin."""
-    from runtime import wire
+    from runtime.platform import wire
     from world.config import resolve
     from world.inprocess import inprocess_swarm
 

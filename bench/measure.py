@@ -135,7 +135,7 @@ def role_of(pid: int) -> str:
         mod = argv[argv.index("-m") + 1] if argv.index("-m") + 1 < len(argv) else ""
         if mod == "world":
             return "world"
-        if mod == "runtime.host":
+        if mod == "runtime.platform.host":
             return "host"
     return "other"
 

@@ -32,9 +32,9 @@ from collections import Counter
 FILES: list[tuple[str, str]] = [
     ("world/physics.py", "world physics"),
     ("runtime/medium.py", "medium routing"),
-    ("runtime/wire.py", "codec"),
-    ("runtime/transport.py", "zenoh (python side)"),
-    ("runtime/host.py", "host loop"),
+    ("runtime/platform/wire.py", "codec"),
+    ("runtime/platform/transport.py", "zenoh (python side)"),
+    ("runtime/platform/host.py", "host loop"),
     ("world/world.py", "world loop"),
     ("world/core.py", "world core + recording"),
     ("world/recording.py", "world core + recording"),

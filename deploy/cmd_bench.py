@@ -77,7 +77,7 @@ def _adhoc(args: argparse.Namespace) -> list:
         raise UsageError(f"--modes: {raw_modes!r}; accepted: comma-separated of {', '.join(ADHOC_MODES)}")
     script = args.script or DEFAULT_SCRIPT
     if args.script is not None:
-        from runtime.hostcore import ScriptError, load_script
+        from runtime.platform.hostcore import ScriptError, load_script
 
         try:
             load_script(script)

@@ -49,7 +49,7 @@ def main(args: argparse.Namespace) -> int:
     from deploy.cli import int_arg
     from deploy.fakerobot import PROTOCOLS, FakeLab
     from deploy.robot import mission_config
-    from runtime import signals
+    from runtime.platform import signals
     from world.config import DEFAULT_CONNECT, ConfigError
 
     nums = {n: _num(n, getattr(args, n), 0.0, open_lo=n in ("rate", "vmax"))
@@ -87,7 +87,7 @@ def main(args: argparse.Namespace) -> int:
     for sig in signals.SIGNALS:  # see deploy.robot: a thread started before the mask
         signal.signal(sig, lambda *_: stopping.set())
     signals.block()
-    from runtime.transport import Transport
+    from runtime.platform.transport import Transport
 
     tx = (Transport.router(args.listen) if args.listen
           else Transport.client(args.connect or DEFAULT_CONNECT))

@@ -156,7 +156,7 @@ def _kill_supervisor(run: Run) -> str:
 
 
 def _foreign(run: Run):  # noqa: ANN202
-    from runtime.transport import Transport
+    from runtime.platform.transport import Transport
 
     if run.endpoint is None:
         raise RuntimeError("the run's router endpoint is unknown")
@@ -167,7 +167,7 @@ def _junk(count: int) -> Callable[[Run], str]:
     def inject(run: Run) -> str:
         import random
 
-        from runtime import keys
+        from runtime.platform import keys
 
         cfg = run.config()
         rid = cfg["run"]
@@ -187,7 +187,7 @@ def _forge(seconds: float) -> Callable[[Run], str]:
     def inject(run: Run) -> str:
         import numpy as np
 
-        from runtime import auth, keys, wire
+        from runtime.platform import auth, keys, wire
 
         cfg = run.config()
         rid = cfg["run"]

@@ -86,7 +86,7 @@ def main(args: argparse.Namespace) -> int:
     from deploy.robot import STARTS, RobotOptions, mission_config, run_robot
     from world.config import DEFAULT_CONNECT, ConfigError
 
-    from runtime import auth
+    from runtime.platform import auth
 
     rid = int_arg("id", args.id, 0)
     raw = load_options(args.config)

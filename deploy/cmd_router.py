@@ -23,14 +23,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from runtime import signals
+    from runtime.platform import signals
     from world.config import DEFAULT_CONNECT
 
     stopping = threading.Event()
     for sig in signals.SIGNALS:  # see deploy.robot: a thread started before the mask
         signal.signal(sig, lambda *_: stopping.set())
     signals.block()
-    from runtime.transport import Transport
+    from runtime.platform.transport import Transport
 
     listen = args.listen or ("" if args.config else DEFAULT_CONNECT)
     tx = Transport.router(listen, args.config)

@@ -78,7 +78,7 @@ def _choice(name: str, raw: str | None, accepted: tuple[str, ...]) -> str | None
 
 def _scripts(specs: list[str]) -> dict[str, str]:
     """``{"*" or role: spec}`` from ``--script [ROLE=]SPEC`` options, each checked to load."""
-    from runtime.hostcore import ScriptError, load_script
+    from runtime.platform.hostcore import ScriptError, load_script
 
     out: dict[str, str] = {}
     for raw in specs:

@@ -73,7 +73,7 @@ def main(args: argparse.Namespace) -> int:
     timeout = _positive("timeout", args.timeout, float)
     if not args.keyexpr or args.keyexpr.startswith("/") or args.keyexpr.endswith("/"):
         raise UsageError(f"keyexpr: {args.keyexpr!r}; accepted: a zenoh key expression like smartswarm/**")
-    from runtime.transport import Transport
+    from runtime.platform.transport import Transport
 
     try:
         tx = Transport.client(args.router)

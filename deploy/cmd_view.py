@@ -127,7 +127,7 @@ def _screenshot(args: argparse.Namespace, source: object, server_cls: type) -> i
 
 def _live(args: argparse.Namespace, port: int, server_cls: type) -> int:
     from deploy.viewer.live import EventsTail, LiveFeed, find_runs
-    from runtime.transport import Transport
+    from runtime.platform.transport import Transport
 
     config = _read_config(os.path.join(args.dir, "config.json")) if args.dir else None
     try:

@@ -51,7 +51,7 @@ def main(args: argparse.Namespace) -> int:
     if not args.bridge:
         raise UsageError("--bridge: required (a simulated world runs under `smartswarm run`); "
                          "accepted: --bridge")
-    from runtime import auth
+    from runtime.platform import auth
 
     lost_after = _seconds("lost-after", args.lost_after)
     startup = _seconds("startup-timeout", args.startup_timeout)

@@ -16,8 +16,8 @@ pose from the mission. Drivers:
 - ``sim``: this robot alone, simulated in-process (``world.physics``: the same Khepera IV
   model and Buzz ``goto`` wheel mapping as the simulated world, no other robots, no collisions);
   for trying a robot process without hardware.
-- ``zenoh``: odometry from and commands to the plain drive keys (``runtime.keys.drive_odom``,
-  ``drive_cmd``; schema in ``runtime.robotwire``), on a session of its own (the robot's local
+- ``zenoh``: odometry from and commands to the plain drive keys (``runtime.platform.keys.drive_odom``,
+  ``drive_cmd``; schema in ``runtime.platform.robotwire``), on a session of its own (the robot's local
   router, or the swarm's): any robot stack can plug in; ``smartswarm fake-robot`` speaks it.
 - ``ros2``: a ROS 2 robot on the Zenoh RMW (``deploy.ros2``, extra ``[ros2]``).
 """
@@ -160,15 +160,15 @@ class ZenohDriver(LatestOdometry):
         self.seq = 0
 
     def open(self) -> None:
-        from runtime import keys
-        from runtime.transport import Transport
+        from runtime.platform import keys
+        from runtime.platform.transport import Transport
 
         self.tx = Transport.client(self.connect or "", self.zenoh_config)
         self.tx.subscribe_callback(keys.drive_odom(self.robot), self._on_odom)
         self._cmd_key = keys.drive_cmd(self.robot)
 
     def _on_odom(self, payload: bytes) -> None:
-        from runtime.robotwire import RobotWireError, decode_odometry
+        from runtime.platform.robotwire import RobotWireError, decode_odometry
 
         try:
             o = decode_odometry(payload)
@@ -181,7 +181,7 @@ class ZenohDriver(LatestOdometry):
         self._take((o.x, o.y, o.theta))
 
     def command(self, vx: float, vy: float) -> None:
-        from runtime.robotwire import encode_command
+        from runtime.platform.robotwire import encode_command
 
         if self.tx is None or self.tx.closed:
             return

@@ -3,7 +3,7 @@
 A :class:`FakeLab` holds one or more Khepera-IV-like robots and steps them in wall time at
 ``rate`` Hz. Each robot is a differential drive (wheel base 0.1054 m, wheel speed limit
 ``vmax``, 0.10 m/s by default, body radius 0.0704 m): the last velocity command (robot frame,
-m/s, the drive keys of ``runtime.robotwire``) is turned into wheel speeds by the same Buzz
+m/s, the drive keys of ``runtime.platform.robotwire``) is turned into wheel speeds by the same Buzz
 ``goto`` mapping the simulated world uses (``world.physics.khepera_wheels``), and the true pose
 is integrated exactly (an arc per step). A command older than ``cmd_timeout`` s stops the wheels
 (the watchdog a real robot has). Fake robots do not collide with each other.
@@ -27,8 +27,8 @@ from typing import Callable
 
 import numpy as np
 
-from runtime import keys
-from runtime.robotwire import Odometry, RobotWireError, decode_command, encode_odometry
+from runtime.platform import keys
+from runtime.platform.robotwire import Odometry, RobotWireError, decode_command, encode_odometry
 from world.physics import KHEPERA_WHEEL_BASE, khepera_wheels
 
 PROTOCOLS = ("zenoh", "ros2")

@@ -3,9 +3,9 @@
 Start-up of a few hundred robot processes is dominated by each one starting Python and
 importing numpy, the runtime and the scripts (bench/README.md has the figures). The launcher does that once, then ``os.fork()``s one child per host;
 each child only builds its VMs, opens its own zenoh session (never one opened before the fork:
-the launcher opens none) and runs :func:`runtime.host.run_host`, exactly as
-``python -m runtime.host`` would. A child's command line reads
-``python -m runtime.host --config ... --host NAME`` (rewritten in place, for ``ps`` and the
+the launcher opens none) and runs :func:`runtime.platform.host.run_host`, exactly as
+``python -m runtime.platform.host`` would. A child's command line reads
+``python -m runtime.platform.host --config ... --host NAME`` (rewritten in place, for ``ps`` and the
 bench's process roles) and its output goes to ``OUT/logs/NAME.log``.
 
 At most ``STARTING_PER_CORE`` hosts per core are starting at any time (a child says it is
@@ -68,8 +68,8 @@ def set_cmdline(args: list[str]) -> bool:
 
 def preload(cfg: dict, hosts: set[str]) -> None:
     """Import what the hosts will need: the runtime and every script of their robots."""
-    import runtime.host  # noqa: F401  (runtime, VM, wire, numpy)
-    from runtime.hostcore import ScriptError, load_script
+    import runtime.platform.host  # noqa: F401  (runtime, VM, wire, numpy)
+    from runtime.platform.hostcore import ScriptError, load_script
 
     mine = {int(r) for h in cfg["hosts"] if h["name"] in hosts for r in h["robots"]}
     for spec in sorted({r["script"] for r in cfg["robots"] if int(r["id"]) in mine}):
@@ -95,12 +95,12 @@ def _child(cfg: dict, name: str, config_path: str, zenoh_config: str | None, log
     else:
         os.setsid()
     extra = ["--zenoh-config", zenoh_config] if zenoh_config else []
-    set_cmdline([sys.executable, "-m", "runtime.host", "--config", config_path, "--host", name, *extra])
+    set_cmdline([sys.executable, "-m", "runtime.platform.host", "--config", config_path, "--host", name, *extra])
     fd = os.open(os.path.join(logs, f"{name}.log"), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
     os.dup2(fd, 1)
     os.dup2(fd, 2)
     os.close(fd)
-    from runtime.host import run_host
+    from runtime.platform.host import run_host
 
     def ready() -> None:
         try:
@@ -114,7 +114,7 @@ def _child(cfg: dict, name: str, config_path: str, zenoh_config: str | None, log
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    from runtime.host import read_config
+    from runtime.platform.host import read_config
 
     cfg = read_config(args.config, "launcher: --config")
     if cfg is None:

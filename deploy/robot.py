@@ -2,13 +2,13 @@
 
 ``smartswarm robot --id ID --mission FILE`` (``deploy.cmd_robot``) ends in :func:`run_robot`.
 The robot process runs on the robot's computer (or, in tests, one per fake robot). Per control
-period (``dt`` of the mission, wall time, ``runtime.realtime.PeriodClock``; late steps counted
+period (``dt`` of the mission, wall time, ``runtime.platform.rtclock.PeriodClock``; late steps counted
 as missed deadlines, not hidden) it:
 
 1. reads its pose estimate from the driver (``deploy.drivers``),
 2. builds its range-and-bearing view from the other robots' beacons heard since the last step
-   (``runtime.rab``: the deployment medium),
-3. steps the VM (``runtime.hostcore.HostCore`` with one robot: the same path a simulated host
+   (``runtime.platform.rab``: the deployment medium),
+3. steps the VM (``runtime.platform.hostcore.HostCore`` with one robot: the same path a simulated host
    takes), sends the command to the driver (zero if the odometry is older than
    ``odom_timeout``), broadcasts its beacon (pose estimate + packet) on ``robot/<id>/radio``,
    and its status, events and done on ``act/robot<id>`` (the act message of the simulated
@@ -34,12 +34,12 @@ from typing import Callable
 
 import numpy as np
 
-from runtime import auth, keys, signals, wire
-from runtime.hostcore import HostCore, ScriptError
-from runtime.rab import RabMedium, encode_beacon
-from runtime.realtime import PeriodClock
-from runtime.robotwire import RobotWireError, decode_end
-from runtime.wire import TickBatch
+from runtime.platform import auth, keys, signals, wire
+from runtime.platform.hostcore import HostCore, ScriptError
+from runtime.platform.rab import RabMedium, encode_beacon
+from runtime.platform.rtclock import PeriodClock
+from runtime.platform.robotwire import RobotWireError, decode_end
+from runtime.platform.wire import TickBatch
 
 STARTS = ("world", "now")
 POLL = 0.5  # s between checks of the router while waiting to start
@@ -145,7 +145,7 @@ def run_robot(cfg: dict, rid: int, opts: RobotOptions, *,
     for sig in signals.SIGNALS:
         _signal.signal(sig, on_signal)
     signals.block()  # zenoh's threads inherit the mask; signals go to the watch thread
-    from runtime.transport import Transport
+    from runtime.platform.transport import Transport
 
     driver = make_driver(opts, entry, cfg)
     tx = None

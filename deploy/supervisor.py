@@ -7,14 +7,14 @@ so a terminal's Ctrl-C reaches only the supervisor, which then stops the run in 
 progress, and on the end, on Ctrl-C or on SIGTERM stops and reaps every child. By default
 (``launch="fork"``) one ``python -m deploy.launcher`` imports everything once and forks the
 hosts (start-up of hundreds of robot processes in seconds, not tens of seconds);
-``launch="spawn"`` starts one ``python -m runtime.host`` per host instead. Children's output goes
+``launch="spawn"`` starts one ``python -m runtime.platform.host`` per host instead. Children's output goes
 to ``OUT/logs/<name>.log``. Hosts, the launcher and the world also exit on their own if the
 supervisor dies (they watch their parent).
 
 Every ending leaves a ``summary.json`` whose reason names the cause: the world writes it, and
 if the world could not (killed, crashed before writing) the supervisor writes it from the
 recording so far (``world killed (signal 9)``, ...; docs/reliability.md). The children get the
-run's secret (``runtime.auth``) in their environment; control and progress are sealed with it.
+run's secret (``runtime.platform.auth``) in their environment; control and progress are sealed with it.
 
 The sweep runner calls :func:`run` from worker processes; ``smartswarm run`` is a thin CLI on it.
 """
@@ -30,8 +30,8 @@ import time as _time
 import traceback
 from typing import Callable
 
-from runtime import auth, keys, wire
-from runtime.transport import Transport, free_port
+from runtime.platform import auth, keys, wire
+from runtime.platform.transport import Transport, free_port
 from world.config import resolve
 from world.recording import write_config, write_summary
 
@@ -266,7 +266,7 @@ def run(
                                         ",".join(h["name"] for h in cfg["hosts"]), *extra])
         else:
             for h in cfg["hosts"]:
-                children.spawn(h["name"], [py, "-m", "runtime.host", "--config", path,
+                children.spawn(h["name"], [py, "-m", "runtime.platform.host", "--config", path,
                                            "--host", h["name"], *extra])
         started = False
         failed: str | None = None

@@ -11,7 +11,7 @@ distance to every robot, in numpy).
 
 ``Medium.routes`` gives the same as flat arrays (:class:`Routes`, one row per neighbour, no
 Python loop over packets) for any subset of receivers: each host routes its own robots from
-the world's state message (``runtime.wire.StateBatch``), the in-process driver all of them.
+the world's state message (``runtime.platform.wire.StateBatch``), the in-process driver all of them.
 """
 from __future__ import annotations
 

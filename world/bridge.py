@@ -12,7 +12,7 @@ done come in the robots' act messages, as from simulated hosts (``world.realtime
 
 A robot silent (no act) for ``lost_after`` s is declared lost; one whose link drops for less
 (its liveliness token gone, e.g. a Wi-Fi cut) is not: it is expected back. At the end the
-bridge puts ``end`` (``runtime.robotwire``) so every robot stops its wheels and exits.
+bridge puts ``end`` (``runtime.platform.robotwire``) so every robot stops its wheels and exits.
 """
 from __future__ import annotations
 
@@ -24,10 +24,10 @@ from typing import Callable
 
 import numpy as np
 
-from runtime import keys, wire
-from runtime.rab import BeaconError, decode_beacon
-from runtime.realtime import PeriodClock
-from runtime.robotwire import RobotWireError, decode_odometry, encode_end
+from runtime.platform import keys, wire
+from runtime.platform.rab import BeaconError, decode_beacon
+from runtime.platform.rtclock import PeriodClock
+from runtime.platform.robotwire import RobotWireError, decode_odometry, encode_end
 from world.core import WorldCore
 from world.realtime import RealtimeCore, RealtimeWorld
 
@@ -169,7 +169,7 @@ def run_bridge(cfg: dict, out_dir: str, *, connect: str, zenoh_config: str | Non
                progress: Callable[[dict], None] | None = None) -> dict:
     """Record a physical run of the resolved config ``cfg`` into ``out_dir``; its summary.
     SIGINT/SIGTERM end it early (recorded as interrupted)."""
-    from runtime import signals
+    from runtime.platform import signals
     from world.recording import write_config
 
     write_config(out_dir, cfg)
@@ -186,7 +186,7 @@ def run_bridge(cfg: dict, out_dir: str, *, connect: str, zenoh_config: str | Non
     for sig in signals.SIGNALS:
         _signal.signal(sig, on_signal)
     signals.block()
-    from runtime.transport import Transport
+    from runtime.platform.transport import Transport
 
     tx = Transport.client(connect, zenoh_config)
     try:

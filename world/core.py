@@ -1,10 +1,10 @@
 """The world's lockstep core: physics + recording, one step at a time.
 
 :class:`WorldCore` knows nothing of zenoh. Each step ``t`` it hands out one
-:class:`~runtime.wire.StateBatch` for every host (every robot's pose and the packets sent at
+:class:`~runtime.platform.wire.StateBatch` for every host (every robot's pose and the packets sent at
 step ``t - 1``; each host routes its own robots from it with the run's
 :class:`runtime.medium.Medium`, the packets of step ``t - 1`` with the poses of step ``t``: one
-hop per step), then takes every host's :class:`~runtime.wire.ActBatch` (or ``None`` for a host
+hop per step), then takes every host's :class:`~runtime.platform.wire.ActBatch` (or ``None`` for a host
 that missed the deadline: its robots get a zero command and send nothing), records and steps
 physics by ``dt``.
 
@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from runtime.wire import ActBatch, StateBatch
+from runtime.platform.wire import ActBatch, StateBatch
 from world.physics import Physics
 from world.recording import Recorder
 

@@ -6,7 +6,7 @@ the same machine with the same library versions, whatever the mode or packing; a
 round differently. :func:`environment` is what ``config.json`` (``"environment"``) and the
 bench's JSON records carry, so two digests are compared only where these fields match.
 Versions are read from the installed distributions' metadata: nothing is imported for it (no
-zenoh outside ``runtime/transport.py``, no scipy in a process that does not use it).
+zenoh outside ``runtime/platform/transport.py``, no scipy in a process that does not use it).
 """
 from __future__ import annotations
 

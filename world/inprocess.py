@@ -1,8 +1,8 @@
 """Run a whole swarm in this Python process, without zenoh.
 
-``run_inprocess(config, out_dir)`` steps every robot in one :class:`runtime.hostcore.HostCore`
+``run_inprocess(config, out_dir)`` steps every robot in one :class:`runtime.platform.hostcore.HostCore`
 driven by :class:`world.core.WorldCore`, passing every tick and act through the wire codec
-(``runtime.wire``) exactly as the zenoh world does. The result does not depend on how robots
+(``runtime.platform.wire``) exactly as the zenoh world does. The result does not depend on how robots
 are spread over hosts (the world orders everything by robot id), so the result, and the
 ``trajectory_sha256``, are those of the distributed run with the same seed, whatever its
 ``hosts``: use it to develop scripts and for fast determinism checks. One host instead of the
@@ -19,8 +19,8 @@ import time as _time
 from contextlib import contextmanager
 from typing import Callable, Iterator
 
-from runtime import wire
-from runtime.hostcore import HostCore
+from runtime.platform import wire
+from runtime.platform.hostcore import HostCore
 from runtime.medium import Medium
 from world.config import resolve
 from world.core import WorldCore

@@ -2,7 +2,7 @@
 "Real-time clock").
 
 The world simulates physics in wall-clock time, one step of ``dt`` per period of its own
-:class:`runtime.realtime.PeriodClock`, while every robot host steps on its own clock. Nothing
+:class:`runtime.platform.rtclock.PeriodClock`, while every robot host steps on its own clock. Nothing
 waits for anything: per period the world takes every ``act/<host>`` that arrived since the last
 period (the latest command of a robot wins; its packets queue, one relayed per period, so none
 is lost or repeated), steps physics and publishes one ``tick`` for every host: every robot's
@@ -26,8 +26,8 @@ from collections import deque
 
 import numpy as np
 
-from runtime.realtime import PeriodClock
-from runtime.wire import ActBatch
+from runtime.platform.rtclock import PeriodClock
+from runtime.platform.wire import ActBatch
 from world.core import WorldCore
 from world.world import WorldProcess
 

@@ -4,7 +4,7 @@
 is ``world.realtime.RealtimeWorld``'s.)
 
 Owns simulated time: a :class:`world.core.WorldCore` (physics, radio medium, recording) driven
-over zenoh (through ``runtime.transport``). It waits until every host's liveliness token is up,
+over zenoh (through ``runtime.platform.transport``). It waits until every host's liveliness token is up,
 then per step publishes one ``tick`` (the state every host routes its robots from) and waits
 for every ``act/<host>`` up to
 ``world.deadline`` seconds. A host that misses the deadline is reported (``deadline_missed``)
@@ -14,7 +14,7 @@ Progress goes out about twice a second on ``progress``; ``control`` ``{"cmd": "s
 the hosts get a ``stop`` tick and ``summary.json`` is written (then the process exits), also
 when the world fails: its reason then names the cause (``world crashed: <exception>``,
 ``supervisor gone``, ``interrupted`` only for SIGINT/SIGTERM; docs/reliability.md). Every
-message in and out is sealed with the run's secret (``runtime.auth``).
+message in and out is sealed with the run's secret (``runtime.platform.auth``).
 """
 from __future__ import annotations
 
@@ -29,8 +29,8 @@ from typing import Callable
 
 import numpy as np
 
-from runtime import auth, keys, signals, wire
-from runtime.idlegc import IdleGC
+from runtime.platform import auth, keys, signals, wire
+from runtime.platform.idlegc import IdleGC
 from world.core import WorldCore
 from world.recording import Recorder
 
@@ -320,7 +320,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     stopping = threading.Event()
     signals.block()  # the main thread blocks in zenoh: signals go to a watch thread
-    from runtime.transport import Transport
+    from runtime.platform.transport import Transport
 
     out_dir = os.path.dirname(os.path.abspath(args.config))
     parent = os.getppid()

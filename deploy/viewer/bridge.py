@@ -27,7 +27,7 @@ class LiveBridge:
 
     def attach(self, router: str) -> str:
         """Connect to ``router`` and start serving; the viewer's URL."""
-        from runtime.transport import Transport
+        from runtime.platform.transport import Transport
 
         self.tx = Transport.client(router, self.zenoh_config)
         # statuses from the world's events.jsonl (here: the out dir), not from every act

@@ -1,7 +1,7 @@
 """The live feed of a running swarm, from its own zenoh traffic.
 
 :class:`LiveFeed` subscribes (on its own zenoh session) to the world's per-step ``tick``
-(every robot's pose, ``runtime.wire.StateBatch``) through a ring buffer that drops the oldest
+(every robot's pose, ``runtime.platform.wire.StateBatch``) through a ring buffer that drops the oldest
 sample when full (``Transport.latest``): the feed never holds zenoh back, so a slow viewer
 cannot slow the run. The robots' status changes and events come from the run's
 ``events.jsonl`` when its out dir is on this machine (``smartswarm run --view``), else from the
@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from deploy.viewer.data import Labels, base_meta, label_of, pack_frame
-from runtime import keys, wire
+from runtime.platform import keys, wire
 from world.metrics import DONE_STATE, distortion
 
 ACT_RING = 4096  # act messages kept between two pumps (status changes past this are lost)
@@ -92,7 +92,7 @@ class EventsTail:
 
 
 class LiveFeed:
-    """The live state of run ``run`` on ``transport`` (a ``runtime.transport.Transport``).
+    """The live state of run ``run`` on ``transport`` (a ``runtime.platform.transport.Transport``).
 
     ``config`` (the run config, optional) gives roles and the mission overlay; without it,
     roles and statuses come from one ``robot/*/state`` query (:meth:`seed`). ``events``: the

@@ -167,7 +167,7 @@ def test_profile_categories_from_collapsed_stacks(tmp_path):
 
     assert categorize(["bench/child.py", "runtime/vm.py", "agents/worker.py", "runtime/neighbors.py"]) == "worker law"
     assert categorize(["world/core.py", "runtime/medium.py", "scipy/spatial/_kdtree.py"]) == "medium routing"
-    assert categorize(["runtime/host.py", "runtime/wire.py", "msgpack/__init__.py"]) == "codec"
+    assert categorize(["runtime/platform/host.py", "runtime/platform/wire.py", "msgpack/__init__.py"]) == "codec"
     f = tmp_path / "raw.txt"
     f.write_text("main (bench/child.py:9);WorldCore.apply (world/core.py:3);Physics.step (world/physics.py:7) 5\n"
                  "main (bench/child.py:9);WorldCore.__init__ (world/core.py:3);<module> (runtime/medium.py:1) 4\n"

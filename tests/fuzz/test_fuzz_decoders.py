@@ -16,9 +16,9 @@ from hypothesis import strategies as st
 
 from deploy.cmd_run import progress_line
 from deploy.supervisor import _progress
-from runtime import auth, wire
-from runtime.host import _Lost, _Ticks
-from runtime.hostcore import HostCore
+from runtime.platform import auth, wire
+from runtime.platform.host import _Lost, _Ticks
+from runtime.platform.hostcore import HostCore
 from world.config import resolve
 from world.core import WorldCore
 from world.world import WorldProcess

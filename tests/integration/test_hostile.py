@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from deploy.supervisor import run
-from runtime import auth, wire
+from runtime.platform import auth, wire
 from world.inprocess import run_inprocess
 
 from integration_helpers import PROBE, cmdline, probe_config, processes_mentioning, wait_for
@@ -31,7 +31,7 @@ def _events(out) -> list[dict]:
 
 
 def test_foreign_session_cannot_move_end_stop_or_write(tmp_path):
-    from runtime.transport import Transport, free_port
+    from runtime.platform.transport import Transport, free_port
 
     cfg = {**probe_config(n=3, max_time=3.0), "run": "rhostile", "finish_roles": ["worker"]}
     clean = run_inprocess(cfg, str(tmp_path / "clean"))

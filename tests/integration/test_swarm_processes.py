@@ -122,7 +122,7 @@ def test_missed_deadlines_are_reported_then_the_host_is_lost(tmp_path):
 
 
 def test_external_router_carries_the_run(tmp_path):
-    from runtime.transport import Transport, free_port
+    from runtime.platform.transport import Transport, free_port
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with Transport.router(endpoint) as router:
@@ -172,7 +172,7 @@ def test_garbage_on_the_tick_key_is_counted_and_dropped(tmp_path):
     run goes on to the same trajectory."""
     import threading
 
-    from runtime.transport import Transport, free_port
+    from runtime.platform.transport import Transport, free_port
 
     cfg = {**probe_config(n=3, max_time=3.0), "run": "rgarbage"}
     clean = run_inprocess(cfg, str(tmp_path / "clean"))

@@ -22,7 +22,7 @@ SQUARE6_QUICK = os.path.join(HERE, "square6-quick.toml")
 
 
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), "integration"))
-from runtime import auth  # noqa: E402
+from runtime.platform import auth  # noqa: E402
 from integration_helpers import wait_for  # noqa: E402  (one poll-until helper for every test)
 
 

@@ -6,8 +6,8 @@ import pytest
 
 from deploy.drivers import compose
 from deploy.fakerobot import FakeLab, _relative, arc
-from runtime import keys
-from runtime.robotwire import decode_odometry, encode_command
+from runtime.platform import keys
+from runtime.platform.robotwire import decode_odometry, encode_command
 
 
 class FakeTx:

@@ -6,8 +6,8 @@ import pytest
 
 from deploy.cli import main
 from robot_procs import SQUARE6_QUICK, Procs, free_port, wait_for
-from runtime import keys
-from runtime.robotwire import decode_command
+from runtime.platform import keys
+from runtime.platform.robotwire import decode_command
 
 
 def _usage(capsys, *argv):
@@ -65,7 +65,7 @@ def test_router_gone_longer_than_the_grace_stops_the_wheels_and_exits_3(procs, t
     """The robot's stack on a local router of its own (as on a real robot), the swarm on
     another: when the swarm router dies the robot holds its VM (no more step commands) and
     stops the wheels, which it still reaches, until the grace period ends."""
-    from runtime.transport import Transport
+    from runtime.platform.transport import Transport
 
     swarm, local = (f"tcp/127.0.0.1:{free_port()}" for _ in range(2))
     procs.smartswarm("router", "router", "--listen", swarm)

@@ -1,11 +1,11 @@
-"""Drive-key messages (runtime/robotwire.py), the sim driver and the bridge's pose board."""
+"""Drive-key messages (runtime/platform/robotwire.py), the sim driver and the bridge's pose board."""
 import math
 
 import msgpack
 import pytest
 
 from deploy.drivers import SimDriver
-from runtime.robotwire import (Odometry, RobotWireError, decode_command, decode_end,
+from runtime.platform.robotwire import (Odometry, RobotWireError, decode_command, decode_end,
                                decode_odometry, encode_command, encode_end, encode_odometry)
 
 

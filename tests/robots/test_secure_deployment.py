@@ -17,7 +17,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
 
 from robot_procs import REPO, free_port
-from runtime.transport import Transport
+from runtime.platform.transport import Transport
 
 pytestmark = pytest.mark.integration
 ZENOH_DIR = os.path.join(REPO, "deploy", "zenoh")

@@ -3,8 +3,8 @@ by tick batches)."""
 import numpy as np
 import pytest
 
-from runtime import wire
-from runtime.hostcore import HostCore, ScriptError, load_script
+from runtime.platform import wire
+from runtime.platform.hostcore import HostCore, ScriptError, load_script
 
 SCRIPT = '''
 from runtime import Script

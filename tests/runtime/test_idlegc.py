@@ -1,7 +1,7 @@
-"""runtime.idlegc: automatic collection off inside, CPython's schedule at the chosen moments."""
+"""runtime.platform.idlegc: automatic collection off inside, CPython's schedule at the chosen moments."""
 import gc
 
-from runtime.idlegc import IdleGC
+from runtime.platform.idlegc import IdleGC
 
 
 class _Cycle:

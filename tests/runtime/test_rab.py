@@ -1,11 +1,11 @@
-"""The deployment medium (runtime/rab.py): range and bearing from the senders' own poses."""
+"""The deployment medium (runtime/platform/rab.py): range and bearing from the senders' own poses."""
 import math
 
 import msgpack
 import numpy as np
 import pytest
 
-from runtime.rab import BeaconError, RabMedium, decode_beacon, encode_beacon, range_bearing
+from runtime.platform.rab import BeaconError, RabMedium, decode_beacon, encode_beacon, range_bearing
 
 
 def test_range_bearing_by_hand():

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from runtime.realtime import PeriodClock, merge_ticks, quiet
-from runtime.wire import TickBatch
+from runtime.platform.rtclock import PeriodClock, merge_ticks, quiet
+from runtime.platform.wire import TickBatch
 
 
 def test_on_time_steps_miss_nothing():

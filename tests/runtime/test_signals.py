@@ -1,4 +1,4 @@
-"""runtime.signals: a SIGSTOP/SIGCONT pause is not a SIGINT/SIGTERM; a real SIGTERM still is.
+"""runtime.platform.signals: a SIGSTOP/SIGCONT pause is not a SIGINT/SIGTERM; a real SIGTERM still is.
 
 A real child process (the watch thread and masked signals, as in a host or the world) is
 paused, resumed, and must keep ticking; then SIGTERM must reach its ``on_signal``.
@@ -13,7 +13,7 @@ import pytest
 
 CHILD = r"""
 import sys, threading
-from runtime import signals
+from runtime.platform import signals
 signals.block()
 got = threading.Event()
 def on_signal():

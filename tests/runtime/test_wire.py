@@ -4,7 +4,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from runtime import wire
+from runtime.platform import wire
 
 
 def state(n=3):

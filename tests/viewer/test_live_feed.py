@@ -9,8 +9,8 @@ import pytest
 
 from deploy.viewer.data import unpack_frame
 from deploy.viewer.live import LiveFeed, find_runs
-from runtime import keys, wire
-from runtime.transport import Transport, free_port
+from runtime.platform import keys, wire
+from runtime.platform.transport import Transport, free_port
 
 pytestmark = pytest.mark.integration  # a real zenoh router (in this process)
 RUN = "rtest"

@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from runtime import wire
-from runtime.hostcore import HostCore
+from runtime.platform import wire
+from runtime.platform.hostcore import HostCore
 from world.config import ConfigError, resolve
 from world.core import WorldCore
 from world.inprocess import run_inprocess

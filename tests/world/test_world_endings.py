@@ -7,7 +7,7 @@ import threading
 
 import pytest
 
-from runtime import auth
+from runtime.platform import auth
 from world.core import WorldCore
 from world.recording import Recorder
 from world.world import WorldProcess

@@ -60,18 +60,18 @@ def control(run: str) -> str:
 
 def radio(run: str, robot: int | str) -> str:
     """Robot -> robots in range: its beacon of each step (pose estimate and packet,
-    ``runtime.rab``; ``*`` for all)."""
+    ``runtime.platform.rab``; ``*`` for all)."""
     return f"{ROOT}/{run}/robot/{robot}/radio"
 
 
 def end(run: str) -> str:
-    """Bridge world -> robots: the run is over (``runtime.robotwire`` end message)."""
+    """Bridge world -> robots: the run is over (``runtime.platform.robotwire`` end message)."""
     return f"{ROOT}/{run}/end"
 
 
 # The drive keys: between a robot process's driver and its robot's stack. Outside any run
 # (a robot's stack does not know the run) so any robot stack can plug in; payloads and their
-# schema in ``runtime.robotwire``.
+# schema in ``runtime.platform.robotwire``.
 def drive_odom(robot: int | str) -> str:
     """Robot stack -> driver: odometry (pose estimate, velocities)."""
     return f"{ROOT}/drive/{robot}/odom"

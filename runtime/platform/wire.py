@@ -33,7 +33,7 @@ class WireError(ValueError):
 
 class TickBatch:
     """One host's tick: what its robots sense and hear at step ``t`` (built by the host from the
-    world's :class:`StateBatch`, ``runtime.hostcore.HostCore.view``).
+    world's :class:`StateBatch`, ``runtime.platform.hostcore.HostCore.view``).
 
     ``pose`` is float32 (n, 3) x, y (m), theta (rad); a NaN row means no localization.
     Neighbour tables are flat: robot k's rows are ``nbr_off[k]:nbr_off[k + 1]`` of
@@ -113,7 +113,7 @@ class ActBatch:
     events: list[list[Any]] = field(default_factory=list)
     done: list[list[Any]] = field(default_factory=list)
     errors: list[list[Any]] = field(default_factory=list)
-    # Messages this host dropped so far, ``{kind: {why: count}}`` (``runtime.auth.Rejects``);
+    # Messages this host dropped so far, ``{kind: {why: count}}`` (``runtime.platform.auth.Rejects``);
     # on the wire only when not empty.
     rejected: dict[str, dict[str, int]] = field(default_factory=dict)
 

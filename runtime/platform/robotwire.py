@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import msgpack
 
-from runtime.wire import VERSION, WireError, unpack
+from runtime.platform.wire import VERSION, WireError, unpack
 
 
 class RobotWireError(WireError):

@@ -1,16 +1,16 @@
-"""Robot host process: ``python -m runtime.host --config OUT/config.json --host h0``.
+"""Robot host process: ``python -m runtime.platform.host --config OUT/config.json --host h0``.
 
 Runs the VMs of one host of the run config (one robot by default, K with ``--pack K``). In
 lockstep (the default clock) it waits for the world's ``tick`` (every robot's pose and last
-step's packets), routes its robots from it (``runtime.hostcore.HostCore.view``), steps every VM
+step's packets), routes its robots from it (``runtime.platform.hostcore.HostCore.view``), steps every VM
 and answers with one ``act/<host>`` message. In real time (config ``"clock": "realtime"``) it
 steps every ``dt`` s of wall time on its own clock, on the ``tick`` deliveries since its last
-step (``runtime.realtime``), and sends one ``act/<host>`` per step.
+step (``runtime.platform.rtclock``), and sends one ``act/<host>`` per step.
 It declares liveliness tokens for itself and for each of its robots, serves
 ``robot/<id>/state`` (the VM snapshot, msgpack) and exits cleanly, closing its zenoh session,
 when the world sends ``stop``, when the world's token disappears, when its parent process
 dies, or on SIGINT/SIGTERM. Malformed, unauthenticated and replayed ticks are counted and
-dropped (``runtime.auth``; the counts ride on the acts to the world's summary). A host whose
+dropped (``runtime.platform.auth``; the counts ride on the acts to the world's summary). A host whose
 robots the world declared lost (it stalled past the deadlines or the liveliness lease) exits,
 saying so.
 """
@@ -24,17 +24,17 @@ import threading
 import time as _time
 from typing import Callable
 
-from runtime import auth, keys, signals, wire
-from runtime.hostcore import HostCore, ScriptError
-from runtime.idlegc import IdleGC
+from runtime.platform import auth, keys, signals, wire
+from runtime.platform.hostcore import HostCore, ScriptError
+from runtime.platform.idlegc import IdleGC
 from runtime.medium import Medium
-from runtime.realtime import PeriodClock, merge_ticks, quiet
+from runtime.platform.rtclock import PeriodClock, merge_ticks, quiet
 
 POLL = 0.5  # s: how often the host checks that its parent and the world are still there
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m runtime.host", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m runtime.platform.host", description=__doc__.split("\n")[0])
     p.add_argument("--config", required=True, help="the run's config.json")
     p.add_argument("--host", required=True, help="host name in the config's hosts list")
     p.add_argument("--connect", default=None, help="router endpoint (default: the config's zenoh.connect)")
@@ -64,9 +64,9 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
              zenoh_config: str | None = None, ready: Callable[[], None] | None = None) -> int:
     """Serve ``host`` of the run config ``cfg`` until the run ends; the exit code.
 
-    ``python -m runtime.host`` and the forking launcher (``deploy.launcher``) both end here.
+    ``python -m runtime.platform.host`` and the forking launcher (``deploy.launcher``) both end here.
     The clock is the config's ``clock``: ``lockstep`` (the world's ticks) or ``realtime``
-    (every host on its own ``dt`` period, :mod:`runtime.realtime`). ``ready()`` is called
+    (every host on its own ``dt`` period, :mod:`runtime.platform.rtclock`). ``ready()`` is called
     once the host is up (its liveliness token declared).
     """
     try:
@@ -83,7 +83,7 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
         return 2
     stopping = threading.Event()
     signals.block()  # the main thread blocks in zenoh: signals go to a watch thread
-    from runtime.transport import Transport  # after the imports of scripts: no fork after zenoh
+    from runtime.platform.transport import Transport  # after the imports of scripts: no fork after zenoh
 
     run = cfg["run"]
     realtime = cfg.get("clock", "lockstep") == "realtime"
@@ -195,7 +195,7 @@ class _Ticks:
 def _lockstep_loop(core: HostCore, inbox: _Ticks, ticks, put,  # noqa: ANN001
                    stopping: threading.Event, lock: threading.Lock) -> None:
     """One step per world tick, answered at once; garbage is collected after the answer,
-    while the world steps (``runtime.idlegc``), not inside the step."""
+    while the world steps (``runtime.platform.idlegc``), not inside the step."""
     with IdleGC() as idle:
         while not stopping.is_set():
             data = ticks.recv()

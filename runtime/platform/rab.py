@@ -24,7 +24,7 @@ from typing import NamedTuple
 import msgpack
 import numpy as np
 
-from runtime.wire import VERSION, WireError, unpack
+from runtime.platform.wire import VERSION, WireError, unpack
 _POSE = np.dtype("<f4")
 STALE = 0.5  # s: a sender not heard for longer is out of the neighbour table
 BACKLOG = 8  # packets of one sender kept between two steps at most (then the oldest goes)

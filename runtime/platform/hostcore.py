@@ -1,11 +1,11 @@
 """The transport-free part of a robot host: a set of VMs stepped by the world's state.
 
-A host (``runtime.host``, one OS process) and the in-process driver (``world.inprocess``) both
+A host (``runtime.platform.host``, one OS process) and the in-process driver (``world.inprocess``) both
 hold a :class:`HostCore`: it builds the VMs of its robots from the run config, routes the
-world's :class:`~runtime.wire.StateBatch` into its robots' :class:`~runtime.wire.TickBatch`
+world's :class:`~runtime.platform.wire.StateBatch` into its robots' :class:`~runtime.platform.wire.TickBatch`
 (neighbour tables and inboxes, by the run's :class:`~runtime.medium.Medium`: ``view``), turns
 that into one ``TickIn`` per VM (in robot id order), steps them and gathers their
-``TickOut``s into one :class:`~runtime.wire.ActBatch`. Nothing here imports zenoh.
+``TickOut``s into one :class:`~runtime.platform.wire.ActBatch`. Nothing here imports zenoh.
 
 Scripts are named ``"package.module:Class"`` or ``"path/to/file.py"`` (the file's only
 ``Script`` subclass) or ``"path/to/file.py:Class"``.
@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from runtime.medium import Medium
-from runtime.wire import ActBatch, StateBatch, TickBatch
+from runtime.platform.wire import ActBatch, StateBatch, TickBatch
 
 
 class ScriptError(ValueError):

@@ -3,7 +3,7 @@
 In real-time mode every robot host steps on its own fixed-period clock (``dt`` = 0.1 s, wall
 time) instead of waiting for the world's tick. :class:`PeriodClock` schedules the periods and
 counts missed deadlines; :func:`merge_ticks` turns the world's deliveries that arrived since the
-last step into the one :class:`~runtime.wire.TickBatch` the host's VMs step on: the latest
+last step into the one :class:`~runtime.platform.wire.TickBatch` the host's VMs step on: the latest
 pose and neighbour table win, every packet heard is kept (none lost, none repeated).
 
 A period ``k`` starts at ``t0 + k * period`` and its deadline is the start of period ``k + 1``.
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.wire import TickBatch
+from runtime.platform.wire import TickBatch
 
 _I32 = np.int32
 
