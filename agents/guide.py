@@ -17,7 +17,8 @@ belongs to and the phases it may go to.
 Every transition between states, and each goal of the target sequence, waits at a runtime
 barrier of all guides (``Barrier.arrive``: a barrier that times out forgets the missing
 guides, so one broken guide cannot hold the swarm until the end of the run; the runtime also
-forgets robots the world declared lost). Guides need their pose (localization); the workers'
+forgets robots the world declared lost). A lost guide shrinks the mission: its target stays
+unguided and the others go on without it (the run then ends degraded). Guides need their pose (localization); the workers'
 centroid comes from agents.centroid. Params: the mission's ``[guide]``, ``[cp]`` and
 ``[timeouts]`` tables (agents.missions owns the defaults). Distances in m, speeds in m/s,
 angles in rad, times in s.
