@@ -38,10 +38,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--robot", help=f"robot model: {', '.join(ROBOTS)}")
     p.add_argument("--loss", help="packet drop probability per receiver, 0..1")
     p.add_argument("--max-time", help="simulated seconds before the run times out (> 0)")
-    p.add_argument("--pack", help="robot VMs per host process (integer >= 1, default 1)")
+    p.add_argument("--pack", help="robot VMs per host process (integer >= 1; default: one "
+                   "process per robot up to 128 robots per core, else one packed host per core, "
+                   "two in real time)")
     p.add_argument("--clock", help="lockstep (default: every robot steps on the world's tick, "
                    "deterministic) or realtime (every robot on its own 10 Hz wall clock)")
-    p.add_argument("--out", help="output directory (default runs/<run id>)")
+    p.add_argument("--out", help="output directory (default runs/<date>-<time>-<run id>)")
     p.add_argument("--script", action="append", default=[], metavar="[ROLE=]SPEC",
                    help="script 'module:Class' or file.py to run on every robot, or on ROLE's "
                    "robots (repeatable)")
