@@ -52,6 +52,8 @@ def decode_msgpack(key: str, value: bytes) -> str:
         return "(empty)"
     try:
         obj = msgpack.unpackb(value, raw=False, strict_map_key=False)
+    except msgpack.ExtraData as extra:  # a sealed message (docs/security.md): the body, then its tag
+        obj = extra.unpacked
     except Exception as exc:  # not msgpack: say so, show the start of it
         return json.dumps({"not_msgpack": type(exc).__name__, "hex": value[:64].hex()})
     return json.dumps(_readable(obj), separators=(",", ":"), default=str)

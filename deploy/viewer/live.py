@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from deploy.viewer.data import Labels, base_meta, label_of, pack_frame
-from runtime.platform import keys, wire
+from runtime.platform import auth, keys, wire
 from world.metrics import DONE_STATE, distortion
 
 ACT_RING = 4096  # act messages kept between two pumps (status changes past this are lost)
@@ -171,7 +171,7 @@ class LiveFeed:
             if not data:
                 continue
             try:
-                act = wire.decode_act(data)
+                act = wire.decode_act(auth.body(data))
             except wire.WireError:
                 self.malformed += 1
                 continue
@@ -182,7 +182,7 @@ class LiveFeed:
                 self.events.append({"step": act.t, "robot": robot, "kind": kind, **fields})
         while (msg := self._progress.recv(timeout=0)) is not None:
             try:
-                self.progress = wire.unpack(msg[1], "progress")
+                self.progress = wire.unpack(auth.body(msg[1]), "progress")
             except wire.WireError:
                 self.malformed += 1
                 continue
@@ -200,7 +200,7 @@ class LiveFeed:
             if latest is None:
                 return None
             try:
-                state = wire.decode_state(latest)
+                state = wire.decode_state(auth.body(latest))
             except wire.WireError:
                 self.malformed += 1
                 return None

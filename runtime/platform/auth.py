@@ -50,6 +50,12 @@ def key_from_env(environ: Mapping[str, str] | None = None) -> bytes:
     return key
 
 
+def body(data: bytes) -> bytes | memoryview:
+    """The body of a sealed message, its tag not checked: for read-only observers (the viewer)
+    that show a run's traffic without its secret; nothing that commands a run uses this."""
+    return memoryview(data)[:-TAG] if len(data) > TAG else data
+
+
 class Sealer:
     """Seals and opens the messages of one run (one derived key per message kind)."""
 

@@ -34,6 +34,9 @@ def test_foreign_session_cannot_move_end_stop_or_write(tmp_path):
     from runtime.platform.transport import Transport, free_port
 
     cfg = {**probe_config(n=3, max_time=3.0), "run": "rhostile", "finish_roles": ["worker"]}
+    # a loaded machine must not make a host miss a deadline (a zero command, another
+    # trajectory): this test is about who may command the run, not about deadlines
+    cfg["world"] = {**cfg["world"], "deadline": 30.0, "lease": 60.0}
     clean = run_inprocess(cfg, str(tmp_path / "clean"))
     assert clean["reason"] == "timeout" and clean["steps"] == 30
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -83,6 +86,7 @@ def test_foreign_session_cannot_move_end_stop_or_write(tmp_path):
             attacker.join(timeout=5)
     assert min(sent.values()) > 0, sent
     # Not moved, not ended, not stopped: the same run as without the attacker.
+    assert summary["deadline_misses"] == 0, summary
     assert summary["trajectory_sha256"] == clean["trajectory_sha256"]
     assert summary["reason"] == "timeout" and summary["steps"] == 30 and summary["lost"] == [], summary
     assert summary["done"] == {}
