@@ -9,23 +9,26 @@ import pytest
 
 from deploy.viewer.data import unpack_frame
 from deploy.viewer.live import LiveFeed, find_runs
-from runtime.platform import keys, wire
+from runtime.platform import auth, keys, wire
 from runtime.platform.transport import Transport, free_port
 
 pytestmark = pytest.mark.integration  # a real zenoh router (in this process)
 RUN = "rtest"
+SEALER = auth.Sealer(auth.new_key().encode())  # the run's messages are sealed; the viewer reads them unchecked
 
 
 def _state(t: int, n: int = 5) -> bytes:
     ids = np.arange(n, dtype=np.int32)
     xy = np.column_stack([np.full(n, float(t)), np.arange(n, dtype=float)])
-    return wire.encode_state(wire.StateBatch(t, t * 0.1, ids, xy, np.zeros(n), np.zeros(0, np.int32), []))
+    return SEALER.seal("tick", wire.encode_state(
+        wire.StateBatch(t, t * 0.1, ids, xy, np.zeros(n), np.zeros(0, np.int32), [])))
 
 
 def _act(t: int, status: list) -> bytes:
     n = len(status)
-    return wire.encode_act(wire.ActBatch(t, "h0", np.arange(n, dtype=np.int32), np.zeros((n, 2), np.float32),
-                                         [None] * n, status, [[1, "allocated", {"target": 2}]]))
+    return SEALER.seal("act", wire.encode_act(wire.ActBatch(
+        t, "h0", np.arange(n, dtype=np.int32), np.zeros((n, 2), np.float32), [None] * n, status,
+        [[1, "allocated", {"target": 2}]])))
 
 
 def _pump_until(feed: LiveFeed, cond, timeout: float = 30.0):
@@ -61,7 +64,7 @@ def test_newest_tick_wins_and_garbage_is_dropped():
                 time.sleep(0.01)
                 continue
             try:
-                last = wire.decode_state(data).t
+                last = wire.decode_state(auth.body(data)).t
             except wire.WireError:
                 pass
         assert last == 100
