@@ -35,6 +35,7 @@ from agents.allocation import MERGE, Auction, target_positions
 from agents.centroid import CENTROID_STIGMERGY, CentroidKnowledge
 from agents.cp import CP_STIGMERGY, put_cp
 from agents.edgefollow import EdgeFollower
+from agents.missions import section_defaults
 from agents.movement import movement_command, wrap
 from agents.potential import phi
 from agents.roles import GuideTracker
@@ -95,9 +96,9 @@ class Guide(Script):
 
     def init(self, robot: Robot) -> None:
         params = robot.params
-        self.g = params["guide"]
-        self.cpv = params["cp"]
-        self.to = params["timeouts"]
+        self.g = {**section_defaults("guide"), **params["guide"]}
+        self.cpv = {**section_defaults("cp"), **params["cp"]}
+        self.to = {**section_defaults("timeouts"), **params["timeouts"]}
         self.k = float(params["k"])
         self.ids = [int(i) for i in params["guide_ids"]]
         self.stages = params["stages"]
@@ -129,6 +130,10 @@ class Guide(Script):
         self.final_centroid = np.zeros(2)
         self.keep = 0.0
         self.angle0 = 0.0
+        # progress to the current waypoint: the closest distance (m) so far and when (s)
+        self.best = math.inf
+        self.best_time = 0.0
+        self.unreached: list[str] = []   # "stage S goal G" whose waypoint this guide gave up
         # sensing, refreshed every step (robot frame unless named _world)
         self.n_ids = np.zeros(0, np.int64)
         self.n_xy = np.zeros((0, 2))
@@ -354,12 +359,30 @@ class Guide(Script):
         to_c = self._to_heard_centroid(ref - self.pos)
         self.keep = float(np.hypot(*to_c)) + self.g["formation_margin"]
         self.angle0 = math.atan2(-to_c[1], -to_c[0])  # world angle of (centroid -> guide)
+        self._start_moving(robot)
+
+    def _start_moving(self, robot: Robot) -> None:
+        self.best = math.inf
+        self.best_time = robot.time
         self._set(robot, P.MOVING)
 
     def _moving(self, robot: Robot) -> None:
         put_cp(self.cp, mode="rigid")
         to_wp = self.waypoints[self.goal] - self.pos
-        if float(np.hypot(*to_wp)) < self.g["target_tolerance"]:
+        dist = float(np.hypot(*to_wp))
+        tol = self.g["target_tolerance"]
+        if dist < tol:
+            self._set(robot, P.ARRIVED)
+            return
+        if dist < self.best - tol:
+            self.best, self.best_time = dist, robot.time
+        elif robot.time - self.best_time > self.to["waypoint_stall"]:
+            # Held short of the waypoint (typically keeping its distance to a few stragglers
+            # it alone still hears): give this goal up and say so, rather than hold every
+            # other guide at the goal barrier and the run to its time limit.
+            self.unreached.append(f"stage {self.stage} goal {self.goal}")
+            robot.log("waypoint_unreached", stage=self.stage, goal=self.goal,
+                      distance=round(dist, 3))
             self._set(robot, P.ARRIVED)
             return
         u = movement_command(to_wp, self._to_heard_centroid(np.zeros(2)), self.keep,
@@ -373,7 +396,7 @@ class Guide(Script):
             return
         if self.goal + 1 < len(self.waypoints):
             self.goal += 1
-            self._set(robot, P.MOVING)
+            self._start_moving(robot)
         elif self.stage + 1 < len(self.stages):
             self.stage += 1
             self.goal = 0
@@ -381,7 +404,8 @@ class Guide(Script):
             self._start_allocation(robot)
         else:
             self._set(robot, P.DONE)
-            robot.finish("done")
+            robot.finish("waypoint not reached: " + ", ".join(self.unreached) if self.unreached
+                         else "done")
 
     def _done(self, robot: Robot) -> None:
         pass

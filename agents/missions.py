@@ -92,7 +92,7 @@ SECTIONS: dict[str, dict[str, tuple]] = {
     },
     "timeouts": {
         "barrier": ("num", 900.0, _POS), "allocation_quiet": ("num", 3.0, _POS),
-        "allocation": ("num", 120.0, _POS),
+        "allocation": ("num", 120.0, _POS), "waypoint_stall": ("num", 300.0, _POS),
     },
 }
 STAGE = {"shape": ("str", "clover", SHAPES), "distance": ("num", None, _POS)}

@@ -162,13 +162,19 @@ class WorldCore:
             if not alive:
                 return False, "lost robots"
             if alive <= set(self.done):
-                return True, "done"
+                short = [f"robot {r}: {self.done[r]}" for r in sorted(alive) if self.done[r] != "done"]
+                return True, "; ".join(["done"] + short)
         elif set(int(i) for i in self.ids) - self.dead <= set(self.done):
             return True, "done"
         if self.t >= self.max_steps:
             # Nothing to wait for (no finishing role): running to the end is the mission.
             return (not self.finishers), "max_time" if not self.finishers else "timeout"
         return None
+
+    @property
+    def degraded(self) -> bool:
+        """Robots were lost, or a finisher ended short of its task (a reason other than "done")."""
+        return bool(self.dead) or any(self.done.get(r, "done") != "done" for r in self.finishers)
 
     def progress(self, wall: float) -> dict:
         """The ``progress`` message body (CONTRACTS.md section 4) after ``wall`` s of stepping."""
@@ -181,7 +187,7 @@ class WorldCore:
             "completed": bool(completed), "reason": reason, "sim_seconds": round(self.time, 6),
             "steps": self.t, "wall_seconds": round(wall, 3), "robots": self.n,
             "robot_steps_per_second": round(self.t * self.n / wall, 1) if wall > 0 else 0.0,
-            "lost": sorted(self.dead), "degraded": bool(self.dead),
+            "lost": sorted(self.dead), "degraded": self.degraded,
             "errors": self.errors, "deadline_misses": self.deadline_misses,
             "done": {str(k): v for k, v in sorted(self.done.items())},
         }

@@ -109,6 +109,11 @@ def test_finish_roles_end_the_run(make_config, tmp_path):
     cfg["finish_roles"] = ["guide"]
     s = run_inprocess(cfg, str(tmp_path))
     assert s["completed"] and s["reason"] == "done" and s["steps"] == 4  # finishes in step 3
+    assert not s["degraded"]
+    # a finisher that ends short of its task: the run completes, degraded, and says why
+    cfg["robots"][3]["params"] = {**cfg["robots"][3].get("params", {}), "reason": "goal missed"}
+    s = run_inprocess(cfg, str(tmp_path / "short"))
+    assert s["completed"] and s["degraded"] and s["reason"] == "done; robot 3: goal missed"
     cfg["finish_roles"] = ["none"]  # no robot has that role: only the clock ends the run
     for r in cfg["robots"]:
         r["script"] = "agents.examples.aggregate:Aggregate"
