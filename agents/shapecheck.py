@@ -32,6 +32,17 @@ def sector_radius(xy: np.ndarray, centre: np.ndarray, angle: float, half_width: 
     return float(np.percentile(np.hypot(rel[sel, 0], rel[sel, 1]), q))
 
 
+def outline(workers_xy: np.ndarray, sectors: int = 72, half_width: float = math.pi / 24,
+            q: float = 90.0) -> np.ndarray:
+    """The workers' outline as the check sees it: (sectors, 2) points (m, world frame), the
+    ``q``-th percentile radius of each sector around the centroid, CCW from +x."""
+    xy = np.asarray(workers_xy, float)
+    c = xy.mean(axis=0)
+    angles = np.arange(sectors) * (2 * math.pi / sectors)
+    r = np.array([sector_radius(xy, c, a, half_width, q) for a in angles])
+    return c + r[:, None] * np.column_stack([np.cos(angles), np.sin(angles)])
+
+
 def lobe_ratio(workers_xy: np.ndarray, target_angles: Sequence[float],
                half_width: float = math.pi / 12) -> float:
     """Mean outline radius between the target angles over the mean radius at them."""

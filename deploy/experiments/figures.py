@@ -134,8 +134,16 @@ def distortion_vs_workers(results: pd.DataFrame, path: Path) -> Path:
 
 
 def snapshots(recordings: dict[str, Recording], times: dict[str, float], path: Path) -> Path:
-    """One panel per label: workers (grey) and guides (red) at ``times[label]`` (s), with the
-    guides' target directions from the workers' centroid."""
+    """One panel per label at ``times[label]`` (s): the robots as discs of their true size
+    (workers grey, guides red), the workers' outline as the shape check measures it
+    (agents.shapecheck.outline) and the guides' target directions from the workers' centroid;
+    the title gives the lobe ratio (a round cluster about 1, a lobed shape formed above
+    FORMED; for the circle, whose guides press a round rear arc, about 1)."""
+    from matplotlib.collections import PatchCollection
+    from matplotlib.patches import Circle, Polygon
+
+    from agents.shapecheck import FORMED, lobe_ratio, outline
+
     n = max(1, len(recordings))
     cols = min(n, 4)
     rows = (n + cols - 1) // cols
@@ -146,15 +154,31 @@ def snapshots(recordings: dict[str, Recording], times: dict[str, float], path: P
         t = times[label]
         w = rec.positions(t, rec.ids_with_role("worker"))
         g = rec.positions(t, rec.ids_with_role("guide"))
-        c = np.nanmean(w, axis=0)
-        ax.plot(w[:, 0], w[:, 1], "o", color="0.45", ms=3)
-        ax.plot(g[:, 0], g[:, 1], "^", color="#c44e52", ms=6)
-        targets = ((rec.config.get("mission") or {}).get("stage") or [{}])[0].get("shape_targets", [])
-        reach = float(np.nanmax(np.hypot(*(w - c).T))) * 1.3 if len(w) else 1.0
-        for angle, _ in targets:
-            ax.plot([c[0], c[0] + reach * np.cos(angle)], [c[1], c[1] + reach * np.sin(angle)],
-                    ":", color="#c44e52", lw=0.8)
-        ax.set_title(f"{label} (t = {t:.0f} s)", fontsize=9)
+        w, g = w[~np.isnan(w).any(axis=1)], g[~np.isnan(g).any(axis=1)]
+        radius = float((rec.config.get("world") or {}).get("radius", 0.0704))
+        stage = ((rec.config.get("mission") or {}).get("stage") or [{}])[0]
+        targets = stage.get("shape_targets", [])
+        title = f"{label} (t = {t:.0f} s)"
+        if len(w) >= 3:
+            c = w.mean(axis=0)
+            ax.add_patch(Polygon(outline(w), closed=True, facecolor="#4c72b0", alpha=0.12,
+                                 edgecolor="#4c72b0", lw=1.0))
+            reach = float(np.hypot(*(w - c).T).max()) * 1.3
+            for angle, _ in targets:
+                ax.plot([c[0], c[0] + reach * np.cos(angle)], [c[1], c[1] + reach * np.sin(angle)],
+                        ":", color="#c44e52", lw=0.8)
+            if len({round(a, 6) for a, _ in targets}) >= 2:
+                ratio = lobe_ratio(w, [a for a, _ in targets])
+                if stage.get("shape") == "circle":  # no lobes: a round cluster is the shape
+                    title += f"\nlobes {ratio:.2f} (a circle: about 1)"
+                else:
+                    title += f"\nlobes {ratio:.2f} ({'formed' if ratio > FORMED else 'not formed'})"
+        ax.add_collection(PatchCollection([Circle(p, radius) for p in w], facecolor="0.45",
+                                          edgecolor="none"))
+        ax.add_collection(PatchCollection([Circle(p, radius) for p in g], facecolor="#c44e52",
+                                          edgecolor="0.15", lw=0.6))
+        ax.autoscale_view()
+        ax.set_title(title, fontsize=9)
         ax.set_aspect("equal", adjustable="datalim")
         ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3)

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from agents.shapecheck import lobe_ratio
+from agents.shapecheck import lobe_ratio, outline
 from agents.shapes import circle_angles, default_distance, shape_targets
 
 CLOVER = (0.0, math.pi / 2, math.pi, -math.pi / 2)
@@ -62,3 +62,16 @@ def test_lobe_ratio_separates_a_clover_from_a_round_cluster():
     r = (1.0 + 0.8 * np.abs(np.sin(2 * ang))) * np.sqrt(rng.uniform(0, 1, 400))
     clover = np.column_stack([r * np.cos(ang), r * np.sin(ang)])
     assert lobe_ratio(clover, CLOVER) > 1.3
+
+
+def test_outline_follows_the_clusters_edge():
+    rng = np.random.default_rng(4)
+    disc = _disc(2000, 2.0, rng) + [3.0, -1.0]
+    pts = outline(disc, sectors=36)
+    r = np.hypot(*(pts - disc.mean(axis=0)).T)
+    assert pts.shape == (36, 2)
+    assert np.all(np.abs(r - 2.0 * math.sqrt(0.9)) < 0.15)  # 90th percentile of a uniform disc
+    ang = rng.uniform(-math.pi, math.pi, 4000)
+    rr = (1.0 + 0.8 * np.abs(np.sin(2 * ang))) * np.sqrt(rng.uniform(0, 1, 4000))
+    r = np.hypot(*(outline(np.column_stack([rr * np.cos(ang), rr * np.sin(ang)]), sectors=8)).T)
+    assert r[1::2].min() > 1.3 * r[0::2].max()  # lobes at the diagonals, dents on the axes
