@@ -16,6 +16,7 @@ import math
 import os
 import sys
 import time as _time
+from pathlib import Path
 
 from deploy.cli import UsageError, int_arg
 
@@ -250,7 +251,33 @@ def print_summary(summary: dict, out_dir: str) -> None:
     for k in keys:
         if k in summary:
             print(f"  {k}: {summary[k]}")
+    for line in formation_lines(summary, out_dir):
+        print(f"  {line}")
     print(f"  recording: {out_dir}")
+
+
+def formation_lines(summary: dict, out_dir: str) -> list[str]:
+    """What the formation did, for a mission with guides: its arrival at the goals (m), its
+    speed (m/s) and the shape check (agents.shapecheck) at the end of shaping and at the end."""
+    lines = []
+    arr = summary.get("arrival") or {}
+    if arr.get("error") is not None:
+        lines.append(f"arrival: the workers' centroid ended {arr['error']:.2f} m from its goal "
+                     f"(largest over {len(arr.get('goals', []))} goal(s); tolerance "
+                     f"{arr.get('tolerance')} m)")
+    if summary.get("formation_speed") is not None:
+        lines.append(f"formation_speed: {summary['formation_speed']:.4f} m/s")
+    from agents.shapecheck import FORMED
+    from deploy.experiments.table import mission_shape, shape_checks
+
+    checks = shape_checks(Path(out_dir))
+    if all(math.isfinite(v) for v in checks.values()):
+        shape = mission_shape(Path(out_dir)).split("/")[0]
+        meaning = ("a circle's is about 1" if shape == "circle" else
+                   f"a round cluster about 1, a {shape} formed above {FORMED}")
+        lines.append(f"shape: lobe ratio {checks['lobes_shaped']:.2f} at the end of shaping, "
+                     f"{checks['lobes_goal']:.2f} at the end ({meaning})")
+    return lines
 
 
 def main(args: argparse.Namespace) -> int:

@@ -41,7 +41,7 @@ def collect_runs(out: Path) -> pd.DataFrame:
         params = json.loads((run_dir / RUN_FILE).read_text())["params"]
         row = {f: _cell(v) for f, v in params.items()}
         row["run"] = run_dir.name
-        row.setdefault("shape", _mission_shape(run_dir))
+        row.setdefault("shape", mission_shape(run_dir))
         for key, value in metrics.run_metrics(run_dir).items():
             row.setdefault(key, value)  # a field named like a metric (workers) keeps its value
         n = row.get("workers")
@@ -76,7 +76,7 @@ def shape_checks(run_dir: Path) -> dict[str, float]:
     return out
 
 
-def _mission_shape(run_dir: Path) -> str:
+def mission_shape(run_dir: Path) -> str:
     """The shape(s) of the recorded mission ("clover", or "clover/circle" for two stages)."""
     try:
         mission = json.loads((run_dir / "config.json").read_text()).get("mission") or {}

@@ -77,3 +77,27 @@ def test_state_timeline_follows_status_events(tmp_path):
     rows = state_timeline(rec, np.array([5.0, 10.0, 25.0]))
     assert [r[2] for r in rows] == ["task_allocation", "shaping", "shaping"]
     assert rows[0][0] == ""  # workers report no state
+
+
+def test_run_summary_says_where_the_formation_ended_and_its_shape(tmp_path):
+    from deploy.cmd_run import formation_lines
+
+    clover = [[a, 1.5] for a in (0.0, np.pi / 2, np.pi, -np.pi / 2)]
+    rng = np.random.default_rng(5)
+    ang, rad = rng.uniform(-np.pi, np.pi, 200), 2.0 * np.sqrt(rng.uniform(0, 1, 200))
+    disc = np.column_stack([rad * np.cos(ang), rad * np.sin(ang)])
+    guides = 2.2 * np.column_stack([np.cos([0, np.pi / 2, np.pi, -np.pi / 2]),
+                                    np.sin([0, np.pi / 2, np.pi, -np.pi / 2])])
+    run = write_recording(tmp_path / "r", workers=200, guides=4, steps=300,
+                          timeline=[(0.0, "task_allocation"), (10.0, "shaping"), (20.0, "movement")],
+                          xy=lambda t: np.vstack([disc, guides]),
+                          params={"stage": [{"shape": "clover", "shape_targets": clover}]})
+    summary = {"arrival": {"goals": [{"error": 0.31}], "error": 0.31, "tolerance": 0.5},
+               "formation_speed": 0.0075}
+    lines = formation_lines(summary, str(run))
+    assert lines[0].startswith("arrival: the workers' centroid ended 0.31 m from its goal")
+    assert lines[1] == "formation_speed: 0.0075 m/s"
+    # a round cluster: a ratio near 1, named against the clover's bar
+    ratio = float(lines[2].split()[3].rstrip(","))
+    assert abs(ratio - 1.0) < 0.15 and "a clover formed above 1.4" in lines[2], lines[2]
+    assert formation_lines({}, str(tmp_path / "missing")) == []
