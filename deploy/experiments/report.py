@@ -105,67 +105,109 @@ def grid_table(results: pd.DataFrame) -> pd.DataFrame:
     return grid.sort_values(["shape", "workers"]).reset_index(drop=True)
 
 
-def _series(grid: pd.DataFrame, shape: str, col: str) -> list[tuple[int, float]]:
+#: a difference between two configurations' means is "clear" when it exceeds this many
+#: standard errors of the difference (sqrt(se_a² + se_b²), se = std / sqrt(runs))
+CLEAR_SE = 2.0
+
+
+def _series(grid: pd.DataFrame, shape: str, col: str) -> list[tuple[int, float, float]]:
+    """(workers, mean, standard error) of ``<col>_mean`` per N for one shape; the standard
+    error is NaN with fewer than two runs."""
     rows = grid[grid["shape"] == shape]
-    return [(int(w), float(v)) for w, v in zip(rows["workers"], rows[col]) if math.isfinite(v)]
+    return [(int(w), float(m), _se(r, col)) for (_, r), w, m in
+            zip(rows.iterrows(), rows["workers"], rows[f"{col}_mean"]) if math.isfinite(m)]
 
 
-def _trend(points: list[tuple[int, float]], rising: bool) -> bool | None:
+def _se(row: pd.Series, col: str) -> float:
+    n = float(row.get(f"{col}_n", 1) or 1)
+    sd = float(row.get(f"{col}_std", float("nan")))
+    return sd / math.sqrt(n) if n >= 2 and math.isfinite(sd) else float("nan")
+
+
+def _clear(a: tuple, b: tuple) -> bool | None:
+    """Whether means a[1] and b[1] differ by more than CLEAR_SE standard errors (None: no spread)."""
+    se = math.hypot(a[2], b[2])
+    return None if not math.isfinite(se) else abs(b[1] - a[1]) > CLEAR_SE * se
+
+
+def _all(flags: list[bool | None]) -> bool | None:
+    return None if not flags or None in flags else all(flags)
+
+
+def _trend(points: list[tuple], rising: bool) -> tuple[bool | None, bool | None]:
+    """(every step goes the way ``rising`` says, every step is clear of the spread)."""
     if len(points) < 2:
+        return None, None
+    pairs = list(zip(points, points[1:]))
+    return (all((b[1] > a[1]) if rising else (b[1] < a[1]) for a, b in pairs),
+            _all([_clear(a, b) for a, b in pairs]))
+
+
+def _show(points: list[tuple], digits: int = 1) -> str:
+    return ", ".join(f"N={w}: {m:.{digits}f}" + (f" ± {se:.{digits}f}" if math.isfinite(se) else "")
+                     for w, m, se in points) or "no data"
+
+
+def _extreme(grid: pd.DataFrame, n: int, col: str, shape: str, lowest: bool):
+    """At N = n: (``shape`` has the lowest/highest mean, clear of the runner-up, evidence)."""
+    rows = grid[grid["workers"] == n]
+    pts = {sh: (n, float(r[f"{col}_mean"]), _se(r, col)) for sh, r in
+           zip(rows["shape"], (r for _, r in rows.iterrows())) if math.isfinite(r[f"{col}_mean"])}
+    if len(pts) < 2 or shape not in pts:
         return None
-    vals = [v for _, v in points]
-    return all((b > a) if rising else (b < a) for a, b in zip(vals, vals[1:]))
+    order = sorted(pts, key=lambda sh: pts[sh][1], reverse=not lowest)
+    best, second = order[0], order[1]
+    return (best == shape, _clear(pts[best], pts[second]),
+            f"N={n}: " + ", ".join(f"{sh} {pts[sh][1]:.{0 if col.startswith('time') else 2}f}"
+                                   for sh in order))
 
 
-def _show(points: list[tuple[int, float]], digits: int = 1) -> str:
-    return ", ".join(f"N={w}: {v:.{digits}f}" for w, v in points) or "no data"
+Claim = tuple[str, "bool | None", "bool | None", str]
 
 
-def paper_claims(grid: pd.DataFrame) -> list[tuple[str, bool | None, str]]:
-    """The paper's qualitative claims checked on the grid: ``(claim, holds, evidence)``;
-    ``holds`` is None where the grid lacks the data to decide."""
-    out: list[tuple[str, bool | None, str]] = []
+def paper_claims(grid: pd.DataFrame) -> list[Claim]:
+    """The paper's qualitative claims checked on the grid's means: ``(claim, holds, clear,
+    evidence)``; ``holds`` is None where the grid lacks the data to decide, ``clear`` whether
+    every comparison it rests on is beyond CLEAR_SE standard errors (None: single runs)."""
+    out: list[Claim] = []
     shapes = sorted(set(grid["shape"])) if len(grid) else []
-    alloc = [(sh, _series(grid, sh, "time_task_allocation_mean")) for sh in shapes]
-    verdicts = [_trend(p, True) for _, p in alloc]
-    out.append(("Task allocation time grows with N",
-                None if not verdicts or None in verdicts else all(verdicts),
-                "; ".join(f"{sh}: {_show(p)} s" for sh, p in alloc)))
     sizes = sorted(set(grid["workers"])) if len(grid) else []
-    wins, evidence = [], []
-    for n in sizes:
-        at = grid[grid["workers"] == n].set_index("shape")["time_movement_mean"].dropna()
-        if len(at) < 2 or "circle" not in at:
-            continue
-        wins.append(bool(at.idxmin() == "circle"))
-        evidence.append(f"N={n}: " + ", ".join(f"{sh} {v:.0f}" for sh, v in at.items()) + " s")
-    out.append(("The circle has the shortest movement", all(wins) if wins else None,
-                "; ".join(evidence) or "no data"))
+    alloc = [(sh, _series(grid, sh, "time_task_allocation")) for sh in shapes]
+    trends = [_trend(p, True) for _, p in alloc]
+    out.append(("Task allocation time grows with N", _all([t[0] for t in trends]),
+                _all([t[1] for t in trends]),
+                "; ".join(f"{sh}: {_show(p)} s" for sh, p in alloc)))
+    moves = [e for e in (_extreme(grid, n, "time_movement", "circle", True) for n in sizes) if e]
+    out.append(("The circle has the shortest movement", _all([e[0] for e in moves]),
+                _all([e[1] for e in moves]), "; ".join(e[2] for e in moves) + " s" if moves
+                else "no data"))
     for sh in ("clover", "circle"):
-        pts = _series(grid, sh, "distortion_mean")
-        out.append((f"{sh.capitalize()} distortion grows with N", _trend(pts, True),
+        pts = _series(grid, sh, "distortion")
+        holds, clear = _trend(pts, True)
+        out.append((f"{sh.capitalize()} distortion grows with N", holds, clear,
                     f"Υ (m): {_show(pts, 2)}"))
-    pts = _series(grid, "dumbbell", "distortion_mean")
-    highest, ev = [], []
-    for n in sizes:
-        at = grid[grid["workers"] == n].set_index("shape")["distortion_mean"].dropna()
-        if len(at) >= 2 and "dumbbell" in at:
-            highest.append(bool(at.idxmax() == "dumbbell"))
-            ev.append(f"N={n}: highest {at.idxmax()}")
-    falls = _trend(pts, False)
-    holds = None if falls is None or not highest else (falls and all(highest))
-    out.append(("Dumbbell distortion falls with N and is the highest", holds,
-                f"dumbbell Υ (m): {_show(pts, 2)}; " + ("; ".join(ev) or "no data")))
+    pts = _series(grid, "dumbbell", "distortion")
+    falls, falls_clear = _trend(pts, False)
+    tops = [e for e in (_extreme(grid, n, "distortion", "dumbbell", False) for n in sizes) if e]
+    holds = None if falls is None or not tops else (falls and all(e[0] for e in tops))
+    clear = _all([falls_clear] + [e[1] for e in tops]) if tops else None
+    out.append(("Dumbbell distortion falls with N and is the highest", holds, clear,
+                f"dumbbell Υ (m): {_show(pts, 2)}; " + ("; ".join(e[2] for e in tops) or "no data")))
     return out
 
 
 def claims_section(grid: pd.DataFrame) -> list[str]:
     lines = ["## The paper's claims", "",
-             "Checked on the means above (missions `<shape>-<N>`, goal 10 m along +x).", "",
+             "Checked on the means above (missions `<shape>-<N>`, goal 10 m along +x); a verdict "
+             f"is *clear* when every difference it rests on exceeds {CLEAR_SE:g} standard errors "
+             "(mean ± standard error in the evidence).", "",
              "| claim | verdict | evidence |", "|---|---|---|"]
-    for claim, holds, evidence in paper_claims(grid):
+    for claim, holds, clear, evidence in paper_claims(grid):
         verdict = "not decided (too few configurations)" if holds is None else \
             ("holds" if holds else "does not hold")
+        if holds is not None:
+            verdict += {True: ", clear", False: ", within the spread",
+                        None: " (one run per configuration)"}[clear]
         lines.append(f"| {claim} | {verdict} | {evidence} |")
     return lines + [""]
 
