@@ -117,9 +117,12 @@ def _tail(path: str) -> str:
     return lines[-1][-300:] if lines else ""
 
 
-def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log) -> dict:
-    """A mission scenario as processes over zenoh (supervisor in this process)."""
+def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log,
+                  routers: int = 1) -> dict:
+    """A mission scenario as processes over zenoh (supervisor in this process; ``routers``
+    embedded routers, linked, the hosts dealt to them in groups)."""
     rec = base_record(sc, steps, warmup, pack)
+    rec["routers"] = routers
     cfg = mission_config(sc, steps, warmup)
     me = os.getpid()
     marks: list[tuple[float, int]] = []  # (arrival perf_counter, step) of progress messages
@@ -152,7 +155,7 @@ def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log) ->
             cpu["last"] = snap
 
     n_proc = -(-sc.robots // pack) + 1
-    summary, world_log, peak = _supervised(cfg, pack, n_proc, progress)
+    summary, world_log, peak = _supervised(cfg, pack, n_proc, progress, routers)
     rec["hosts"] = n_proc - 1
     rec["wall_seconds"] = round(time.perf_counter() - t_start, 3)
     if started:
@@ -177,8 +180,8 @@ def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log) ->
     return rec
 
 
-def _supervised(cfg: dict, pack: int, n_proc: int, progress: Callable[[dict], None]
-                ) -> tuple[dict, str, int]:
+def _supervised(cfg: dict, pack: int, n_proc: int, progress: Callable[[dict], None],
+                routers: int = 1) -> tuple[dict, str, int]:
     """Run ``cfg`` under the supervisor in this process, PSS sampled: (summary, the world
     log's last line, peak PSS KiB)."""
     from deploy.supervisor import run
@@ -188,7 +191,7 @@ def _supervised(cfg: dict, pack: int, n_proc: int, progress: Callable[[dict], No
     sampler.start()
     try:
         with tempfile.TemporaryDirectory(prefix="smartswarm-bench-") as out:
-            summary = run(cfg, out, pack=pack, progress=progress,
+            summary = run(cfg, out, pack=pack, progress=progress, routers=routers,
                           startup_timeout=max(120.0, 0.5 * n_proc))
             world_log = _tail(os.path.join(out, "logs", "world.log"))
     finally:
@@ -211,10 +214,11 @@ def _cpu_split(rec: dict, cpu: dict[str, measure.CpuSnapshot]) -> None:
 
 
 # ---- real-time mode ----------------------------------------------------------------------------
-def run_realtime(sc: Scenario, steps: int, pack: int, log: Log) -> dict:
+def run_realtime(sc: Scenario, steps: int, pack: int, log: Log, routers: int = 1) -> dict:
     """The scenario with every host process (``pack`` VMs) on its own 10 Hz clock for
     ``steps`` periods."""
     rec = base_record(sc, steps, 0, pack)
+    rec["routers"] = routers
     rec.update({"missed_deadline_pct": None, "ready_seconds": None, "deadline_misses": None,
                 "robot_periods": None, "world_late_periods": None})
     cfg = mission_config(sc, steps, 0)
@@ -238,7 +242,7 @@ def run_realtime(sc: Scenario, steps: int, pack: int, log: Log) -> dict:
             cpu["last"] = snap
 
     hosts = -(-sc.robots // pack)
-    summary, world_log, peak = _supervised(cfg, pack, hosts + 2, progress)  # + launcher, world
+    summary, world_log, peak = _supervised(cfg, pack, hosts + 2, progress, routers)  # + launcher, world
     rec["hosts"] = hosts
     rec["wall_seconds"] = round(time.perf_counter() - t_start, 3)
     if started:
@@ -329,12 +333,14 @@ def run_cpprop(sc: Scenario, log: Log) -> dict:
 # ---- dispatch ---------------------------------------------------------------------------------
 def run_scenario(sc: Scenario, *, steps: int = STEPS, warmup: int = WARMUP_STEPS,
                  pack: int | None = None, max_processes: int = 400,
-                 log: Log = lambda s: None, realtime_steps: int = REALTIME_STEPS) -> dict:
-    """Run one scenario; always returns a record (``status`` ok, error, skipped, not available)."""
+                 log: Log = lambda s: None, realtime_steps: int = REALTIME_STEPS,
+                 routers: int = 1) -> dict:
+    """Run one scenario; always returns a record (``status`` ok, error, skipped, not available).
+    ``routers``: embedded zenoh routers of the process modes (linked, hosts dealt to them)."""
     p = sc.pack_size(pack)
     try:
         if sc.mode.startswith("realtime"):
-            rec = run_realtime(sc, realtime_steps, p, log)
+            rec = run_realtime(sc, realtime_steps, p, log, routers)
         elif sc.mode == "localsim":
             rec = run_cpprop(sc, log)
         elif sc.mode == "inprocess":
@@ -345,7 +351,7 @@ def run_scenario(sc: Scenario, *, steps: int = STEPS, warmup: int = WARMUP_STEPS
             rec["note"] = (f"{sc.robots} robot processes > --max-processes {max_processes} "
                            "(start-up and memory grow with the process count; raise the cap to run it)")
         else:
-            rec = run_processes(sc, steps, warmup, p, log)
+            rec = run_processes(sc, steps, warmup, p, log, routers)
     except Exception as exc:  # one failing scenario must not lose the others' records
         rec = base_record(sc, steps, warmup, p)
         rec["status"] = "error"

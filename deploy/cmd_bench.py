@@ -1,5 +1,9 @@
 """`smartswarm bench [SCENARIO ...] [--json FILE] [--list] [--steps N]`: the benchmark suite.
 
+``smartswarm bench realtime-capacity [--range LOW:HIGH] [--duration S] [--threshold PCT]``:
+the largest number of one-process-per-robot robots at 10 Hz with fewer than PCT % of
+deadlines missed, by bisection (``bench.capacity``).
+
 Fixed scenarios with fixed seeds (``bench.scenarios``): the clover with 50+4 robots one process
 per robot, 300+16 per process and packed, 1000+32 packed, the CP propagation experiment with
 5000 workers, real time with 300 robot processes at 10 Hz, and a scaling table (group
@@ -48,12 +52,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "comma list of process, packed, inprocess (default process,packed)")
     p.add_argument("--script", default=None, help="script of the --robots swarms (default "
                    "the aggregation example agents.examples.aggregate:Aggregate)")
+    p.add_argument("--routers", default=None, help="embedded zenoh routers of the process "
+                   "modes, linked, the hosts dealt to them in groups (integer 1..16, default 1)")
+    p.add_argument("--range", default=None, metavar="LOW:HIGH",
+                   help="realtime-capacity: robot counts to bisect between (default 50:400)")
+    p.add_argument("--duration", default=None, help="realtime-capacity: seconds of each probe "
+                   "run (number >= 1, default 60)")
+    p.add_argument("--threshold", default=None, help="realtime-capacity: a probe passes below "
+                   "this %% of robot periods missed (number > 0, default 1)")
+    p.add_argument("--resolution", default=None, help="realtime-capacity: stop when the capacity "
+                   "is known to this many robots (integer >= 1, default 10)")
+    p.add_argument("--floor-ms", default=None, help="realtime-capacity: CPU ms per zenoh message "
+                   "of the floor reported against (number > 0, default 0.45)")
     p.add_argument("--max-processes", default="400",
                    help="skip one-process-per-robot scenarios above this many robots (default 400)")
     p.set_defaults(func=main)
 
 
 ADHOC_MODES = ("process", "packed", "inprocess")
+CAPACITY = "realtime-capacity"
+CAPACITY_FLAGS = ("range", "duration", "threshold", "resolution", "floor-ms")
 DEFAULT_SCRIPT = "agents.examples.aggregate:Aggregate"
 
 
@@ -108,6 +126,8 @@ def list_lines() -> list[str]:
 
     lines = [f"{s.name:<24} {s.group:<6} {s.mode:<10} {s.robots:>5} robots  {s.description}"
              for s in SCENARIOS.values()]
+    lines.append(f"{CAPACITY:<24} {'-':<6} {'realtime':<10} {'N':>5} robots  the largest N of "
+                 "robot processes at 10 Hz with < 1 % of deadlines missed (bisection; runs alone)")
     lines.append("groups: " + ", ".join(f"{g} ({len(n)})" for g, n in GROUPS.items()))
     return lines
 
@@ -119,11 +139,23 @@ def main(args: argparse.Namespace) -> int:
     if args.list:
         print("\n".join(list_lines()))
         return 0
+    if CAPACITY in (args.scenarios or []):
+        return _capacity(args)
+    for flag in CAPACITY_FLAGS:
+        if getattr(args, flag.replace("-", "_"), None) is not None:
+            raise UsageError(f"--{flag}: only with {CAPACITY}; accepted: smartswarm bench "
+                             f"{CAPACITY} --{flag} ...")
     steps = int_arg("steps", args.steps, 10, scn.STEPS)
     rt_steps = int_arg("steps", args.steps, 10, scn.REALTIME_STEPS)
     warmup = int_arg("warmup", args.warmup, 0, scn.WARMUP_STEPS)
     pack = int_arg("pack", args.pack, 1, None)
     cap = int_arg("max-processes", args.max_processes, 1, 400)
+    from deploy.cmd_run import MAX_ROUTERS
+
+    routers = int_arg("routers", args.routers, 1, 1)
+    if routers > MAX_ROUTERS:
+        raise UsageError(f"--routers: {routers}; accepted: integers 1..{MAX_ROUTERS}")
+    args.routers = routers
     chosen = _adhoc(args)
     try:
         chosen += scn.select(args.scenarios) if args.scenarios or not chosen else []
@@ -168,7 +200,7 @@ def _run(args: argparse.Namespace, chosen: list, steps: int, warmup: int, pack: 
                 suite.apply_target(rec, sc.name)
             else:
                 rec = suite.run_scenario(sc, steps=steps, warmup=warmup, pack=pack, max_processes=cap,
-                                         realtime_steps=rt_steps)
+                                         realtime_steps=rt_steps, routers=getattr(args, "routers", 1))
                 done[key] = rec
             rec["commit"] = commit
             rec["environment"] = env  # a figure compares only with records of the same one
@@ -193,3 +225,79 @@ def _run(args: argparse.Namespace, chosen: list, steps: int, warmup: int, pack: 
     if failed:
         print(f"errors in: {', '.join(failed)}", file=sys.stderr)
     return 1 if failed else 0
+
+
+def _number(name: str, raw: str | None, default: float, lo: float, open_lo: bool) -> float:
+    from deploy.cmd_run import _float
+
+    v = _float(name, raw, lo, open_lo=open_lo)
+    return default if v is None else v
+
+
+def capacity_options(args: argparse.Namespace) -> dict:
+    """The checked options of ``bench realtime-capacity``; raises UsageError."""
+    if args.scenarios != [CAPACITY]:
+        raise UsageError(f"SCENARIO: {CAPACITY} runs alone; accepted: smartswarm bench {CAPACITY} "
+                         "[--range LOW:HIGH] [--duration S] [--threshold PCT] ...")
+    for flag, given in (("robots", args.robots), ("modes", args.modes), ("script", args.script),
+                        ("pack", args.pack), ("steps", args.steps), ("warmup", args.warmup)):
+        if given is not None:
+            raise UsageError(f"--{flag}: not with {CAPACITY}; accepted: --range, --duration, "
+                             "--threshold, --resolution, --floor-ms, --json")
+    raw = args.range if args.range is not None else "50:400"
+    lo_s, colon, hi_s = raw.partition(":")
+    try:
+        lo, hi = int(lo_s), int(hi_s)
+    except ValueError:
+        lo = hi = 0
+    if not colon or not 1 <= lo <= hi:
+        raise UsageError(f"--range: {raw!r}; accepted: LOW:HIGH, integers 1 <= LOW <= HIGH")
+    return {"lo": lo, "hi": hi,
+            "duration": _number("duration", args.duration, 60.0, 1.0, False),
+            "threshold_pct": _number("threshold", args.threshold, 1.0, 0.0, True),
+            "resolution": int_arg("resolution", args.resolution, 1, 10),
+            "floor_ms": _number("floor-ms", args.floor_ms, 0.45, 0.0, True)}
+
+
+def _capacity(args: argparse.Namespace) -> int:
+    """``smartswarm bench realtime-capacity``: bisect, print progress lines and a summary,
+    write the record."""
+    from bench import capacity
+    from bench import suite
+    from world.environment import environment
+
+    opts = capacity_options(args)
+    if args.json:
+        try:
+            open(args.json, "a").close()
+        except OSError as exc:
+            raise UsageError(f"--json: cannot write {args.json!r}: {exc.strerror}") from None
+    cores = os.cpu_count() or 1
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"smartswarm bench {CAPACITY}: largest N of robot processes at {capacity.RATE_HZ:g} Hz "
+          f"for {opts['duration']:g} s with < {opts['threshold_pct']:g} % of deadlines missed, "
+          f"N in {opts['lo']}..{opts['hi']} to {opts['resolution']} robots; {cores} cores, load "
+          f"average {load} (the figure needs a quiet machine)", flush=True)
+    t0 = _time.perf_counter()
+    old = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        result = capacity.bisect(capacity.realtime_probe(opts["duration"]), opts["lo"], opts["hi"],
+                                 opts["threshold_pct"], opts["resolution"],
+                                 log=lambda s: print(s, flush=True))
+    except KeyboardInterrupt:
+        print("interrupted: no capacity figure", file=sys.stderr)
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    rec = capacity.capacity_record(result, lo=opts["lo"], hi=opts["hi"], duration=opts["duration"],
+                                   threshold_pct=opts["threshold_pct"],
+                                   resolution=opts["resolution"], floor_ms=opts["floor_ms"],
+                                   cores=cores, started=t0)
+    rec["commit"] = suite.git_commit()
+    rec["environment"] = environment()
+    for line in capacity.summary_lines(rec):
+        print(line, flush=True)
+    if args.json:
+        _write(args.json, [rec])
+        print(f"record: {args.json}")
+    return 0 if rec["capacity"] is not None else 1

@@ -1,8 +1,9 @@
-"""`smartswarm router [--listen EP] [--config FILE]`: a zenoh router for a swarm.
+"""`smartswarm router [--listen EP] [--config FILE] [--connect EP ...]`: a zenoh router for a swarm.
 
 The same embedded router ``smartswarm run`` opens, as a process of its own: on a base station
 for robots on a LAN (``deploy/zenoh/lan-router.json5``, or TLS: ``secure-router.json5``), or in
-tests. A ``zenohd`` with the same config file is interchangeable. Runs until SIGINT/SIGTERM.
+tests; ``--connect`` links it to other routers (a swarm split over machines, each group of
+hosts on its own router). A ``zenohd`` with the same config file is interchangeable. Runs until SIGINT/SIGTERM.
 """
 from __future__ import annotations
 
@@ -19,10 +20,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--listen", help="endpoint, e.g. tcp/0.0.0.0:7447 (default tcp/127.0.0.1:7447; "
                    "with --config: the file's listen/endpoints)")
     p.add_argument("--config", help="zenoh JSON5 config file (deploy/zenoh/*.json5)")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="link to the router at ENDPOINT (repeatable): linked routers route "
+                   "every key between their clients, for a swarm split over machines")
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
+    from deploy.cli import UsageError
+    from deploy.endpoints import EndpointError, check_endpoint
+
+    for endpoint in args.connect:
+        try:
+            check_endpoint(endpoint)
+        except EndpointError as exc:
+            raise UsageError(f"--connect: {exc}") from None
     from runtime.platform import signals
     from world.config import DEFAULT_CONNECT
 
@@ -33,11 +45,12 @@ def main(args: argparse.Namespace) -> int:
     from runtime.platform.transport import Transport
 
     listen = args.listen or ("" if args.config else DEFAULT_CONNECT)
-    tx = Transport.router(listen, args.config)
+    tx = Transport.router(listen, args.config, peers=args.connect)
     try:
         watch = signals.SignalWatch(on_signal=stopping.set, poll=0.2)
         watch.start()
-        print(f"router: listening on {listen or 'the config file endpoints'}", flush=True)
+        print(f"router: listening on {listen or 'the config file endpoints'}"
+              + (f", linked to {', '.join(args.connect)}" if args.connect else ""), flush=True)
         while not stopping.wait(0.2):  # wakes so a handler in this thread can run
             pass
         watch.stop()

@@ -21,6 +21,7 @@ from deploy.cli import UsageError, int_arg
 
 SHAPES = ("clover", "dumbbell", "circle")
 ROBOTS = ("khepera", "holonomic")
+MAX_ROUTERS = 16  # embedded routers of one run (--routers)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -47,7 +48,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--script", action="append", default=[], metavar="[ROLE=]SPEC",
                    help="script 'module:Class' or file.py to run on every robot, or on ROLE's "
                    "robots (repeatable)")
-    p.add_argument("--router", help="use this external zenoh router endpoint, e.g. tcp/10.0.0.2:7447")
+    p.add_argument("--router", action="append", default=None, metavar="ENDPOINT",
+                   help="use this external zenoh router endpoint, e.g. tcp/10.0.0.2:7447; "
+                   "repeated: routers linked with each other, the hosts dealt to them in equal "
+                   "contiguous groups, the world on the first")
+    p.add_argument("--routers", help=f"embedded routers on loopback, linked with each other "
+                   f"(integer 1..{MAX_ROUTERS}, default 1); the hosts dealt to them in equal "
+                   "contiguous groups, the world on the first")
     p.add_argument("--zenoh-config", help="zenoh JSON5 config file for the world and the hosts")
     p.add_argument("--inprocess", action="store_true",
                    help="run every robot inside this process, without zenoh (same results)")
@@ -216,13 +223,22 @@ def check_outputs(args: argparse.Namespace) -> None:
         if not os.access(parent, os.W_OK | os.X_OK):
             raise UsageError(f"--out: {out!r}: {parent!r} is not writable; accepted: a "
                              "directory you can write")
-    if args.router is not None:
+    routers = [args.router] if isinstance(args.router, str) else list(args.router or [])
+    for endpoint in routers:
         from deploy.endpoints import EndpointError, check_endpoint
 
         try:
-            check_endpoint(args.router)
+            check_endpoint(endpoint)
         except EndpointError as exc:
             raise UsageError(f"--router: {exc}") from None
+    if len(set(routers)) < len(routers):
+        raise UsageError(f"--router: {routers!r} names a router twice; accepted: distinct endpoints")
+    n = int_arg("routers", getattr(args, "routers", None), 1, 1)
+    if n > MAX_ROUTERS:
+        raise UsageError(f"--routers: {n}; accepted: integers 1..{MAX_ROUTERS}")
+    if n > 1 and (routers or getattr(args, "inprocess", False)):
+        raise UsageError("--routers: embedded routers only; accepted: --routers without "
+                         "--router and --inprocess (repeat --router for external ones)")
     if args.zenoh_config is not None:
         from deploy.endpoints import EndpointError, check_zenoh_config
 
@@ -273,8 +289,10 @@ def main(args: argparse.Namespace) -> int:
     view = live_bridge(args, resolved, out_dir)  # --view: checked before anything starts
 
     def announce(router: str) -> None:
-        print(f"{head} on {len(resolved['hosts'])} host process(es), router {router}, out {out_dir}",
-              flush=True)
+        print(f"{head} on {len(resolved['hosts'])} host process(es), router {router}"
+              + (f" (+ {len(args.router) - 1} more)" if args.router and len(args.router) > 1 else "")
+              + (f" (+ {int(args.routers) - 1} embedded, linked)" if args.routers and int(args.routers) > 1 else "")
+              + f", out {out_dir}", flush=True)
         if view is not None:
             print(f"viewer: {view.attach(router)}", flush=True)
 
@@ -291,8 +309,11 @@ def main(args: argparse.Namespace) -> int:
         from deploy.supervisor import run
 
         try:
-            summary = run(resolved, out_dir, router=args.router, zenoh_config=args.zenoh_config,
-                          progress=show, announce=announce)
+            routers = args.router or []
+            summary = run(resolved, out_dir, router=routers[0] if routers else None,
+                          host_routers=routers if len(routers) > 1 else None,
+                          routers=int_arg("routers", args.routers, 1, 1),
+                          zenoh_config=args.zenoh_config, progress=show, announce=announce)
         finally:
             if view is not None:
                 view.close()

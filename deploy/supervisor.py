@@ -15,6 +15,9 @@ Every ending leaves a ``summary.json`` whose reason names the cause: the world w
 if the world could not (killed, crashed before writing) the supervisor writes it from the
 recording so far (``world killed (signal 9)``, ...; docs/reliability.md). The children get the
 run's secret (``runtime.platform.auth``) in their environment; control and progress are sealed with it.
+The hosts also get zenoh's thread pools for a robot host (``ZENOH_RUNTIME`` =
+``runtime.platform.transport.HOST_RUNTIME``) unless the supervisor's environment sets
+``ZENOH_RUNTIME`` itself (``ZENOH_RUNTIME='()'``: zenoh's defaults).
 
 The sweep runner calls :func:`run` from worker processes; ``smartswarm run`` is a thin CLI on it.
 """
@@ -31,8 +34,8 @@ import traceback
 from typing import Callable
 
 from runtime.platform import auth, keys, wire
-from runtime.platform.transport import Transport, free_port
-from world.config import resolve
+from runtime.platform.transport import HOST_RUNTIME, RUNTIME_ENV, Transport, free_port
+from world.config import resolve, split_hosts
 from world.recording import write_config, write_summary
 
 DEFAULT_PORT = 7447
@@ -79,15 +82,17 @@ def router_endpoint(port: int | None = None) -> str:
     return f"tcp/127.0.0.1:{port}"
 
 
-def _open_router(listen: str | None, lease: float | None = None) -> tuple[str, Transport]:
-    """Open the embedded router at ``listen`` (or the default), else on a free port.
+def _open_router(listen: str | None, lease: float | None = None,
+                 peers: list[str] | None = None) -> tuple[str, Transport]:
+    """Open the embedded router at ``listen`` (or the default), else on a free port; linked to
+    the routers at ``peers``.
 
     Several runs may start at once (sweeps): a port found free can be taken meanwhile.
     """
-    endpoint = listen or router_endpoint()
+    endpoint = listen or (router_endpoint() if not peers else router_endpoint(free_port()))
     for attempt in range(5):
         try:
-            return endpoint, Transport.router(endpoint, lease=lease)
+            return endpoint, Transport.router(endpoint, lease=lease, peers=peers)
         except Exception:
             if attempt == 4:
                 raise
@@ -104,9 +109,13 @@ class _Children:
         self.procs: dict[str, subprocess.Popen] = {}
         self.key = key
 
-    def spawn(self, name: str, argv: list[str]) -> subprocess.Popen:
+    def spawn(self, name: str, argv: list[str], host: bool = False) -> subprocess.Popen:
+        """Start child ``name``; a ``host`` (or the launcher of hosts) gets zenoh's thread
+        pools for robot hosts unless this process's environment names its own."""
         log = open(os.path.join(self.logs, f"{name}.log"), "wb")
         env = dict(os.environ, PYTHONUNBUFFERED="1", **{auth.ENV: self.key})
+        if host:
+            env.setdefault(RUNTIME_ENV, HOST_RUNTIME)
         try:
             proc = subprocess.Popen(
                 argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
@@ -214,6 +223,8 @@ def run(
     startup_timeout: float = 120.0,
     python: str | None = None,
     launch: str = "fork",
+    routers: int = 1,
+    host_routers: list[str] | None = None,
 ) -> dict:
     """Run ``config`` (partial or full run config) as processes; returns the summary dict.
 
@@ -223,9 +234,21 @@ def run(
     progress messages (about 2 Hz); ``announce(endpoint)`` is called once the router is known.
     The summary's ``reason`` is ``"interrupted"`` after Ctrl-C. ``launch``: ``"fork"`` (one
     launcher process forks the hosts) or ``"spawn"`` (one fresh interpreter per host).
+
+    A swarm split over several routers: ``routers`` embedded routers on loopback (the first as
+    above, each other one linked to it), or ``host_routers``, the endpoints of running
+    routers linked with each other. Either way the hosts are dealt to the routers in
+    contiguous groups (:func:`world.config.split_hosts`), the world and the first group on the
+    first router (``router`` with ``host_routers``). Without either, host entries of
+    ``config`` that name their ``connect`` keep it.
     """
     if launch not in LAUNCH_MODES:
         raise ValueError(f"launch: {launch!r}; accepted: {', '.join(LAUNCH_MODES)}")
+    if isinstance(routers, bool) or not isinstance(routers, int) or routers < 1:
+        raise ValueError(f"routers: {routers!r}; accepted: integers >= 1")
+    if routers > 1 and (router or host_routers):
+        raise ValueError("routers: embedded routers only without router/host_routers; accepted: "
+                         "routers=1 with an external router")
     if pack is None and "hosts" not in config:
         pack = default_pack(len(config.get("robots") or ()), clock=config.get("clock") or "lockstep")
     cfg = resolve(config, pack=pack)
@@ -240,6 +263,7 @@ def run(
     rejects = auth.Rejects("supervisor")
     children = _Children(out_dir, key)
     tx = None
+    more: list[Transport] = []  # the embedded routers after the first
     interrupted = False
     crashed: str | None = None
     try:
@@ -248,9 +272,16 @@ def run(
             tx = Transport.client(connect, zenoh_config)
         else:
             connect, tx = _open_router(listen, cfg["world"]["lease"])
+            host_routers = [connect]
+            for _ in range(routers - 1):
+                endpoint, extra_router = _open_router(None, cfg["world"]["lease"], peers=[connect])
+                more.append(extra_router)
+                host_routers.append(endpoint)
         if announce is not None:
             announce(connect)
         cfg["zenoh"] = {"connect": connect}
+        if host_routers and host_routers != [connect]:
+            cfg["hosts"] = split_hosts(cfg["hosts"], host_routers)
         path = os.path.join(os.path.abspath(out_dir), "config.json")
         write_config(out_dir, cfg)
         prog = tx.subscribe(keys.progress(cfg["run"]))
@@ -263,11 +294,11 @@ def run(
                                          "--startup-timeout", str(startup_timeout), *extra])
         if launch == "fork":
             children.spawn("launcher", [py, "-m", "deploy.launcher", "--config", path, "--hosts",
-                                        ",".join(h["name"] for h in cfg["hosts"]), *extra])
+                                        ",".join(h["name"] for h in cfg["hosts"]), *extra], host=True)
         else:
             for h in cfg["hosts"]:
                 children.spawn(h["name"], [py, "-m", "runtime.platform.host", "--config", path,
-                                           "--host", h["name"], *extra])
+                                           "--host", h["name"], *extra], host=True)
         started = False
         failed: str | None = None
         sent = -1e9
@@ -304,8 +335,9 @@ def run(
         try:
             children.stop(grace=0.0)
         finally:
-            if tx is not None:
-                tx.close()
+            for t in [*more, tx]:
+                if t is not None:
+                    t.close()
             restore()
     return _summary(out_dir, cfg, children, interrupted, crashed, rejects)
 

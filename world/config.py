@@ -71,6 +71,29 @@ def assign_hosts(robots: list[dict], pack: int) -> list[dict]:
     return [{"name": f"h{k}", "robots": sorted(ids)} for k, ids in enumerate(hosts)]
 
 
+def check_connect(where: str, v: Any) -> str:
+    """``v`` if it looks like a zenoh endpoint (``<protocol>/<address>``), else ConfigError.
+
+    zenoh parses the endpoint itself when the process connects; this catches a wrong type or
+    a missing protocol in the config before any process starts.
+    """
+    if not isinstance(v, str) or "/" not in v.strip("/") or " " in v:
+        raise ConfigError(f"{where}: {v!r}; accepted: a zenoh endpoint <protocol>/<address>, "
+                          "e.g. tcp/127.0.0.1:7448")
+    return v
+
+
+def split_hosts(hosts: list[dict], routers: list[str]) -> list[dict]:
+    """``hosts`` dealt to ``routers`` in contiguous groups of (nearly) equal size: host entries
+    with ``connect`` set to their group's router endpoint (group 0 on ``routers[0]``)."""
+    if not routers:
+        raise ConfigError("routers: expected at least one endpoint")
+    for i, r in enumerate(routers):
+        check_connect(f"routers[{i}]", r)
+    n, k = len(hosts), len(routers)
+    return [{**h, "connect": routers[min(k - 1, i * k // max(n, 1))]} for i, h in enumerate(hosts)]
+
+
 def resolve(partial: dict, *, pack: int | None = None, run: str | None = None) -> dict:
     """The full, validated run config built from ``partial``."""
     cfg = copy.deepcopy(partial)
@@ -133,6 +156,9 @@ def resolve(partial: dict, *, pack: int | None = None, run: str | None = None) -
         placed = [int(x) for h in cfg["hosts"] for x in h.get("robots", [])]
         if sorted(placed) != sorted(seen):
             raise ConfigError("hosts: every robot must be on exactly one host")
+        for i, h in enumerate(cfg["hosts"]):
+            if "connect" in h:
+                check_connect(f"hosts[{i}].connect", h["connect"])
     zen = cfg.get("zenoh") or {}
     cfg["zenoh"] = {"connect": str(zen.get("connect", DEFAULT_CONNECT))}
     cfg.setdefault("mission", {})

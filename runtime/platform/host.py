@@ -37,7 +37,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m runtime.platform.host", description=__doc__.split("\n")[0])
     p.add_argument("--config", required=True, help="the run's config.json")
     p.add_argument("--host", required=True, help="host name in the config's hosts list")
-    p.add_argument("--connect", default=None, help="router endpoint (default: the config's zenoh.connect)")
+    p.add_argument("--connect", default=None, help="router endpoint (default: the host's connect in the config, else zenoh.connect)")
     p.add_argument("--zenoh-config", default=None, help="a zenoh JSON5 config file to use instead")
     return p.parse_args(argv)
 
@@ -90,7 +90,9 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
     parent = os.getppid()
     lock = threading.Lock()  # snapshot queries arrive on zenoh's threads
     lease = cfg["world"].get("lease")
-    transport = Transport.client(connect or cfg["zenoh"]["connect"], zenoh_config, lease=lease)
+    # A host of a split swarm names its own router (hosts[i].connect), else the run's.
+    transport = Transport.client(connect or hosts[host].get("connect") or cfg["zenoh"]["connect"],
+                                 zenoh_config, lease=lease)
     try:
         ticks = transport.channel(keys.tick(run))
 

@@ -20,6 +20,15 @@ from typing import Callable
 
 import zenoh
 
+# zenoh's thread pools (environment variable ZENOH_RUNTIME, read once per process when the
+# first session opens) for a robot host: every pool handed over to one worker thread. A host
+# has one link (to its router) and a message or two per step; on the default pools a received
+# message crosses from an rx thread to an app thread before it reaches Python, and each
+# session keeps six workers. bench/zenohcost.py measures both.
+HOST_RUNTIME = ("(app: (worker_threads: 1), acc: (handover: app), tx: (handover: app), "
+                "rx: (handover: app), net: (handover: app))")
+RUNTIME_ENV = "ZENOH_RUNTIME"
+
 _BASE = {
     "scouting/multicast/enabled": False,
     "scouting/gossip/enabled": False,
@@ -109,15 +118,28 @@ class Transport:
 
     @classmethod
     def router(cls, listen: str, config_file: str | None = None,
-               lease: float | None = None) -> "Transport":
+               lease: float | None = None, peers: list[str] | None = None) -> "Transport":
         """A router session listening on ``listen`` (admin space on; ``lease`` as for
-        :meth:`client`).
+        :meth:`client`) that also connects to the routers at ``peers``: routers linked so
+        route every key between their clients (a swarm split over several routers).
 
         Not zenoh's ``transport/unicast/lowlatency`` mode: it was faster for small lockstep
         messages but cannot fragment, and a packed host's tick exceeds one batch (64 KiB).
         """
-        return cls(_config("router", "listen/endpoints", [listen] if listen else [], config_file,
-                           {"adminspace/enabled": True}, lease=lease))
+        cfg = _config("router", "listen/endpoints", [listen] if listen else [], config_file,
+                      {"adminspace/enabled": True}, lease=lease)
+        if peers:
+            cfg.insert_json5("connect/endpoints", json.dumps(list(peers)))
+        return cls(cfg)
+
+    @classmethod
+    def peer(cls, listen: list[str], connect: list[str]) -> "Transport":
+        """A peer session: listening on ``listen`` and linked directly to the peers at
+        ``connect``, no router between them (for measuring what the router hop costs)."""
+        cfg = _config("peer", "listen/endpoints", list(listen), None)
+        if connect:
+            cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        return cls(cfg)
 
     def __enter__(self) -> "Transport":
         return self
