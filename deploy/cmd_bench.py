@@ -38,6 +38,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("scenarios", nargs="*", metavar="SCENARIO",
                    help="scenario or group names (main, scale, all; default all); see --list")
     p.add_argument("--list", action="store_true", help="name the scenarios and groups, then exit")
+    p.add_argument("--compare", nargs=2, metavar=("OLD", "NEW"), help="compare two --json files "
+                   "scenario by scenario (only records of the same machine and versions), then exit")
     p.add_argument("--json", metavar="FILE", help="write the records (a JSON list) to FILE")
     p.add_argument("--steps", default=None, help="measured steps per mission scenario "
                    "(integer >= 10, default 200); periods of the real-time scenario (default "
@@ -138,6 +140,15 @@ def main(args: argparse.Namespace) -> int:
 
     if args.list:
         print("\n".join(list_lines()))
+        return 0
+    if args.compare:
+        from bench.compare import CompareError, lines, load
+
+        try:
+            old, new = (load(p) for p in args.compare)
+        except CompareError as exc:
+            raise UsageError(f"--compare: {exc}") from None
+        print("\n".join(lines(old, new)))
         return 0
     if CAPACITY in (args.scenarios or []):
         return _capacity(args)

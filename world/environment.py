@@ -4,7 +4,9 @@ Float results (and so ``trajectory_sha256``) are bit-identical between runs of o
 the same machine with the same library versions, whatever the mode or packing; another CPU
 (another SIMD level picks other numpy kernels) or another numpy, scipy or pymunk build may
 round differently. :func:`environment` is what ``config.json`` (``"environment"``) and the
-bench's JSON records carry, so two digests are compared only where these fields match.
+bench's JSON records carry, so two digests are compared only where these fields match
+(``DIGEST_KEYS``) and two benchmark figures only where the machine is the same too
+(``BENCH_KEYS``: also the cores and the memory; :func:`differences`).
 Versions are read from the installed distributions' metadata: nothing is imported for it (no
 zenoh outside ``runtime/platform/transport.py``, no scipy in a process that does not use it).
 """
@@ -53,11 +55,29 @@ def _numpy_cpu_features() -> dict[str, bool]:
     return dict(getattr(umath, "__cpu_features__", {}))
 
 
+def _memory_gib() -> float | None:
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemTotal:"):
+                    return round(int(line.split()[1]) / 2**20, 1)
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+#: what the floats of a run depend on: two digests are compared only where these match
+DIGEST_KEYS = ("python", *PACKAGES.values(), "machine", "cpu", "simd", "openblas_coretype")
+#: what a benchmark figure depends on besides the code: the digest's and the machine's size
+BENCH_KEYS = (*DIGEST_KEYS, "cores", "memory_gib")
+
+
 @lru_cache(maxsize=1)
 def environment() -> dict[str, Any]:
     """``{"python", "numpy", "scipy", "pymunk", "zenoh", "msgpack", "machine", "cpu", "simd",
-    "cpu_features", "openblas_coretype"}``: versions (None when not installed), the CPU model,
-    the best SIMD level numpy uses on it and every SIMD feature numpy found on it."""
+    "cpu_features", "openblas_coretype", "cores", "memory_gib", "kernel"}``: versions (None
+    when not installed), the CPU model, the best SIMD level numpy uses on it, every SIMD
+    feature numpy found on it, the logical CPUs, the memory (GiB) and the kernel release."""
     env: dict[str, Any] = {"python": platform.python_version()}
     env.update({key: _version(dist) for dist, key in PACKAGES.items()})
     feats = _numpy_cpu_features()
@@ -67,4 +87,15 @@ def environment() -> dict[str, Any]:
     env["simd"] = next((k for k in _SIMD_ORDER if feats.get(k)), None)
     env["cpu_features"] = have
     env["openblas_coretype"] = os.environ.get("OPENBLAS_CORETYPE")
+    env["cores"] = os.cpu_count()
+    env["memory_gib"] = _memory_gib()
+    env["kernel"] = platform.release()
     return env
+
+
+def differences(a: dict, b: dict, keys: tuple[str, ...] = BENCH_KEYS) -> list[str]:
+    """``"key: A vs B"`` for every field of ``keys`` where environments ``a`` and ``b``
+    differ (a field one of them lacks counts as different): empty when they compare."""
+    missing = "(not recorded)"
+    return [f"{k}: {a.get(k, missing)} vs {b.get(k, missing)}" for k in keys
+            if a.get(k, missing) != b.get(k, missing)]
