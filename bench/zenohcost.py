@@ -17,7 +17,7 @@ Variants (``--variants``, comma list):
 - ``router-1t``: the same with ``ZENOH_RUNTIME`` putting every zenoh pool of every process on
   one worker thread (``RUNTIME_ONE_THREAD``);
 - ``clients-1t``: one worker thread in ping and pong only, the router's pools as by default
-  (what the supervisor gives robot hosts: ``runtime.platform.transport.HOST_RUNTIME``);
+  (what the supervisor gives the world and the hosts: ``runtime.platform.transport.CLIENT_RUNTIME``);
 - ``callback``: as ``router``, the receiver a Python callback feeding a queue
   (:meth:`Transport.subscribe`) instead of the channel;
 - ``p2p``: ping and pong peers linked directly, no router;
@@ -40,7 +40,7 @@ import time
 
 from bench import measure
 
-from runtime.platform.transport import HOST_RUNTIME as RUNTIME_ONE_THREAD  # every pool on one thread
+from runtime.platform.transport import CLIENT_RUNTIME as RUNTIME_ONE_THREAD  # every pool on one thread
 
 VARIANTS: dict[str, dict] = {
     "router": {"router": True, "runtime": None, "router_runtime": None, "recv": "channel"},
