@@ -18,6 +18,8 @@ Variants (``--variants``, comma list):
   one worker thread (``RUNTIME_ONE_THREAD``);
 - ``clients-1t``: one worker thread in ping and pong only, the router's pools as by default
   (what the supervisor gives the world and the hosts: ``runtime.platform.transport.CLIENT_RUNTIME``);
+- ``two-routers``: as ``clients-1t`` with pong on a second router linked to the first (a swarm
+  split over two routers: each message crosses both);
 - ``callback``: as ``router``, the receiver a Python callback feeding a queue
   (:meth:`Transport.subscribe`) instead of the channel;
 - ``p2p``: ping and pong peers linked directly, no router;
@@ -40,7 +42,9 @@ import time
 
 from bench import measure
 
-from runtime.platform.transport import CLIENT_RUNTIME as RUNTIME_ONE_THREAD  # every pool on one thread
+from runtime.platform.transport import CLIENT_RUNTIME
+
+RUNTIME_ONE_THREAD = CLIENT_RUNTIME  # every pool of a process on one worker thread
 
 VARIANTS: dict[str, dict] = {
     "router": {"router": True, "runtime": None, "router_runtime": None, "recv": "channel"},
@@ -48,6 +52,8 @@ VARIANTS: dict[str, dict] = {
                   "router_runtime": RUNTIME_ONE_THREAD, "recv": "channel"},
     "clients-1t": {"router": True, "runtime": RUNTIME_ONE_THREAD, "router_runtime": None,
                    "recv": "channel"},
+    "two-routers": {"router": True, "runtime": CLIENT_RUNTIME, "router_runtime": None,
+                    "recv": "channel", "second_router": True},
     "callback": {"router": True, "runtime": None, "router_runtime": None, "recv": "callback"},
     "p2p": {"router": False, "runtime": None, "router_runtime": None, "recv": "channel"},
     "p2p-1t": {"router": False, "runtime": RUNTIME_ONE_THREAD, "router_runtime": None,
@@ -178,14 +184,21 @@ def measure_variant(name: str, messages: int, size: int, warmup: int, pause: flo
     procs: dict[str, subprocess.Popen] = {}
     try:
         common = ["--recv", v["recv"], "--size", str(size)]
+        pong_side = common
         if v["router"]:
             procs["router"] = _spawn([sys.executable, "-m", "deploy", "router", "--listen", listen],
                                      v["router_runtime"])
             procs["router"].stdout.readline()  # type: ignore[union-attr]
-            common += ["--connect-router", listen]
+            common, pong_side = common + ["--connect-router", listen], common + ["--connect-router", listen]
+            if v.get("second_router"):  # pong on a second router linked to the first
+                second = f"tcp/127.0.0.1:{free_port()}"
+                procs["router2"] = _spawn([sys.executable, "-m", "deploy", "router", "--listen",
+                                           second, "--connect", listen], v["router_runtime"])
+                procs["router2"].stdout.readline()  # type: ignore[union-attr]
+                pong_side = pong_side[:-1] + [second]
         else:
-            common += ["--listen", listen]
-        procs["pong"] = _spawn(py + ["--role", "pong", *common], v["runtime"])
+            common = pong_side = common + ["--listen", listen]
+        procs["pong"] = _spawn(py + ["--role", "pong", *pong_side], v["runtime"])
         procs["pong"].stdout.readline()  # type: ignore[union-attr]
         procs["ping"] = _spawn(py + ["--role", "ping", *common, "--messages", str(messages),
                                      "--warmup", str(warmup), "--pause", str(pause)], v["runtime"])
@@ -206,9 +219,15 @@ def measure_variant(name: str, messages: int, size: int, warmup: int, pause: flo
         ping.stdin.flush()  # type: ignore[union-attr]
         ping.wait(timeout=30)
     finally:
-        for p in procs.values():
+        # Last started first: a router whose linked router goes first may panic on a zenoh
+        # thread while it unregisters the other's entities (seen at teardown only).
+        for p in reversed(list(procs.values())):
             if p.poll() is None:
                 p.terminate()
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    pass
         for p in procs.values():
             try:
                 p.wait(timeout=10)
