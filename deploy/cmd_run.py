@@ -52,7 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="use this external zenoh router endpoint, e.g. tcp/10.0.0.2:7447; "
                    "repeated: routers linked with each other, the hosts dealt to them in equal "
                    "contiguous groups, the world on the first")
-    p.add_argument("--routers", help=f"embedded routers on loopback, linked with each other "
+    p.add_argument("--routers", help=f"embedded routers on loopback, each linked to the first "
                    f"(integer 1..{MAX_ROUTERS}, default 1); the hosts dealt to them in equal "
                    "contiguous groups, the world on the first")
     p.add_argument("--zenoh-config", help="zenoh JSON5 config file for the world and the hosts")
