@@ -181,13 +181,14 @@ def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log,
 
 
 def _supervised(cfg: dict, pack: int, n_proc: int, progress: Callable[[dict], None],
-                routers: int = 1) -> tuple[dict, str, int]:
-    """Run ``cfg`` under the supervisor in this process, PSS sampled: (summary, the world
-    log's last line, peak PSS KiB)."""
+                routers: int = 1, pss_every: float | None = None) -> tuple[dict, str, int]:
+    """Run ``cfg`` under the supervisor in this process, PSS sampled (every ``pss_every`` s,
+    default :func:`_sample_period`): (summary, the world log's last line, peak PSS KiB)."""
     from deploy.supervisor import run
 
     me = os.getpid()
-    sampler = measure.Sampler(lambda: measure.descendants(me), period=_sample_period(n_proc))
+    sampler = measure.Sampler(lambda: measure.descendants(me),
+                              period=pss_every or _sample_period(n_proc))
     sampler.start()
     try:
         with tempfile.TemporaryDirectory(prefix="smartswarm-bench-") as out:
@@ -242,7 +243,10 @@ def run_realtime(sc: Scenario, steps: int, pack: int, log: Log, routers: int = 1
             cpu["last"] = snap
 
     hosts = -(-sc.robots // pack)
-    summary, world_log, peak = _supervised(cfg, pack, hosts + 2, progress, routers)  # + launcher, world
+    # PSS every 5 s at least: reading smaps_rollup walks every robot process's page tables,
+    # CPU taken from the run being measured, and a real-time run's memory is flat.
+    summary, world_log, peak = _supervised(cfg, pack, hosts + 2, progress, routers,  # + launcher, world
+                                           pss_every=max(5.0, _sample_period(hosts + 2)))
     rec["hosts"] = hosts
     rec["wall_seconds"] = round(time.perf_counter() - t_start, 3)
     if started:
