@@ -23,7 +23,7 @@ import os
 import time
 from typing import Callable
 
-from runtime.platform.transport import CLIENT_RUNTIME, RUNTIME_ENV
+from runtime.platform.transport import HOST_RUNTIME, RUNTIME_ENV
 
 RATE_HZ = 10.0  # every robot's control rate (dt = 0.1 s)
 MESSAGES_PER_ROBOT = 2  # per period: the tick it receives and the act it sends
@@ -166,7 +166,7 @@ def capacity_record(result: dict, *, lo: int, hi: int, duration: float, threshol
         "trials": [{k: rec.get(k) for k in keep} | {"passed": ok} for _, ok, rec in result["trials"]],
         "cores": cores, "bench_seconds": round(time.perf_counter() - started, 1),
         "load_average_end": [round(x, 2) for x in os.getloadavg()],
-        "zenoh_runtime_clients": os.environ.get(RUNTIME_ENV, CLIENT_RUNTIME),
+        "zenoh_runtime_hosts": os.environ.get(RUNTIME_ENV, HOST_RUNTIME),
     }
 
 

@@ -17,7 +17,7 @@ Variants (``--variants``, comma list):
 - ``router-1t``: the same with ``ZENOH_RUNTIME`` putting every zenoh pool of every process on
   one worker thread (``RUNTIME_ONE_THREAD``);
 - ``clients-1t``: one worker thread in ping and pong only, the router's pools as by default
-  (what the supervisor gives the world and the hosts: ``runtime.platform.transport.CLIENT_RUNTIME``);
+  (what the supervisor gives robot hosts: ``runtime.platform.transport.HOST_RUNTIME``);
 - ``two-routers``: as ``clients-1t`` with pong on a second router linked to the first (a swarm
   split over two routers: each message crosses both);
 - ``callback``: as ``router``, the receiver a Python callback feeding a queue
@@ -42,9 +42,9 @@ import time
 
 from bench import measure
 
-from runtime.platform.transport import CLIENT_RUNTIME
+from runtime.platform.transport import HOST_RUNTIME
 
-RUNTIME_ONE_THREAD = CLIENT_RUNTIME  # every pool of a process on one worker thread
+RUNTIME_ONE_THREAD = HOST_RUNTIME  # every pool of a process on one worker thread
 
 VARIANTS: dict[str, dict] = {
     "router": {"router": True, "runtime": None, "router_runtime": None, "recv": "channel"},
@@ -52,7 +52,7 @@ VARIANTS: dict[str, dict] = {
                   "router_runtime": RUNTIME_ONE_THREAD, "recv": "channel"},
     "clients-1t": {"router": True, "runtime": RUNTIME_ONE_THREAD, "router_runtime": None,
                    "recv": "channel"},
-    "two-routers": {"router": True, "runtime": CLIENT_RUNTIME, "router_runtime": None,
+    "two-routers": {"router": True, "runtime": HOST_RUNTIME, "router_runtime": None,
                     "recv": "channel", "second_router": True},
     "callback": {"router": True, "runtime": None, "router_runtime": None, "recv": "callback"},
     "p2p": {"router": False, "runtime": None, "router_runtime": None, "recv": "channel"},

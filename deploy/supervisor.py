@@ -15,9 +15,9 @@ Every ending leaves a ``summary.json`` whose reason names the cause: the world w
 if the world could not (killed, crashed before writing) the supervisor writes it from the
 recording so far (``world killed (signal 9)``, ...; docs/reliability.md). The children get the
 run's secret (``runtime.platform.auth``) in their environment; control and progress are sealed with it.
-The world and the hosts also get zenoh's thread pools for a client with one link
-(``ZENOH_RUNTIME`` = ``runtime.platform.transport.CLIENT_RUNTIME``) unless the supervisor's
-environment sets ``ZENOH_RUNTIME`` itself (``ZENOH_RUNTIME='()'``: zenoh's defaults).
+The hosts also get zenoh's thread pools for a robot host (``ZENOH_RUNTIME`` =
+``runtime.platform.transport.HOST_RUNTIME``) unless the supervisor's environment sets
+``ZENOH_RUNTIME`` itself (``ZENOH_RUNTIME='()'``: zenoh's defaults).
 
 The sweep runner calls :func:`run` from worker processes; ``smartswarm run`` is a thin CLI on it.
 """
@@ -34,7 +34,7 @@ import traceback
 from typing import Callable
 
 from runtime.platform import auth, keys, wire
-from runtime.platform.transport import CLIENT_RUNTIME, RUNTIME_ENV, Transport, free_port
+from runtime.platform.transport import HOST_RUNTIME, RUNTIME_ENV, Transport, free_port
 from world.config import resolve, split_hosts
 from world.recording import write_config, write_summary
 
@@ -109,12 +109,14 @@ class _Children:
         self.procs: dict[str, subprocess.Popen] = {}
         self.key = key
 
-    def spawn(self, name: str, argv: list[str]) -> subprocess.Popen:
-        """Start child ``name`` (a client of the run's router: zenoh's thread pools for one
-        link, unless this process's environment names its own)."""
+    def spawn(self, name: str, argv: list[str], host: bool = False) -> subprocess.Popen:
+        """Start child ``name``; a robot ``host`` (or the launcher of hosts) gets zenoh's
+        thread pools for a host (``HOST_RUNTIME``) unless this process's environment names
+        its own."""
         log = open(os.path.join(self.logs, f"{name}.log"), "wb")
         env = dict(os.environ, PYTHONUNBUFFERED="1", **{auth.ENV: self.key})
-        env.setdefault(RUNTIME_ENV, CLIENT_RUNTIME)
+        if host:
+            env.setdefault(RUNTIME_ENV, HOST_RUNTIME)
         try:
             proc = subprocess.Popen(
                 argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
@@ -293,11 +295,11 @@ def run(
                                          "--startup-timeout", str(startup_timeout), *extra])
         if launch == "fork":
             children.spawn("launcher", [py, "-m", "deploy.launcher", "--config", path, "--hosts",
-                                        ",".join(h["name"] for h in cfg["hosts"]), *extra])
+                                        ",".join(h["name"] for h in cfg["hosts"]), *extra], host=True)
         else:
             for h in cfg["hosts"]:
                 children.spawn(h["name"], [py, "-m", "runtime.platform.host", "--config", path,
-                                           "--host", h["name"], *extra])
+                                           "--host", h["name"], *extra], host=True)
         started = False
         failed: str | None = None
         sent = -1e9

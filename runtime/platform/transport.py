@@ -21,11 +21,13 @@ from typing import Callable
 import zenoh
 
 # zenoh's thread pools (environment variable ZENOH_RUNTIME, read once per process when the
-# first session opens) for a client with one link, the world or a robot host: every pool
-# handed over to one worker thread. On zenoh's default pools (six workers per process) a
-# received message crosses from an rx thread to an app thread before it reaches Python;
-# bench/zenohcost.py measures both.
-CLIENT_RUNTIME = ("(app: (worker_threads: 1), acc: (handover: app), tx: (handover: app), "
+# first session opens) for a robot host: every pool handed over to one worker thread. On
+# zenoh's default pools (six workers per process) a received message crosses from an rx
+# thread to an app thread before it reaches Python; bench/zenohcost.py measures both. Only
+# for a process with one link and little traffic: with one worker, a thread blocked (a full
+# channel, a put held back by congestion) holds up every other task of the session, so the
+# world and routers keep zenoh's defaults.
+HOST_RUNTIME = ("(app: (worker_threads: 1), acc: (handover: app), tx: (handover: app), "
                 "rx: (handover: app), net: (handover: app))")
 RUNTIME_ENV = "ZENOH_RUNTIME"
 
