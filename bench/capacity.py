@@ -135,6 +135,8 @@ def realtime_probe(duration: float, log: Callable[[str], None] = lambda s: None)
             rec = suite.base_record(sc, periods, 0, 1)
             rec.update(status="error", note=f"{type(exc).__name__}: {exc}",
                        missed_deadline_pct=None)
+        if rec.get("reason") == "interrupted":  # Ctrl-C during the run: stop the bisection
+            raise KeyboardInterrupt
         rec.update(cpu_figures(rec))
         rec["load_average_before"] = round(load, 2)
         return rec

@@ -248,6 +248,7 @@ def run_realtime(sc: Scenario, steps: int, pack: int, log: Log, routers: int = 1
     summary, world_log, peak = _supervised(cfg, pack, hosts + 2, progress, routers,  # + launcher, world
                                            pss_every=max(5.0, _sample_period(hosts + 2)))
     rec["hosts"] = hosts
+    rec["reason"] = summary.get("reason")
     rec["wall_seconds"] = round(time.perf_counter() - t_start, 3)
     if started:
         rec["startup_seconds"] = rec["ready_seconds"] = round(started[0] - t_start, 3)

@@ -292,11 +292,22 @@ def _capacity(args: argparse.Namespace) -> int:
     t0 = _time.perf_counter()
     old = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
-        result = capacity.bisect(capacity.realtime_probe(opts["duration"]), opts["lo"], opts["hi"],
-                                 opts["threshold_pct"], opts["resolution"],
-                                 log=lambda s: print(s, flush=True))
+        probe = capacity.realtime_probe(opts["duration"])
+        done: list[dict] = []
+
+        def recorded(n: int) -> dict:
+            rec = probe(n)
+            done.append(rec)
+            if args.json:  # after every probe: an interrupted bisection keeps its probes
+                _write(args.json, [{"scenario": CAPACITY, "complete": False, "trials": done,
+                                    "environment": environment()}])
+            return rec
+
+        result = capacity.bisect(recorded, opts["lo"], opts["hi"], opts["threshold_pct"],
+                                 opts["resolution"], log=lambda s: print(s, flush=True))
     except KeyboardInterrupt:
-        print("interrupted: no capacity figure", file=sys.stderr)
+        print("interrupted: no capacity figure" + (f"; the probes so far are in {args.json}"
+                                                   if args.json else ""), file=sys.stderr)
         return 130
     finally:
         signal.signal(signal.SIGTERM, old)
@@ -306,6 +317,7 @@ def _capacity(args: argparse.Namespace) -> int:
                                    cores=cores, started=t0)
     rec["commit"] = suite.git_commit()
     rec["environment"] = environment()
+    rec["complete"] = True
     for line in capacity.summary_lines(rec):
         print(line, flush=True)
     if args.json:

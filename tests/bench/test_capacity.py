@@ -84,3 +84,16 @@ def test_bad_capacity_flags_are_one_line_errors(argv, field, capsys):
     assert main(["bench", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and field in err[0] and "accepted" in err[0], err
+
+
+def test_an_interrupted_probe_stops_the_bisection(monkeypatch):
+    from bench import suite
+
+    def fake_run(sc, periods, pack, log):
+        assert sc.robots == 7 and periods == 50 and pack == 1  # the realtime-300 workload, N = 7
+        return {"robots": 7, "status": "error", "reason": "interrupted",
+                "missed_deadline_pct": 0.0, "breakdown": {}}
+
+    monkeypatch.setattr(suite, "run_realtime", fake_run)
+    with pytest.raises(KeyboardInterrupt):
+        capacity.bisect(capacity.realtime_probe(5.0), 7, 9, 1.0)
