@@ -220,7 +220,7 @@ def measure_variant(name: str, messages: int, size: int, warmup: int, pause: flo
         ping.wait(timeout=30)
     finally:
         # Last started first: a router whose linked router goes first may panic on a zenoh
-        # thread while it unregisters the other's entities (seen at teardown only).
+        # thread while it unregisters the other's entities.
         for p in reversed(list(procs.values())):
             if p.poll() is None:
                 p.terminate()
