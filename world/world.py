@@ -33,6 +33,7 @@ from runtime.platform import auth, keys, signals, wire
 from runtime.platform.idlegc import IdleGC
 from world.core import WorldCore
 from world.recording import Recorder
+from world.viewout import ViewOut
 
 PROGRESS_EVERY = 0.5  # s wall
 
@@ -106,6 +107,7 @@ class WorldProcess:
         self.acts = transport.channel(keys.acts(self.run), wake_key=keys.act(self.run, "_wake"),
                                       capacity=self.ACT_QUEUE)
         self.waiting = False
+        self.view = ViewOut(transport, self.run, self.sealer)  # poses for the live viewer
         self.hosts_alive = transport.watch(keys.alive_host(self.run, "*"), notify=self.nudge)
         self.control = transport.subscribe(keys.control(self.run), notify=self.nudge)
         self.timer = _DeadlineTimer(self.acts.wake)
@@ -175,6 +177,7 @@ class WorldProcess:
 
     def put_tick(self, state: wire.StateBatch) -> None:
         self.tx.put(keys.tick(self.run), self.sealer.seal("tick", wire.encode_state(state)))
+        self.view.offer(state)
 
     def put_progress(self, info: dict) -> None:
         self.tx.put(keys.progress(self.run), self.sealer.seal("progress", wire.pack(info)))

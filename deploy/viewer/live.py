@@ -1,13 +1,14 @@
 """The live feed of a running swarm, from its own zenoh traffic.
 
-:class:`LiveFeed` subscribes (on its own zenoh session) to the world's per-step ``tick``
-(every robot's pose, ``runtime.platform.wire.StateBatch``) through a ring buffer that drops the oldest
-sample when full (``Transport.latest``): the feed never holds zenoh back, so a slow viewer
-cannot slow the run. The robots' status changes and events come from the run's
+:class:`LiveFeed` subscribes (on its own zenoh session) to the world's ``view`` frames (every
+robot's pose, ``runtime.platform.wire.StateBatch`` without packets, at most 10 per second of
+wall time, best effort: ``world.viewout``), not to the per-step ``tick`` the hosts need,
+through a ring buffer that drops the oldest sample when full (``Transport.latest``): neither
+the world's publisher nor the feed ever holds zenoh back, so a slow viewer cannot slow the run. The robots' status changes and events come from the run's
 ``events.jsonl`` when its out dir is on this machine (``smartswarm run --view``), else from the
 hosts' ``act/*`` answers, through a ring buffer too.
 
-:meth:`LiveFeed.pump`, called at the viewer's frame rate, keeps only the newest tick and turns
+:meth:`LiveFeed.pump`, called at the viewer's frame rate, keeps only the newest frame and turns
 it into one compact frame (``deploy.viewer.data.pack_frame``), and samples the run's figures
 (seconds per guide state, distortion since every guide is in ``movement``) at that rate,
 whether or not a browser is connected. A click on a robot queries its ``robot/<id>/state``
@@ -125,7 +126,7 @@ class LiveFeed:
         self.t_s: float | None = None
         self._xy_s: np.ndarray | None = None  # the workers at t_s
         self.version = 0  # bumped when labels, roles or progress change (meta re-sent)
-        self._ticks = transport.latest(keys.tick(run), 1)
+        self._frames = transport.latest(keys.view(run), 1)
         # Statuses and events: from the world's events.jsonl when the out dir is here (it has
         # them all, at no cost to the run), else from every act (a copy of each host's answer
         # to this session per step: with one process per robot that costs the router and
@@ -190,11 +191,11 @@ class LiveFeed:
             self.version += 1
 
     def pump(self) -> bytes | None:
-        """Take in what came since the last call; the newest tick as a frame, or None."""
+        """Take in what came since the last call; the newest view frame packed, or None."""
         with self.lock:
             self._drain()
             latest = None
-            while (data := self._ticks.try_recv()) is not None:
+            while (data := self._frames.try_recv()) is not None:
                 if data:
                     latest = data
             if latest is None:

@@ -128,7 +128,7 @@ def make_app(source: RecordingView | LiveFeed, max_fps: float = MAX_FPS) -> web.
     async def pump() -> None:
         loop = asyncio.get_running_loop()
         version = -1
-        # decoding a 1000-robot tick takes a few ms: off the event loop, in a thread that
+        # decoding a 1000-robot frame takes a fraction of a ms: off the event loop, in a thread that
         # yields the CPU to the run
         pool = ThreadPoolExecutor(1, thread_name_prefix="viewer-pump", initializer=lower_priority)
         try:

@@ -22,7 +22,7 @@ from typing import Mapping, TextIO
 
 ENV = "SMARTSWARM_RUN_KEY"
 TAG = 16  # bytes of tag after each body
-KINDS = ("tick", "act", "control", "progress")
+KINDS = ("tick", "act", "control", "progress", "view")
 LOG_EVERY = 1.0  # s between two log lines of one kind of message
 
 

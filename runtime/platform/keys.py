@@ -18,6 +18,11 @@ def tick(run: str) -> str:
     return f"{ROOT}/{run}/tick"
 
 
+def view(run: str) -> str:
+    """World -> observers (the live viewer): every robot's pose, a few times per second."""
+    return f"{ROOT}/{run}/view"
+
+
 def act(run: str, host: str) -> str:
     """Host -> world lockstep answer."""
     return f"{ROOT}/{run}/act/{host}"

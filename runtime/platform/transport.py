@@ -90,6 +90,21 @@ class Channel:
             self._tx.session.put(self.wake_key, b"", allowed_destination=zenoh.Locality.SESSION_LOCAL)
 
 
+class Offer:
+    """A best-effort publisher for observers (:meth:`Transport.offer`)."""
+
+    def __init__(self, pub: object) -> None:
+        self._pub = pub
+
+    def wanted(self) -> bool:
+        """True while some session subscribes to this key (known from the router; a check
+        costs about a microsecond), so a payload nobody reads need not even be made."""
+        return bool(self._pub.matching_status.matching)  # type: ignore[attr-defined]
+
+    def put(self, payload: bytes) -> None:
+        self._pub.put(payload)  # type: ignore[attr-defined]
+
+
 class Transport:
     """One zenoh session and the resources declared on it."""
 
@@ -135,6 +150,17 @@ class Transport:
             self._pubs[key] = pub
             self._resources.append(pub)
         pub.put(payload)
+
+    def offer(self, key: str) -> Offer:
+        """A publisher on ``key`` that never holds the sender back: congestion control DROP
+        (a sample a congested link cannot take is dropped, not waited for) at priority
+        DATA_LOW (behind the lockstep's traffic in every queue). For data that only observers
+        read (the viewer's poses); the lockstep itself uses :meth:`put`."""
+        pub = self.session.declare_publisher(
+            key, express=True, congestion_control=zenoh.CongestionControl.DROP,
+            priority=zenoh.Priority.DATA_LOW)
+        self._resources.append(pub)
+        return Offer(pub)
 
     def subscribe(self, key: str, notify: Callable[[], None] | None = None) -> Subscription:
         """Queue every sample of ``key`` (may contain wildcards); then call ``notify()``."""

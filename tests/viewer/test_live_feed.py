@@ -1,4 +1,4 @@
-"""LiveFeed over a real zenoh router: the newest tick wins, statuses come from acts, and
+"""LiveFeed over a real zenoh router: the newest view frame wins, statuses come from acts, and
 malformed messages are counted and dropped."""
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ SEALER = auth.Sealer(auth.new_key().encode())  # the run's messages are sealed; 
 def _state(t: int, n: int = 5) -> bytes:
     ids = np.arange(n, dtype=np.int32)
     xy = np.column_stack([np.full(n, float(t)), np.arange(n, dtype=float)])
-    return SEALER.seal("tick", wire.encode_state(
+    return SEALER.seal("view", wire.encode_state(
         wire.StateBatch(t, t * 0.1, ids, xy, np.zeros(n), np.zeros(0, np.int32), [])))
 
 
@@ -41,7 +41,7 @@ def _pump_until(feed: LiveFeed, cond, timeout: float = 30.0):
     raise AssertionError("the feed never got there")
 
 
-def test_newest_tick_wins_and_garbage_is_dropped():
+def test_newest_frame_wins_and_garbage_is_dropped():
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with Transport.router(endpoint) as router, Transport.client(endpoint) as pub, \
             Transport.client(endpoint) as sub:
@@ -49,14 +49,14 @@ def test_newest_tick_wins_and_garbage_is_dropped():
         assert find_runs(sub) == [RUN]
         cfg = {"run": RUN, "robots": [{"id": i, "role": "guide" if i == 1 else "worker"} for i in range(5)]}
         feed = LiveFeed(sub, RUN, cfg)
-        probe = sub.channel(keys.tick(RUN))  # tells when this session has every tick
+        probe = sub.channel(keys.view(RUN))  # tells when this session has every frame
         deadline = time.monotonic() + 30
-        while not router.get(f"@/*/router/subscriber/{keys.tick(RUN)}") and time.monotonic() < deadline:
+        while not router.get(f"@/*/router/subscriber/{keys.view(RUN)}") and time.monotonic() < deadline:
             time.sleep(0.05)  # until the router knows the subscriptions
         pub.put(keys.act(RUN, "h0"), _act(0, [None, {"state": "shaping", "phase": "x"}, None, None, None]))
-        pub.put(keys.tick(RUN), b"\x93garbage")
+        pub.put(keys.view(RUN), b"\x93garbage")
         for t in range(1, 101):
-            pub.put(keys.tick(RUN), _state(t))
+            pub.put(keys.view(RUN), _state(t))
         last, deadline = -1, time.monotonic() + 30
         while last < 100 and time.monotonic() < deadline:
             data = probe.try_recv()
@@ -68,7 +68,7 @@ def test_newest_tick_wins_and_garbage_is_dropped():
             except wire.WireError:
                 pass
         assert last == 100
-        # every tick is here: the ring kept the newest, no backlog of older ones
+        # every frame is here: the ring kept the newest, no backlog of older ones
         got = []
         frame = _pump_until(feed, lambda f: f is not None and got.append(unpack_frame(f)[0]) is None
                             and got[-1] == 100)
@@ -79,12 +79,12 @@ def test_newest_tick_wins_and_garbage_is_dropped():
         assert feed.labels.names[codes[1]] == "shaping" and codes[0] == 0
         assert feed.pump() is None  # nothing new
         # seconds per guide state accumulate between the frames the feed takes
-        pub.put(keys.tick(RUN), _state(110))
+        pub.put(keys.view(RUN), _state(110))
         _pump_until(feed, lambda f: f is not None)
         assert feed.figures()["state_seconds"] == {"shaping": 1.0} and feed.figures()["t_s"] is None
         assert list(feed.events)[-1]["kind"] == "allocated"
         pub.put(keys.act(RUN, "h0"), b"not msgpack at all")
-        pub.put(keys.tick(RUN), b"\x81\xa1v\x07")  # a map, wrong version
+        pub.put(keys.view(RUN), b"\x81\xa1v\x07")  # a map, wrong version
         _pump_until(feed, lambda f: feed.malformed >= 2)
         meta = feed.meta()
         assert meta["mode"] == "live" and meta["roles"][1] == "guide" and meta["malformed"] >= 2
@@ -110,3 +110,29 @@ def test_events_tail_reads_complete_lines_only(tmp_path):
     path.write_text('{"kind": "x"}\n')  # truncated: read again from the start
     assert tail.read() == [{"kind": "x"}]
     tail.close()
+
+
+def test_world_offers_view_frames_only_when_wanted_and_bounded():
+    from world.viewout import ViewOut
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with Transport.router(endpoint), Transport.client(endpoint) as world, \
+            Transport.client(endpoint) as viewer:
+        out = ViewOut(world, RUN, SEALER, every=30.0)
+        n = 4
+        state = wire.StateBatch(7, 0.7, np.arange(n, dtype=np.int32), np.ones((n, 2)), np.zeros(n),
+                                np.arange(n, dtype=np.int32), [b"pkt%d" % i for i in range(n)])
+        assert not out.offer(state) and out.sent == 0  # nobody subscribes: not even encoded
+        frames = viewer.channel(keys.view(RUN))
+        deadline = time.monotonic() + 30
+        while not out.out.wanted() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert [out.offer(state) for _ in range(20)] == [True] + [False] * 19  # one per period
+        state.stop = True
+        assert out.offer(state) and out.sent == 2  # the last frame always goes out
+        got = [frames.recv() for _ in range(2)]
+        assert SEALER.open("tick", got[0]) is None  # a view frame never passes for a tick
+        first, last = (wire.decode_state(SEALER.open("view", g)) for g in got)
+        assert first.t == 7 and first.xy.tolist() == [[1.0, 1.0]] * n and not first.stop
+        assert first.packets == [] and first.send.tolist() == [] and last.stop
+        assert state.packets == [b"pkt%d" % i for i in range(n)]  # the tick itself untouched
