@@ -14,6 +14,10 @@ beacon (agents.roles).
 - ``rigid``: the table is frozen on entering; bonds with every stored neighbour heard,
   rest = its stored distance, no fov check, output × ``rigid_gain``.
 
+Status (``robot.status``, recorded when it changes): ``mode`` (loose, shape or rigid, from
+the CP) and ``guide_in_sight`` (a guide among the neighbours heard); none before the worker
+holds the CP.
+
 Params: ``robot.params["worker"]``, the mission's ``[worker]`` table (agents.missions owns the
 defaults). Distances in m, speeds in m/s.
 """
@@ -83,6 +87,9 @@ class Worker(Script):
                 within = wd < reach
                 self.table = BondTable(wid[within], wd[within])
             self.mode = mode
+        # what the viewer colours a worker by (sent only when it changes)
+        robot.status["mode"] = mode
+        robot.status["guide_in_sight"] = bool(is_guide.any())
         rest: np.ndarray | float = density
         if mode == "loose":
             bond = wd < reach

@@ -51,6 +51,11 @@ class WorldCore:
         self.recorder = recorder
         self.finish_roles = set(config.get("finish_roles") or [])
         self.finishers = {int(self.ids[k]) for k in range(self.n) if self.roles[k] in self.finish_roles}
+        # A status change of these robots records a frame: the finishing roles' statuses are
+        # the run's phases (the metrics' exact times); every robot's when no role finishes.
+        # Other robots' changes (a worker's mode) are events only, or 1000 workers would
+        # write a frame at nearly every step.
+        self.frame_on_status = [not self.finish_roles or r in self.finish_roles for r in self.roles]
         self.t = 0
         self.dead: set[int] = set()
         self.done: dict[int, str] = {}
@@ -114,7 +119,7 @@ class WorldCore:
 
     def _absorb(self, act: ActBatch, idx: np.ndarray, rows: list[dict]) -> bool:
         """Status changes, events, done and errors of ``act`` (robots ``idx``) as event rows
-        of the current step; True if some status changed."""
+        of the current step; True if a status that records a frame changed."""
         t, time = self.t, self.time
         status_changed = False
         for j, k in enumerate(idx):
@@ -123,7 +128,7 @@ class WorldCore:
                 changed = {key: v for key, v in st.items() if self.status[k].get(key, _MISSING) != v}
                 if changed:
                     self.status[k].update(changed)
-                    status_changed = True
+                    status_changed |= self.frame_on_status[k]
                     rows.append({"step": t, "time": time, "robot": int(self.ids[k]),
                                  "kind": "status", **changed})
         for robot, kind, fields in act.events:

@@ -28,13 +28,24 @@ HEADER = struct.Struct("<4sIdII")
 # a second of CPU at the start of every live run).
 STATE_COLOURS = {"task_allocation": "#4c72b0", "shaping_setup": "#dd8452",
                  "shaping": "#55a868", "movement": "#c44e52", "done": "#8c8c8c"}
+# A worker's mode, light, and dark while a guide is in sight (agents/worker.py's status).
+GUIDE_IN_SIGHT = ", guide in sight"
+STATE_COLOURS.update({"loose": "#a6cee3", "loose" + GUIDE_IN_SIGHT: "#1f78b4",
+                      "shape": "#b2df8a", "shape" + GUIDE_IN_SIGHT: "#33a02c",
+                      "rigid": "#cab2d6", "rigid" + GUIDE_IN_SIGHT: "#6a3d9a"})
 CP_STIGMERGY = 1  # the stigmergy that carries the control parameters (agents.cp)
 
 
 def label_of(status: dict[str, Any]) -> str:
-    """The label a robot is coloured by: its state, else its mode, else ''."""
-    v = status.get("state", status.get("mode"))
-    return "" if v is None else str(v)
+    """The label a robot is coloured by: its state (a guide's), else its mode (a worker's,
+    with :data:`GUIDE_IN_SIGHT` appended while ``guide_in_sight``), else ''."""
+    v = status.get("state")
+    if v is not None:
+        return str(v)
+    v = status.get("mode")
+    if v is None:
+        return ""
+    return f"{v}{GUIDE_IN_SIGHT}" if status.get("guide_in_sight") else str(v)
 
 
 class Labels:
@@ -99,6 +110,7 @@ class RecordingView:
         self.status_events: dict[int, list[dict[str, Any]]] = {r: [] for r in self.ids}
         self.other_events: dict[int, list[dict[str, Any]]] = {r: [] for r in self.ids}
         current = [""] * n
+        merged: list[dict[str, Any]] = [{} for _ in range(n)]  # events carry the changed keys
         times = rec.times
         stage = np.zeros(k, dtype=np.int64)  # the mission stage the guides are at, per frame
         for ev in rec.events:
@@ -109,8 +121,9 @@ class RecordingView:
                 self.other_events[r].append(ev)
                 continue
             self.status_events[r].append(ev)
-            lab = label_of(ev)
             c = self.col[r]
+            merged[c].update(ev)
+            lab = label_of(merged[c])
             if self.roles[c] == "guide" and isinstance(ev.get("stage"), int):
                 f0 = int(np.searchsorted(times, float(ev.get("time", 0.0)) - 1e-9))
                 stage[f0:] = np.maximum(stage[f0:], ev["stage"])

@@ -1,5 +1,5 @@
 """The viewer page on a short recorded run, in headless Chromium: robots drawn, timeline,
-playback, pan and zoom, a robot's state on click, a screenshot."""
+playback, workers coloured by their mode, pan and zoom, a robot's state on click, a screenshot."""
 from __future__ import annotations
 
 import os
@@ -111,6 +111,42 @@ def test_click_a_guide_shows_its_recorded_state(page, recorded):
     # a click on empty ground deselects
     page.mouse.click(5, 790)
     page.wait_for_function("viewer.robotState === null")
+
+
+def test_workers_are_coloured_by_their_recorded_mode(page, recorded):
+    import json
+
+    from deploy.viewer.data import STATE_COLOURS, label_of
+
+    page.evaluate("viewer.seekFrame(viewer.meta.frames - 1)")
+    page.evaluate("viewer.fit()")
+    meta = page.evaluate("viewer.meta")
+    t_end = meta["times"][-1]
+    status: dict[int, dict] = {}  # each robot's merged status at the last frame, from events.jsonl
+    with open(os.path.join(recorded, "events.jsonl")) as f:
+        for line in f:
+            ev = json.loads(line)
+            if ev["kind"] == "status" and ev["time"] <= t_end + 1e-9:
+                status.setdefault(ev["robot"], {}).update(ev)
+    workers = [i for i, r in zip(meta["ids"], meta["roles"]) if r == "worker"]
+    want = {w: label_of(status.get(w, {})) for w in workers}
+    assert all(lab.split(",")[0] in ("loose", "shape", "rigid") for lab in want.values()), want
+    for w in workers:
+        drawn = page.evaluate(f"viewer.drawnAs({w})")
+        assert drawn == {"label": want[w], "colour": STATE_COLOURS[want[w]]}
+    # the canvas has that colour around the centre of the worker farthest from any other
+    # robot (its heading is a dark line from the centre)
+    xy = {int(i): (x, y) for i, x, y in page.evaluate("viewer.positions()")}
+    alone = max(workers, key=lambda w: min((xy[w][0] - x) ** 2 + (xy[w][1] - y) ** 2
+                                           for i, (x, y) in xy.items() if i != w))
+    patch = page.evaluate(f"""() => {{ const c = document.getElementById('arena'),
+        r = c.getBoundingClientRect(), [x, y] = viewer.screenOf({alone}), d = window.devicePixelRatio || 1;
+        return Array.from(c.getContext('2d').getImageData(Math.round((x - r.left) * d) - 2,
+                          Math.round((y - r.top) * d) - 2, 5, 5).data); }}""")
+    hexa = STATE_COLOURS[want[alone]]
+    rgb = [int(hexa[k:k + 2], 16) for k in (1, 3, 5)]
+    assert rgb in [patch[k:k + 3] for k in range(0, len(patch), 4)]
+    assert want[alone].replace("_", " ") in page.inner_text("#legend")
 
 
 def test_pan_and_zoom_move_the_view(page):

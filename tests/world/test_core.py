@@ -116,6 +116,29 @@ def test_finish_roles_end_the_run(make_config, tmp_path):
     assert s["completed"] and s["reason"] == "max_time" and s["steps"] == 10
 
 
+@pytest.mark.parametrize("finish_roles, frames", [(["guide"], [0, 2, 5]), ([], [0, 1, 2, 5])])
+def test_status_changes_of_the_finishing_roles_record_frames(make_config, tmp_path, finish_roles,
+                                                            frames):
+    """A guide's status change records a frame (the metrics' exact times); a worker's is an
+    event only, unless no role finishes the run."""
+    cfg = make_config(n=2, record_every=1000)
+    cfg["robots"][1]["role"] = "guide"
+    cfg = resolve({**cfg, "finish_roles": finish_roles}, pack=2)
+    rec = Recorder(str(tmp_path), cfg)
+    core = WorldCore(cfg, rec)
+    ids = np.array([0, 1], np.int32)
+    status = {1: [{"mode": "loose"}, None], 2: [None, {"state": "shaping"}]}
+    for t in range(5):
+        core.apply({"h0": wire.ActBatch(t, "h0", ids, np.zeros((2, 2), np.float32), [None, None],
+                                        status.get(t, [None, None]))})
+    core.record()
+    rec.close()
+    traj = pd.read_csv(tmp_path / "trajectory.csv")
+    assert sorted(traj.step.unique()) == frames
+    events = [json.loads(line) for line in open(tmp_path / "events.jsonl")]
+    assert [(e["step"], e["robot"]) for e in events if e["kind"] == "status"] == [(1, 0), (2, 1)]
+
+
 def test_wire_round_trip_gives_identical_values(config):
     cfg = resolve(config, pack=12)
     core, host = WorldCore(cfg), _hosts(cfg)["h0"]

@@ -155,7 +155,7 @@ function figures() {
 
 function legend() {
   const m = S.meta, out = [];
-  out.push(`<div><span class="swatch" style="background:${ROLE_COLOURS.worker}"></span>worker (no state reported)</div>`);
+  out.push(`<div><span class="swatch" style="background:${ROLE_COLOURS.worker}"></span>worker (no mode yet: no CP)</div>`);
   out.push(`<div><span class="swatch tri" style="background:${ROLE_COLOURS.guide}"></span>guide (triangle)</div>`);
   m.labels.forEach((name, i) => {
     if (i === 0) return;
@@ -305,6 +305,13 @@ window.viewer = {
     if (i < 0) return null;
     const [sx, sy] = view.toScreen(S.xs[i], S.ys[i]), r = canvas.getBoundingClientRect();
     return [r.left + sx, r.top + sy];
+  },
+  // the label (state or mode) and colour robot `id` is drawn with in the frame shown
+  drawnAs(id) {
+    const ids = S.live ? Array.from(S.liveIds) : S.meta.ids, i = ids.indexOf(id);
+    if (i < 0) return null;
+    const c = S.cur[i], role = S.meta.roles[i];
+    return { label: S.meta.labels[c], colour: S.colours[c] || ROLE_COLOURS[role] || ROLE_COLOURS.robot };
   },
   fit() { view.fit(S.xs, S.ys); render(); },
   select: (id) => selectRobot((S.live ? Array.from(S.liveIds) : S.meta.ids).indexOf(id)),
