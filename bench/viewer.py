@@ -6,8 +6,8 @@ but no browser) and ``browser`` (``--view`` with a headless Chromium on the page
 the live frames). Steps/s is the summary's steps over its wall seconds (the stepping, without
 start-up); CPU is the user + system seconds of every process of the run, start-up included,
 which a busy machine disturbs less than wall time, and in browser mode that of the browser
-(Chromium and Playwright's driver) as well. Prints one line per run
-and the medians per mode.
+(Chromium and Playwright's driver) as well. Prints one line per run (with the 1-minute load
+average at its start) and the medians per mode.
 
 ``--render N`` instead measures the page: a synthetic recording of N robots (200 frames of
 random motion) opened in headless Chromium, milliseconds per drawn frame (``viewer.seekFrame``
@@ -41,7 +41,7 @@ def one(mission: str, mode: str, out: str) -> tuple[float, float]:
             "--max-time", max_time, "--out", out, "--quiet"]
     if mode != "plain":
         argv += ["--view", "--view-port", "0"]
-    cpu0 = _cpu()
+    cpu0, load = _cpu(), os.getloadavg()[0]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=dict(os.environ, PYTHONUNBUFFERED="1"))
     browser: list = []
@@ -65,7 +65,8 @@ def one(mission: str, mode: str, out: str) -> tuple[float, float]:
     sps = s["steps"] / s["wall_seconds"]
     extra = f"  browser: {frames[0]} frames, CPU {frames[1]:.1f} s" if frames else ""
     print(f"{mission:24s} {mode:8s} {s['robots']:5d} robots {s['steps']:5d} steps "
-          f"{s['wall_seconds']:7.2f} s  {sps:7.1f} steps/s  CPU {cpu:6.1f} s{extra}", flush=True)
+          f"{s['wall_seconds']:7.2f} s  {sps:7.1f} steps/s  CPU {cpu:6.1f} s  load {load:4.1f}{extra}",
+          flush=True)
     return sps, cpu
 
 
