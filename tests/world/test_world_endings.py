@@ -10,6 +10,7 @@ import pytest
 from runtime.platform import auth
 from world.core import WorldCore
 from world.recording import Recorder
+from world.viewout import ViewOut
 from world.world import WorldProcess
 
 
@@ -19,6 +20,12 @@ class _Tx:
 
     def put(self, key, payload):
         self.sent.append(key)
+
+    def offer(self, key):
+        return self  # a viewer's publisher nobody subscribes to
+
+    def wanted(self):
+        return False
 
 
 class _Empty:
@@ -39,6 +46,7 @@ def _world(cls, cfg, out, parent=None):
     w.parent = os.getppid() if parent is None else parent
     w.hosts_alive, w.control = _Empty(), _Empty()
     w.up, w.misses = set(w.core.hosts), {}
+    w.view = ViewOut(w.tx, w.run, w.sealer)
     return w
 
 
