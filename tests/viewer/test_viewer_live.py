@@ -83,6 +83,13 @@ def test_live_run_in_the_browser_and_attached(tmp_path):
                 "p0 => viewer.positions().some((p, i) => Math.hypot(p[1] - p0[i][1], p[2] - p0[i][2]) > 0.01)",
                 arg=pos0, timeout=120_000)
             assert page.evaluate("viewer.step") > step0
+            # workers are coloured by the mode they report once they hold the CP
+            page.wait_for_function("[0, 1, 2, 3, 4, 5].some(i => /^(loose|shape|rigid)/.test("
+                                   "viewer.drawnAs(i).label))", timeout=60_000)
+            from deploy.viewer.data import STATE_COLOURS
+
+            drawn = [page.evaluate(f"viewer.drawnAs({i})") for i in range(6)]
+            assert all(d["colour"] == STATE_COLOURS[d["label"]] for d in drawn if d["label"])
             # a guide's state comes from its host's robot/<id>/state queryable
             page.evaluate("viewer.fit()")
             x, y = page.evaluate("viewer.screenOf(7)")
@@ -109,6 +116,7 @@ def test_live_run_in_the_browser_and_attached(tmp_path):
         step, _time, ids, pose, codes = unpack_frame(frame)
         assert ids.tolist() == list(range(10)) and pose.shape == (10, 3) and step > 0
         assert codes[6:].min() > 0  # the guides' states are known (seeded, then from acts)
+        assert codes[:6].max() > 0  # and the workers' modes
         _stop(attached, 0)
         _stop(run, 130)
     finally:
