@@ -255,12 +255,13 @@ class Items(list):
     case: the same versions relayed by every neighbour) skips the packet's entries with one
     set comparison (``StigmergyHub.on_entries``)."""
 
-    __slots__ = ("idl", "ids")
+    __slots__ = ("idl", "ids", "pos")
 
     def __init__(self, items: list) -> None:
         super().__init__(items)
         self.idl = [(it[0], it[2], it[3], it[4]) for it in items]   # in item order
-        self.ids = frozenset(self.idl)
+        self.pos = {ident: i for i, ident in enumerate(self.idl)}   # identity -> index
+        self.ids = frozenset(self.pos)
 
 
 # One broadcast packet reaches every neighbour: in a process that runs many VMs (a packed

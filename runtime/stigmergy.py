@@ -29,7 +29,13 @@ Semantics:
 - Every robot relays every stigmergy it hears, whether its script opened it or not, once;
   if fewer than ``VMConfig.digest_redundancy`` neighbours echo a new version within
   ``VMConfig.echo_delay`` steps it resends it (twice at most): cheap insurance on lossy,
-  sparse links, silent in dense swarms.
+  sparse links, silent in dense swarms. A stigmergy this robot never opened (one it only
+  relays, such as the guides' auction for a worker) is relayed at once by about
+  ``VMConfig.relay_fanout`` robots of each neighbourhood (chosen by a hash of the version
+  and the robot id, in proportion to the neighbour count); the others relay it at the echo
+  check only if fewer than ``digest_redundancy`` copies reached them by then. So a flood
+  through a dense swarm costs each robot a few receptions per version, not one per
+  neighbour, and still reaches every robot (and the digests repair what it missed).
 - In a dense swarm every version is heard from every neighbour that relayed it: a packet
   holding only versions this robot already has costs one set comparison (the decoded
   packet carries its items' identities, see ``packet.Items``), a loser heard again is
@@ -57,7 +63,7 @@ from collections import deque
 from typing import Any, Callable, Iterator
 
 from runtime.merge import LWW, Entry, Key, MergeFn, Rule, make_rule, version_hash
-from runtime.packet import Outbox, pack
+from runtime.packet import Items, Outbox, pack
 from runtime.trickle import Trickle
 
 __all__ = ["Entry", "Stigmergy", "StigmergyHub"]
@@ -135,6 +141,7 @@ class Stigmergy:
     def onconflict(self, fn: MergeFn) -> None:
         """Set the merge rule: ``fn(key, local, remote)`` returns the version to keep."""
         self.rule = Rule(None, fn)
+        self._hub.answered.clear()
 
     def onconflictlost(self, fn: Callable[[Key, Entry], Any]) -> None:
         """Call ``fn(key, entry)`` when a version this robot wrote is replaced by another's."""
@@ -183,9 +190,7 @@ class Stigmergy:
         cur = self.entries.get(key)
         if cur is not None and cur.stamp == stamp and cur.writer == writer:
             hub.stats["duplicates"] += 1
-            ec = self._echo.get(key)
-            if ec is not None and ec[0] == stamp and ec[1] == writer:
-                ec[2] += 1
+            hub.echoed((self.id, key, stamp, writer))
             return False
         if stamp > self.clock:
             self.clock = stamp
@@ -193,7 +198,7 @@ class Stigmergy:
             return False  # an expired tombstone: already collected elsewhere
         rule = self.rule
         if cur is not None and rule is LWW and (stamp, writer) < (cur.stamp, cur.writer):
-            hub.send(self, key, cur)   # the sender is behind (the case below, without an Entry)
+            hub.answer(self, key, cur)   # the sender is behind (the case below, without an Entry)
             return False
         e = Entry(key, stamp, writer, base, dtime, raw)
         try:
@@ -206,11 +211,12 @@ class Stigmergy:
             # Remember the loser: the neighbours that relayed it are heard again (and
             # ``on_entries`` then answers without decoding its value for the rule).
             hub.beaten_by(self, key, stamp, writer, cur)
-            hub.send(self, key, cur)
+            hub.answer(self, key, cur)
             return False
         hub.stats["merges"] += 1
         self._store(key, e, cur)
-        hub.send(self, key, e)
+        if self.opened or hub.relays_now(self, key, e):
+            hub.send(self, key, e)
         if cur is not None and cur.writer == hub.robot_id and writer != hub.robot_id \
                 and self._lost is not None:
             try:
@@ -227,9 +233,13 @@ class Stigmergy:
         hub = self._hub
         send = hub.send
         newer = False
+        # a replica this robot only relays: the robots chosen for a version (a new draw each
+        # step, so every robot is chosen some time) answer for the neighbourhood
+        chosen = None if self.opened else hub.chosen
         for k, e in self.entries.items():
             if e.stamp > their_clock:
-                send(self, k, e)
+                if chosen is None or chosen(e, step):
+                    send(self, k, e)
                 newer = True
         if newer or step - self._last_repair < period:
             return
@@ -247,6 +257,7 @@ class Stigmergy:
             held.discard((self.id, k, e.stamp, e.writer))
         if dead:
             self._hub.changed(self, news=False)
+            self._hub.answered.clear()   # a collected key takes any version again
 
     def part(self) -> int:
         """Hash of (sid, count, digest): the summary xors these over the replicas."""
@@ -283,7 +294,7 @@ class StigmergyHub:
     def __init__(self, robot_id: int, outbox: Outbox, *, digest_period: int, digest_max: int,
                  query_backoff: int, tombstone_ttl: float, digest_period_max: int | None = None,
                  digest_redundancy: int = 2, on_error: Callable[[], None] | None = None,
-                 echo_delay: int = 2) -> None:
+                 echo_delay: int = 2, relay_fanout: int = 0) -> None:
         self.robot_id = robot_id
         self.outbox = outbox
         # called inside ``except`` when a script callback (merge rule, onconflictlost) raised
@@ -304,14 +315,24 @@ class StigmergyHub:
         self._digest_rr = 0
         self._nbrs: set[int] = set()
         self.echo_delay = echo_delay
+        self.relay_fanout = relay_fanout
+        self._salt = ((robot_id + 1) * 0x9E3779B97F4A7C15) & 0xFFFFFFFFFFFFFFFF
         self._nbr_count = 0
         self._echoes: deque[tuple[int, Stigmergy, Key]] = deque()   # (due step, replica, key)
-        self._open = 0      # echo checks still waiting for echoes (records in the _echo dicts)
+        # echo checks still waiting for echoes: identity (sid, key, stamp, writer) -> the
+        # record in its replica's _echo dict, so a packet is matched against them in one
+        # set operation rather than item by item
+        self._waiting: dict[tuple, list[int]] = {}
         # identities (sid, key, stamp, writer) of every version held, for on_entries
         self.held: set[tuple] = set()
         # versions lately refused by the merge rule: identity -> (replica, key, the version
         # that beat it, rule); valid while that version is held under that rule
         self._beaten: dict[tuple, tuple] = {}
+        # versions refused (by a built-in rule) whose answer, the version held, was queued at
+        # step t: {t: identities}, for t in (step - 1, step). Heard again, they are skipped:
+        # their answer is on its way (``send`` would not queue it again) and the rule, a
+        # total order, refuses them again whatever replaced the version held since.
+        self.answered: dict[int, set[tuple]] = {}
         self.stats = {"merges": 0, "duplicates": 0, "digest_mismatch": 0,
                       "summary_mismatch": 0, "queries": 0, "resends": 0}
 
@@ -327,6 +348,7 @@ class StigmergyHub:
             s = self.stigs[sid] = Stigmergy(self, sid, make_rule(merge), cls)
         elif merge is not None:
             s.rule = make_rule(merge)
+            self.answered.clear()
         s.opened = True
         return s
 
@@ -349,16 +371,54 @@ class StigmergyHub:
         if news:
             self.trickle.reset(self.step)
 
+    @property
+    def _open(self) -> int:
+        """Echo checks still waiting for echoes."""
+        return len(self._waiting)
+
     def echo_later(self, s: Stigmergy, key: Key, e: Entry) -> None:
         """Check in ``echo_delay`` steps that neighbours echoed version ``e`` (flooding sends
         each version once; on a lossy sparse link one resend saves a digest round trip).
         Alone, there is nobody to resend to: the digests serve whoever comes."""
         if self.echo_delay <= 0 or not self._nbr_count:
             return
-        if key not in s._echo:
-            self._open += 1
-        s._echo[key] = [e.stamp, e.writer, 0, ECHO_ROUNDS]
+        old = s._echo.get(key)
+        if old is not None:
+            self._waiting.pop((s.id, key, old[0], old[1]), None)
+        ec = s._echo[key] = [e.stamp, e.writer, 0, ECHO_ROUNDS]
+        self._waiting[(s.id, key, e.stamp, e.writer)] = ec
         self._echoes.append((self.step + self.echo_delay, s, key))
+
+    def chosen(self, e: Entry, salt: int = 0) -> bool:
+        """Whether this robot is among the about ``relay_fanout`` of its neighbourhood that
+        relay and answer with version ``e`` of a replica they never opened (a hash of the
+        version and the robot id against the neighbour count)."""
+        fan = self.relay_fanout
+        n = self._nbr_count
+        if not fan or n <= fan:
+            return True
+        mix = ((e.hash ^ self._salt ^ salt) * 0x2545F4914F6CDD1D) & 0xFFFFFFFFFFFFFFFF
+        return (mix >> 32) % n < fan
+
+    def relays_now(self, s: Stigmergy, key: Key, e: Entry) -> bool:
+        """Whether this robot relays version ``e`` (just stored, of a replica it never
+        opened) at once, or leaves it to its echo check (``VMConfig.relay_fanout``)."""
+        if s._echo.get(key) is None:
+            return True   # no echo check to fall back on
+        return self.chosen(e)
+
+    def _unwait(self, s: Stigmergy, key: Key, ec: list[int]) -> None:
+        del s._echo[key]
+        self._waiting.pop((s.id, key, ec[0], ec[1]), None)
+
+    def echoed(self, ident: tuple) -> None:
+        """A copy of held version ``ident`` was heard: count it towards its echo check,
+        which is dropped once ``digest_redundancy`` copies were heard (no resend due)."""
+        ec = self._waiting.get(ident)
+        if ec is not None:
+            ec[2] += 1
+            if ec[2] >= self.trickle.k:
+                self._unwait(self.stigs[ident[0]], ident[1], ec)
 
     def resend(self) -> None:
         """After the inbox: resend the versions due for their echo check that fewer than
@@ -372,14 +432,12 @@ class StigmergyHub:
                 continue  # echoed enough already
             e = s.entries.get(key)
             if e is None:   # collected since
-                del s._echo[key]
-                self._open -= 1
+                self._unwait(s, key, ec)
                 continue
             if e.stamp != ec[0] or e.writer != ec[1]:
                 continue  # superseded since; its own check is queued
             if ec[2] >= self.trickle.k or ec[3] <= 0:
-                del s._echo[key]
-                self._open -= 1
+                self._unwait(s, key, ec)
                 continue
             ec[3] -= 1
             self.stats["resends"] += 1
@@ -422,45 +480,74 @@ class StigmergyHub:
 
     def on_entries(self, items: list[list]) -> None:
         """Merge a packet's "g" items. In a dense swarm most are versions already held,
-        relayed by every neighbour: a packet holding only those (and no echo check waiting
-        for copies) costs one set comparison, and each of the others one set lookup
-        (``packet.Items``: the items' identities, computed once per process)."""
+        relayed by every neighbour: a packet holding only those costs one set comparison
+        (and one intersection with the echo checks waiting), and each of the others one set
+        lookup (``packet.Items``: the items' identities, computed once per process)."""
         held = self.held
-        idl = getattr(items, "idl", None)
-        if idl is None:
-            idl = [(it[0], it[2], it[3], it[4]) for it in items]
-        elif not self._open and items.ids <= held:
+        waiting = self._waiting
+        if not isinstance(items, Items):
+            items = Items(items)
+        idl = items.idl
+        if items.ids <= held:
             self.stats["duplicates"] += len(idl)
+            if waiting:
+                echoed = self.echoed
+                for ident in items.ids.intersection(waiting):
+                    echoed(ident)
             return
+        ids = items.ids
+        rest = ids - held
+        if waiting:
+            echoed = self.echoed
+            for ident in ids.intersection(waiting):
+                if ident in held:
+                    echoed(ident)
+        dups = len(idl) - len(rest)
+        if dups:
+            self.stats["duplicates"] += dups
+        for gen in self.answered.values():
+            rest = rest - gen    # walks rest (small), not gen
+        if not rest:
+            return
+        # the versions not held, in packet order (the order their answers are queued in)
+        order = sorted(rest, key=items.pos.__getitem__) if len(rest) > 1 else rest
         stigs = self.stigs
         beaten = self._beaten
-        dups = 0
-        for it, ident in zip(items, idl):
-            if ident in held:
-                # a version held, relayed by another neighbour: an echo
-                dups += 1
-                if self._open:
-                    s = stigs[ident[0]]
-                    ec = s._echo.get(ident[1])
-                    if ec is not None and ec[0] == ident[2] and ec[1] == ident[3]:
-                        ec[2] += 1
-                        if ec[2] >= self.trickle.k:   # echoed enough: no resend will be due
-                            del s._echo[ident[1]]
-                            self._open -= 1
-                continue
+        step = self.step
+        for ident in order:
             b = beaten.get(ident)
             if b is not None:
                 s, key, cur, rule = b
                 if s.entries.get(key) is cur and s.rule is rule:
-                    self.send(s, key, cur)   # a loser heard again: the answer of merge
+                    # a loser heard again: the answer of merge
+                    if self.answer(s, key, cur) and rule.fn is None:
+                        self._answered(ident, step)
                     continue
+            it = items[items.pos[ident]]
             sid, rule, key, stamp, writer, base, dtime, raw = it
             s = stigs.get(sid)
             if s is None:
                 s = self._replica(sid, rule)
-            s.merge(key, stamp, writer, base, dtime, raw)
-        if dups:
-            self.stats["duplicates"] += dups
+            if not s.merge(key, stamp, writer, base, dtime, raw) and s.rule.fn is None:
+                cur = s.entries.get(key)
+                if cur is not None and ident not in held and (
+                        cur.sent >= step - 1 or not (s.opened or self.chosen(cur))):
+                    self._answered(ident, step)
+
+    def _answered(self, ident: tuple, step: int) -> None:
+        gen = self.answered.get(step)
+        if gen is None:
+            gen = self.answered[step] = set()
+        gen.add(ident)
+
+    def answer(self, s: Stigmergy, key: Key, cur: Entry) -> bool:
+        """A neighbour sent a version that loses to ``cur``: send it ``cur`` (unless this
+        robot only relays ``s`` and is not among the ``relay_fanout`` chosen for ``cur``,
+        who answer for the neighbourhood). False if nothing is to be done for two steps."""
+        if s.opened or self.chosen(cur):
+            self.send(s, key, cur)
+            return cur.sent >= self.step - 1
+        return True
 
     def on_sync(self, z: list[int] | None, d: list[list] | None) -> None:
         """A neighbour's summary ``z`` and digests ``d`` (either may be missing)."""
@@ -534,6 +621,10 @@ class StigmergyHub:
         new neighbour appeared; send the summary and digests when the timer fires."""
         self.step = step
         self.time = time
+        answered = self.answered
+        if answered:
+            for t in [t for t in answered if t < step - 1]:
+                del answered[t]
         if nbr_ids is not None:
             self._nbr_count = len(nbr_ids)
         t = self.trickle

@@ -48,6 +48,9 @@ class VMConfig:
     digest_redundancy: int = 2       # matching digests heard that suppress our own
     digest_max: int = 8              # stigmergy digests per packet at most
     echo_delay: int = 2              # steps before resending a version too few echoed; 0 = off
+    relay_fanout: int = 4            # robots per neighbourhood that relay a new version of a
+    #                                  stigmergy they never opened at once (the others relay it
+    #                                  at the echo check if too few echoed it); 0 = all do
     swarm_period: int = 20           # steps between swarm membership gossips
     swarm_max_age: int = 60          # steps before a silent neighbour's swarm list expires
     query_backoff: int = 50          # steps between queries of one unknown key; 0 = never
@@ -61,7 +64,7 @@ class VMConfig:
         limits = {"dt": (1e-4, 10.0), "packet_budget": (256, 1 << 20),
                   "digest_period": (1, 10**6), "digest_period_max": (1, 10**7),
                   "digest_redundancy": (1, 1000), "digest_max": (1, 1024),
-                  "echo_delay": (0, 1000),
+                  "echo_delay": (0, 1000), "relay_fanout": (0, 10**6),
                   "swarm_period": (1, 10**6),
                   "swarm_max_age": (1, 10**6), "query_backoff": (0, 10**6),
                   "tombstone_ttl": (0.0, 1e9), "broadcast_queue": (1, 10**6),
@@ -136,7 +139,7 @@ class VM:
                                 tombstone_ttl=c.tombstone_ttl,
                                 digest_period_max=c.digest_period_max,
                                 digest_redundancy=c.digest_redundancy,
-                                echo_delay=c.echo_delay)
+                                echo_delay=c.echo_delay, relay_fanout=c.relay_fanout)
         self.neighbors = Neighbors(self.outbox, self.swarms.table, lambda: self.swarms.mine)
         self.robot = Robot(robot_id, role, params, c.dt, seed, self.neighbors, self.hub,
                            self.swarms)

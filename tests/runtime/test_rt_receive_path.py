@@ -107,7 +107,9 @@ def test_a_new_replica_floods_without_a_repair_storm():
     # of robots it has not reached yet mismatch everywhere; answering those with the entries
     # just sent used to resend the replica (6879 bytes here; now 5304)
     xy = [((i % 6) * 0.8, (i // 6) * 0.8) for i in range(36)]
-    sw = make_swarm(xy, FnScript, range_m=2.5, config=VMConfig(digest_period=1))
+    # (every robot relays at once here: with relay_fanout the robots that leave the relay to
+    # their echo check answer these digests instead, which is test_rt_fanout's subject)
+    sw = make_swarm(xy, FnScript, range_m=2.5, config=VMConfig(digest_period=1, relay_fanout=0))
     for k in range(5):
         sw.vms[0].robot.stigmergy(1).put(f"a{k}", k)
     sw.run(10)
