@@ -27,13 +27,14 @@ DT = 0.1  # s per control step (the run config's default)
 WARMUP_STEPS = 20  # steps run before the measured window (caches, first allocation round)
 STEPS = 200  # measured steps per scenario, unless --steps says otherwise
 REALTIME_STEPS = 600  # periods of the real-time scenario (60 s at dt), unless --steps says otherwise
-SCALE_COUNTS = (50, 100, 300, 1000, 2000)
+SCALE_COUNTS = (50, 100, 300, 1000, 2000, 5000)
 MODES = ("process", "packed", "inprocess", "localsim", "realtime", "realtime-packed")
 
 
 def guides_for(workers: int) -> int:
     """Guides for a scale-table swarm: the paper's ratio (4 per 50, 16 per 300, 32 per 1000)."""
-    return {50: 4, 100: 8, 300: 16, 1000: 32}.get(workers, max(4, int(round(workers / 31.25))))
+    return {50: 4, 100: 8, 300: 16, 1000: 32, 2000: 64, 5000: 128}.get(
+        workers, max(4, int(round(workers / 31.25))))
 
 
 def default_pack(robots: int, cores: int | None = None, clock: str = "lockstep") -> int:
