@@ -70,11 +70,22 @@ class Entry:
                 f"robot={self.writer}{', deleted' if self.deleted else ''})")
 
 
+_HASHES: dict[tuple, int] = {}   # per process: the robots of a packed host store the same versions
+_HASHES_MAX = 1 << 16
+
+
 def version_hash(e: Entry) -> int:
     """64-bit hash of a version's identity. Digests xor these, so the hash must not be
     linear over GF(2) (a CRC is: sets of versions would cancel out and collide)."""
-    b = pack([e.key, e.stamp, e.writer])
-    return int.from_bytes(hashlib.blake2b(b, digest_size=8).digest(), "little")
+    ident = (type(e.key), e.key, e.stamp, e.writer)   # True and 1 pack differently
+    h = _HASHES.get(ident)
+    if h is None:
+        b = pack([e.key, e.stamp, e.writer])
+        h = int.from_bytes(hashlib.blake2b(b, digest_size=8).digest(), "little")
+        if len(_HASHES) >= _HASHES_MAX:
+            _HASHES.clear()
+        _HASHES[ident] = h
+    return h
 
 
 # --- merge rules ------------------------------------------------------------------------
