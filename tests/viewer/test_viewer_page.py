@@ -173,3 +173,23 @@ def test_links_and_screenshot(page, tmp_path):
     page.screenshot(path=str(out))
     data = out.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+def test_the_workers_outline_is_the_shape_checks(page):
+    """The page draws the workers' outline the way agents.shapecheck.outline computes it."""
+    import numpy as np
+
+    from agents.shapecheck import outline
+
+    # one evaluation: the frame shown and the outline drawn cannot come from two frames
+    meta, pos, drawn = page.evaluate(
+        "() => { viewer.seekFrame(viewer.meta.frames - 1); return [viewer.meta, viewer.positions(), viewer.outline]; }")
+    xy = {int(i): (x, y) for i, x, y in pos}
+    workers = np.array([xy[i] for i, r in zip(meta["ids"], meta["roles"]) if r == "worker"])
+    drawn = np.array(drawn)
+    assert drawn.shape == (72, 2)
+    assert np.allclose(drawn, outline(workers), atol=1e-6)
+    toggle = ("() => { document.getElementById('show-outline').click(); viewer.seekFrame(viewer.frame);"
+              " return viewer.outline; }")  # seekFrame renders at once
+    assert page.evaluate(toggle) == []
+    assert len(page.evaluate(toggle)) == 72

@@ -144,6 +144,13 @@ export function drawFrame(ctx, view, s) {
     ctx.beginPath(); ctx.arc(sx, sy, rr, 0, 2 * Math.PI); ctx.stroke(); ctx.setLineDash([]);
   }
 
+  if (opts.outline && s.outline && s.outline.length) {
+    // the workers' outline as the shape check measures it: the shape the guides pressed
+    ctx.fillStyle = "rgba(76,114,176,0.10)"; ctx.strokeStyle = "rgba(76,114,176,0.7)"; ctx.lineWidth = 1.2;
+    ctx.beginPath();
+    s.outline.forEach(([x, y], k) => { const [px, py] = view.toScreen(x, y); if (k) ctx.lineTo(px, py); else ctx.moveTo(px, py); });
+    ctx.closePath(); ctx.fill(); ctx.stroke();
+  }
   if (opts.targets && s.stage) {
     const st = s.stage;
     ctx.strokeStyle = "#c44e52"; ctx.fillStyle = "#c44e52"; ctx.lineWidth = 1.5;

@@ -63,3 +63,33 @@ export function centroidOf(ws, xs, ys) {
   }
   return k ? [sx / k, sy / k] : null;
 }
+
+// The workers' outline as the shape check sees it (agents/shapecheck.py, `outline`): per sector
+// of `sectors` around the worker centroid, the q-th percentile (numpy's linear interpolation)
+// of the distances of the workers within ±halfWidth of its angle. [[x, y], ...] in m, CCW from +x.
+export function outline(ws, xs, ys, sectors = 72, halfWidth = Math.PI / 24, q = 90) {
+  const c = centroidOf(ws, xs, ys);
+  if (!c) return [];
+  const ang = [], dist = [];
+  for (const i of ws) {
+    if (!Number.isFinite(xs[i]) || !Number.isFinite(ys[i])) continue;
+    const dx = xs[i] - c[0], dy = ys[i] - c[1];
+    ang.push(Math.atan2(dy, dx)); dist.push(Math.hypot(dx, dy));
+  }
+  const out = [];
+  for (let s = 0; s < sectors; s++) {
+    const a = (s * 2 * Math.PI) / sectors, sel = [];
+    for (let k = 0; k < ang.length; k++) {
+      const off = ((((ang[k] - a + Math.PI) % (2 * Math.PI)) + 2 * Math.PI) % (2 * Math.PI)) - Math.PI;
+      if (Math.abs(off) < halfWidth) sel.push(dist[k]);
+    }
+    let r = 0;
+    if (sel.length) {
+      sel.sort((u, v) => u - v);
+      const pos = (q / 100) * (sel.length - 1), lo = Math.floor(pos), hi = Math.min(lo + 1, sel.length - 1);
+      r = sel[lo] + (sel[hi] - sel[lo]) * (pos - lo);
+    }
+    out.push([c[0] + r * Math.cos(a), c[1] + r * Math.sin(a)]);
+  }
+  return out;
+}

@@ -2,7 +2,7 @@
 // Data formats: deploy/viewer/data.py. A small API for tests and scripts is window.viewer.
 
 import { View, drawFrame, labelColours, ROLE_COLOURS } from "./draw.js";
-import { StateClock, distortion, workerIndex, centroidOf } from "./figures.js";
+import { StateClock, distortion, workerIndex, centroidOf, outline } from "./figures.js";
 
 const $ = (id) => document.getElementById(id);
 const canvas = $("arena");
@@ -16,7 +16,7 @@ const S = {
   frame: 0, simTime: 0, playing: false, speed: 10,
   xs: new Float64Array(0), ys: new Float64Array(0), th: new Float64Array(0), cur: new Uint8Array(0),
   colours: [], selected: -1, robotsDrawn: 0, dirty: true,
-  opts: { links: false, targets: true, ids: false },
+  opts: { links: false, targets: true, ids: false, outline: true },
   clock: null, workers: [], tsFrame: -1, distortion: null, distAt: -1,
   liveStep: null, liveTime: 0, liveFrames: 0, fitted: false, robotState: null, ready: false,
 };
@@ -162,6 +162,7 @@ function legend() {
     out.push(`<div><span class="swatch" style="background:${S.colours[i]}"></span>${name.replace(/_/g, " ")}</div>`);
   });
   out.push(`<div><span class="swatch" style="background:#fff;border-color:#55a868"></span>shape target (around the worker centroid)</div>`);
+  out.push(`<div><span class="swatch" style="background:rgba(76,114,176,0.2);border-color:#4c72b0"></span>workers' outline (the shape check's)</div>`);
   out.push(`<div><span style="color:#c44e52;font-weight:bold">&times;</span>&nbsp;goal</div>`);
   $("legend").innerHTML = out.join("");
 }
@@ -218,6 +219,7 @@ function render() {
   S.robotsDrawn = drawFrame(ctx, view, {
     meta: S.meta, xs: S.xs, ys: S.ys, th: S.th, codes: S.cur, colours: S.colours, selected: S.selected,
     opts: S.opts, stage: stages[Math.min(si, stages.length - 1)], centroid: centroidOf(S.workers, S.xs, S.ys),
+    outline: S.opts.outline && S.workers.length >= 3 ? (S.outline = outline(S.workers, S.xs, S.ys)) : (S.outline = []),
   });
   canvas.dataset.robotsDrawn = String(S.robotsDrawn);
   canvas.dataset.frame = String(S.frame);
@@ -274,6 +276,7 @@ $("timeline").oninput = (e) => seekFrame(parseInt(e.target.value, 10));
 $("show-links").onchange = (e) => { S.opts.links = e.target.checked; dirty(); };
 $("show-targets").onchange = (e) => { S.opts.targets = e.target.checked; dirty(); };
 $("show-ids").onchange = (e) => { S.opts.ids = e.target.checked; dirty(); };
+$("show-outline").onchange = (e) => { S.opts.outline = e.target.checked; dirty(); };
 $("fit").onclick = () => { view.fit(S.xs, S.ys); dirty(); };
 window.addEventListener("keydown", (e) => {
   // the timeline (a range input) and the speed box handle their own keys
@@ -283,6 +286,7 @@ window.addEventListener("keydown", (e) => {
   else if (e.key === "ArrowLeft") $("step-back").click();
   else if (e.key === "f") $("fit").click();
   else if (e.key === "l") $("show-links").click();
+  else if (e.key === "o") $("show-outline").click();
 });
 
 // ---- start --------------------------------------------------------------------------------
@@ -295,6 +299,8 @@ window.viewer = {
   get liveFrames() { return S.liveFrames; },
   get robotState() { return S.robotState; },
   get meta() { return S.meta; },
+  // the workers' outline drawn in the frame shown ([[x m, y m], ...]; empty when off)
+  get outline() { return S.outline || []; },
   seekTime(t) { seekTime(t); render(); },
   seekFrame(f) { seekFrame(f); render(); },
   // [id, x m, y m] of every robot in the frame shown
