@@ -208,7 +208,9 @@ class Sampler(threading.Thread):
     def run(self) -> None:
         while not self._halt.is_set():
             self.sample()
-            self._halt.wait(self.period)
+            # until the processes are up (nothing measured yet), look again soon: a run
+            # shorter than one period still gets its peak
+            self._halt.wait(self.period if self.peak_kib else min(self.period, 0.5))
 
     def stop(self) -> int:
         self._halt.set()
