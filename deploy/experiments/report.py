@@ -188,25 +188,26 @@ def paper_claims(grid: pd.DataFrame) -> list[Claim]:
                     f"Υ (m): {_show(pts, 2)}"))
     pts = _series(grid, "dumbbell", "distortion")
     falls, falls_clear = _trend(pts, False)
+    out.append(("Dumbbell distortion falls with N", falls, falls_clear,
+                f"dumbbell Υ (m): {_show(pts, 2)}"))
     tops = [e for e in (_extreme(grid, n, "distortion", "dumbbell", False) for n in sizes) if e]
-    holds = None if falls is None or not tops else (falls and all(e[0] for e in tops))
-    clear = _all([falls_clear] + [e[1] for e in tops]) if tops else None
-    out.append(("Dumbbell distortion falls with N and is the highest", holds, clear,
-                f"dumbbell Υ (m): {_show(pts, 2)}; " + ("; ".join(e[2] for e in tops) or "no data")))
+    out.append(("Dumbbell distortion is the highest", _all([e[0] for e in tops]),
+                _all([e[1] for e in tops]), "; ".join(e[2] for e in tops) + " m" if tops
+                else "no data"))
     return out
 
 
 def claims_section(grid: pd.DataFrame) -> list[str]:
     lines = ["## The paper's claims", "",
              "Checked on the means above (missions `<shape>-<N>`, goal 10 m along +x); a verdict "
-             f"is *clear* when every difference it rests on exceeds {CLEAR_SE:g} standard errors "
-             "(mean ± standard error in the evidence).", "",
+             f"is *beyond the spread* when every difference it rests on exceeds {CLEAR_SE:g} "
+             "standard errors (mean ± standard error in the evidence).", "",
              "| claim | verdict | evidence |", "|---|---|---|"]
     for claim, holds, clear, evidence in paper_claims(grid):
         verdict = "not decided (too few configurations)" if holds is None else \
             ("holds" if holds else "does not hold")
         if holds is not None:
-            verdict += {True: ", clear", False: ", within the spread",
+            verdict += {True: ", beyond the spread", False: ", within the spread",
                         None: " (one run per configuration)"}[clear]
         lines.append(f"| {claim} | {verdict} | {evidence} |")
     return lines + [""]

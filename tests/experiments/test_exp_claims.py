@@ -51,5 +51,6 @@ def test_single_runs_decide_without_a_spread_and_reversals_do_not_hold():
 
 def test_a_shape_with_one_size_leaves_the_trend_undecided():
     v = verdicts(grid([r for r in PAPER_LIKE if r[:2] != ("dumbbell", 100)], std=0.1))
-    assert v["Dumbbell distortion falls with N and is the highest"] == (None, None)
+    assert v["Dumbbell distortion falls with N"] == (None, None)
+    assert v["Dumbbell distortion is the highest"] == (True, True)
     assert v["Task allocation time grows with N"][0] is None
