@@ -222,6 +222,37 @@ def formed_times(recs: dict[str, Recording]) -> dict[str, float]:
     return out
 
 
+def provenance_section(runs: pd.DataFrame) -> list[str]:
+    """Which code the runs ran (``runs.csv``'s ``source`` and ``commit``): one line when every
+    run ran the same, else a warning with the runs per version."""
+    if runs.empty:
+        return []
+    cols = [c for c in ("source", "commit") if c in runs.columns]
+    keys = runs[cols].astype(object).where(runs[cols].notna(), "").astype(str) if cols \
+        else pd.DataFrame(index=runs.index)
+    for c in ("source", "commit"):
+        if c not in keys:
+            keys[c] = ""
+    groups = keys.groupby(["source", "commit"], sort=True).size()
+
+    def name(src: str, commit: str) -> str:
+        if not src:
+            return "code not recorded"
+        return f"code `{src}`" + (f" (git `{commit}`)" if commit else "")
+
+    if len(groups) == 1:
+        (src, commit), n = next(iter(groups.items()))
+        return ["## Code", "", f"All {n} runs ran the same {name(src, commit)} (SHA-256 of agents/, "
+                "runtime/ and world/, 12 hex digits).", ""]
+    lines = ["## Code", "", f"**The runs ran {len(groups)} versions of the code**: results of "
+             "different versions are not one experiment; rerun the sweep at one commit.", ""]
+    label = runs["mission"].astype(str) if "mission" in runs.columns else runs["run"].astype(str)
+    for (src, commit), n in groups.items():
+        mine = label[(keys["source"] == src) & (keys["commit"] == commit)]
+        lines.append(f"- {name(src, commit)}: {n} run(s): {', '.join(sorted(set(mine)))}")
+    return lines + [""]
+
+
 def _last_line(path: Path) -> str:
     lines = [line for line in path.read_text(errors="replace").splitlines() if line.strip()]
     return lines[-1].strip() if lines else "(no traceback)"
@@ -256,6 +287,7 @@ def write_report(out: Path, cp_csv: Path | None = None, title: str | None = None
             runs, out, "mission" if "mission" in runs.columns else None).items()}
         figures.snapshots(shaped, formed_times(shaped), fig_dir / "shapes.png")
         grid = grid_table(results)
+        sections += provenance_section(runs)
         sections += [
             "## Results per configuration", "",
             "Mean ± sample std over seeds; times are simulated seconds per guide state (first "

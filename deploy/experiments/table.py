@@ -6,7 +6,8 @@ s, ``distortion`` Υ in m, ``speed`` in m/s, ``arrival_error`` in m), ``distorti
 m: the mean change of one worker's distance to another), ``lobes_shaped`` and ``lobes_goal``
 (the shape check, :func:`agents.shapecheck.lobe_ratio` of the workers around the first
 stage's target angles at the end of shaping and at the end of the run) and ``distortion_norm``
-(Υ over the largest Υ of the sweep). ``results.csv`` and ``results.parquet`` hold, per configuration (the fields without
+(Υ over the largest Υ of the sweep), ``source`` and ``commit`` (the code the run ran:
+:func:`world.environment.source`'s SHA-256, 12 hex digits, and git commit). ``results.csv`` and ``results.parquet`` hold, per configuration (the fields without
 the seed), ``<metric>_mean``, ``<metric>_std`` and ``<metric>_n`` (runs with a value) for every
 numeric metric, ``runs`` (runs in the configuration), ``completed_rate`` and ``reasons``
 (``reason:count`` pairs), and ``distortion_norm`` (the configuration's mean Υ over the largest
@@ -48,6 +49,7 @@ def collect_runs(out: Path) -> pd.DataFrame:
         row["distortion_pair"] = row["distortion"] / (n - 1) if isinstance(n, (int, np.integer)) \
             and n > 1 else float("nan")
         row.update(shape_checks(run_dir))
+        row.update(run_source(run_dir))
         rows.append(row)
     df = pd.DataFrame(rows)
     if not df.empty:
@@ -76,6 +78,16 @@ def shape_checks(run_dir: Path) -> dict[str, float]:
     return out
 
 
+def run_source(run_dir: Path) -> dict[str, str]:
+    """``{"source", "commit"}`` of a recording: the code fingerprint (12 hex digits) and the
+    git commit its config.json records; "" where it records none (an older recording)."""
+    try:
+        src = json.loads((run_dir / "config.json").read_text())["environment"]["source"]
+        return {"source": str(src["sha256"])[:12], "commit": str(src.get("git") or "")}
+    except (OSError, ValueError, TypeError, KeyError):
+        return {"source": "", "commit": ""}
+
+
 def mission_shape(run_dir: Path) -> str:
     """The shape(s) of the recorded mission ("clover", or "clover/circle" for two stages)."""
     try:
@@ -92,7 +104,7 @@ def _cell(v: Any) -> Any:
 def config_columns(runs: pd.DataFrame) -> list[str]:
     """The columns that identify a configuration: the run fields other than the seed."""
     metric_like = set(METRIC_COLUMNS) | {"run", "seed", "completed", "reason", "t_s", "t_f",
-                                         "distortion_norm", "workers", "guides"}
+                                         "distortion_norm", "workers", "guides", "source", "commit"}
     fields = [c for c in runs.columns if c not in metric_like]
     # workers/guides identify a configuration even when they come from the mission defaults.
     return fields + [c for c in ("workers", "guides") if c in runs.columns]

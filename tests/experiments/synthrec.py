@@ -13,6 +13,8 @@ from typing import Callable
 
 import numpy as np
 
+from world.environment import environment
+
 DT = 0.1
 
 
@@ -57,6 +59,8 @@ def write_recording(
         "zenoh": {"connect": "tcp/127.0.0.1:7447"},
         "mission": params or {},
     }
+    # what world.recording.write_config adds
+    config["environment"] = environment()
     (out_dir / "config.json").write_text(json.dumps(config))
     with open(out_dir / "robots.csv", "w", newline="") as fh:
         w = csv.writer(fh)

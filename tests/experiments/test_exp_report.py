@@ -101,3 +101,28 @@ def test_run_summary_says_where_the_formation_ended_and_its_shape(tmp_path):
     ratio = float(lines[2].split()[3].rstrip(","))
     assert abs(ratio - 1.0) < 0.15 and "a clover formed above 1.4" in lines[2], lines[2]
     assert formation_lines({}, str(tmp_path / "missing")) == []
+
+
+def test_report_says_which_code_the_runs_ran(sweep_dir, tmp_path):
+    """One code version: one line naming it; a run from other code: a warning that lists the
+    versions with their runs (the grid is then not one experiment)."""
+    import json
+    import shutil
+
+    from world.environment import source
+
+    assert cli_main(["report", str(sweep_dir)]) == 0
+    md = (sweep_dir / "report.md").read_text()
+    assert f"All 8 runs ran the same code `{source()['sha256'][:12]}`" in md
+    mixed = tmp_path / "mixed"
+    shutil.copytree(sweep_dir, mixed)
+    run = sorted((mixed / "runs").iterdir())[0]
+    cfg = json.loads((run / "config.json").read_text())
+    cfg["environment"]["source"] = {"sha256": "ab" * 32, "files": 1, "git": "0123456789ab"}
+    (run / "config.json").write_text(json.dumps(cfg))
+    write_tables(mixed)
+    assert cli_main(["report", str(mixed)]) == 0
+    md = (mixed / "report.md").read_text()
+    assert "**The runs ran 2 versions of the code**" in md
+    assert "- code `abababababab` (git `0123456789ab`): 1 run(s): synthetic" in md
+    assert f"- code `{source()['sha256'][:12]}`" in md and ": 7 run(s): synthetic" in md
