@@ -57,3 +57,22 @@ def lobe_ratio(workers_xy: np.ndarray, target_angles: Sequence[float],
     at = np.mean([sector_radius(xy, c, a, half_width) for a in angles])
     between = np.mean([sector_radius(xy, c, m, half_width) for m in mids])
     return float(between / at) if at > 0 else math.inf
+
+
+def groups(workers_xy: np.ndarray, link: float) -> list[int]:
+    """Sizes of the connected groups of workers, largest first: two workers closer than
+    ``link`` (m) are in one group. With ``link`` the bond reach (CP fov + the worker's
+    fov_margin), a worker outside the largest group has no chain of bonds to the formation:
+    with no guide near it stands still (the worker law gives it no command), left behind."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    xy = np.asarray(workers_xy, float).reshape(-1, 2)
+    xy = xy[~np.isnan(xy).any(axis=1)]
+    if not len(xy):
+        return []
+    pairs = cKDTree(xy).query_pairs(link, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(xy),) * 2)
+    _, labels = connected_components(graph, directed=False)
+    return sorted(np.bincount(labels).tolist(), reverse=True)

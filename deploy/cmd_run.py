@@ -284,7 +284,7 @@ def formation_lines(summary: dict, out_dir: str) -> list[str]:
     if summary.get("formation_speed") is not None:
         lines.append(f"formation_speed: {summary['formation_speed']:.4f} m/s")
     from agents.shapecheck import FORMED
-    from deploy.experiments.table import mission_shape, shape_checks
+    from deploy.experiments.table import left_behind, mission_shape, shape_checks
 
     checks = shape_checks(Path(out_dir))
     if all(math.isfinite(v) for v in checks.values()):
@@ -293,6 +293,12 @@ def formation_lines(summary: dict, out_dir: str) -> list[str]:
                    f"a round cluster about 1, a {shape} formed above {FORMED}")
         lines.append(f"shape: lobe ratio {checks['lobes_shaped']:.2f} at the end of shaping, "
                      f"{checks['lobes_goal']:.2f} at the end ({meaning})")
+    group = left_behind(Path(out_dir))
+    if group:
+        n, sizes = sum(group["groups"]), group["groups"]
+        lines.append(f"left_behind: {group['count']} of {n} workers outside the largest group at "
+                     f"the end ({len(sizes)} group(s) linked within {group['link']:.2f} m, the "
+                     f"bond reach; largest {sizes[0]})")
     return lines
 
 

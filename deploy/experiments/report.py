@@ -21,9 +21,10 @@ from .table import config_columns
 TABLE_METRICS = [(f"time_{s}", s.replace("_", " ") + " (s)") for s in GUIDE_STATES] + [
     ("distortion", "Υ (m)"), ("distortion_pair", "Υ/(N−1) (m)"), ("speed", "speed (m/s)"),
     ("arrival_error", "arrival error (m)"), ("lobes_shaped", "lobes shaped"),
-    ("lobes_goal", "lobes at goal"), ("sim_seconds", "sim time (s)")]
+    ("lobes_goal", "lobes at goal"), ("left_behind", "left behind"),
+    ("sim_seconds", "sim time (s)")]
 DIGITS = {"speed": 4, "distortion": 2, "distortion_pair": 3, "arrival_error": 2,
-          "lobes_shaped": 2, "lobes_goal": 2}
+          "lobes_shaped": 2, "lobes_goal": 2, "left_behind": 1}
 #: the paper's grid missions: "<shape>-<workers>", goal 10 m along +x
 GRID_MISSION = r"^(clover|dumbbell|circle)-\d+$"
 
@@ -292,7 +293,10 @@ def write_report(out: Path, cp_csv: Path | None = None, title: str | None = None
             "## Results per configuration", "",
             "Mean ± sample std over seeds; times are simulated seconds per guide state (first "
             "guide to enter until last guide to leave); Υ is the workers' distortion between "
-            "the end of shaping and the end of the run, normalized by the largest mean.", "",
+            "the end of shaping and the end of the run, normalized by the largest mean; "
+            "\"left behind\" counts the workers outside the largest group at the end (groups "
+            "linked within the bond reach, CP fov + fov_margin: no chain of bonds ties them to "
+            "the formation).", "",
             markdown_table(results, labels), "",
             "## Trajectories", "", "One run per shape: workers grey, guides coloured.", "",
             "![trajectories](figures/trajectories.png)", "",

@@ -5,7 +5,8 @@ Columns of ``runs.csv``: the run's fields (``mission``, ``seed``, mission overri
 s, ``distortion`` Υ in m, ``speed`` in m/s, ``arrival_error`` in m), ``distortion_pair`` (Υ/(N−1),
 m: the mean change of one worker's distance to another), ``lobes_shaped`` and ``lobes_goal``
 (the shape check, :func:`agents.shapecheck.lobe_ratio` of the workers around the first
-stage's target angles at the end of shaping and at the end of the run) and ``distortion_norm``
+stage's target angles at the end of shaping and at the end of the run), ``left_behind``
+(workers outside the largest group at the end, :func:`left_behind`) and ``distortion_norm``
 (Υ over the largest Υ of the sweep), ``source`` and ``commit`` (the code the run ran:
 :func:`world.environment.source`'s SHA-256, 12 hex digits, and git commit). ``results.csv`` and ``results.parquet`` hold, per configuration (the fields without
 the seed), ``<metric>_mean``, ``<metric>_std`` and ``<metric>_n`` (runs with a value) for every
@@ -22,14 +23,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from agents.shapecheck import lobe_ratio
+from agents.shapecheck import groups, lobe_ratio
 from world import metrics
 
 from .runner import RUN_FILE
 
 METRIC_COLUMNS = ("sim_seconds", "wall_seconds", "time_task_allocation", "time_shaping_setup",
                   "time_shaping", "time_movement", "distortion", "distortion_pair", "speed",
-                  "arrival_error", "lobes_shaped", "lobes_goal", "n_fault", "n_error",
+                  "arrival_error", "lobes_shaped", "lobes_goal", "left_behind", "n_fault", "n_error",
                   "n_lost", "n_deadline_missed")
 
 
@@ -49,6 +50,7 @@ def collect_runs(out: Path) -> pd.DataFrame:
         row["distortion_pair"] = row["distortion"] / (n - 1) if isinstance(n, (int, np.integer)) \
             and n > 1 else float("nan")
         row.update(shape_checks(run_dir))
+        row["left_behind"] = left_behind(run_dir).get("count", float("nan"))
         row.update(run_source(run_dir))
         rows.append(row)
     df = pd.DataFrame(rows)
@@ -76,6 +78,25 @@ def shape_checks(run_dir: Path) -> dict[str, float]:
         xy = rec.positions(t, workers)
         out[key] = lobe_ratio(xy[~np.isnan(xy).any(axis=1)], angles)
     return out
+
+
+def left_behind(run_dir: Path) -> dict[str, Any]:
+    """The workers' groups at the end of the run (:func:`agents.shapecheck.groups`, linked at
+    the bond reach: the mission's CP ``fov`` + the worker's ``fov_margin``, m):
+    ``{"count": workers outside the largest group, "groups": sizes, "link": m}``; empty for a
+    run without workers or a recording that does not say the reach."""
+    try:
+        rec = metrics.load_recording(run_dir)
+        mission = rec.config["mission"]
+        link = float(mission["cp"]["fov"]) + float(mission["worker"]["fov_margin"])
+    except (metrics.RecordingError, KeyError, TypeError, ValueError):
+        return {}
+    t_f = metrics.completion_time(rec)
+    workers = metrics.survivors(rec, rec.ids_with_role("worker"), t_f)
+    sizes = groups(rec.positions(t_f, workers), link) if len(workers) else []
+    if not sizes:
+        return {}
+    return {"count": int(sum(sizes) - sizes[0]), "groups": sizes, "link": link}
 
 
 def run_source(run_dir: Path) -> dict[str, str]:

@@ -126,3 +126,29 @@ def test_report_says_which_code_the_runs_ran(sweep_dir, tmp_path):
     assert "**The runs ran 2 versions of the code**" in md
     assert "- code `abababababab` (git `0123456789ab`): 1 run(s): synthetic" in md
     assert f"- code `{source()['sha256'][:12]}`" in md and ": 7 run(s): synthetic" in md
+
+
+def test_left_behind_counts_workers_no_bond_chain_ties_to_the_formation(tmp_path):
+    """A chain of workers 0.8 m apart is one group at a bond reach of 0.9 m; a worker 1.0 m
+    beyond its end is left behind, and the run summary and runs.csv say so."""
+    from deploy.cmd_run import formation_lines
+    from deploy.experiments.table import collect_runs, left_behind
+
+    chain = np.column_stack([0.8 * np.arange(10), np.zeros(10)])
+    xy = np.vstack([chain, [[7.2 + 1.0, 0.0]], [[0.0, 5.0]]])  # 10 + 1 straggler, 1 guide
+    mission = {"cp": {"fov": 0.7}, "worker": {"fov_margin": 0.2}}
+    run = write_recording(tmp_path / "runs" / "r", workers=11, guides=1, steps=50,
+                          timeline=[(0.0, "movement")], xy=lambda t: xy, params=mission)
+    got = left_behind(run)
+    assert got["groups"] == [10, 1] and got["count"] == 1 and abs(got["link"] - 0.9) < 1e-12
+    lines = formation_lines({}, str(run))
+    assert lines[-1].startswith("left_behind: 1 of 11 workers outside the largest group"), lines
+    # at a reach wider than the gap, one group
+    mission["worker"]["fov_margin"] = 0.35
+    run2 = write_recording(tmp_path / "runs" / "r2", workers=11, guides=1, steps=50,
+                           timeline=[(0.0, "movement")], xy=lambda t: xy, params=mission)
+    assert left_behind(run2)["groups"] == [11]
+    assert left_behind(tmp_path / "missing") == {}
+    (run / "run.json").write_text('{"name": "r", "params": {"mission": "m", "seed": 1}}')
+    (run2 / "run.json").write_text('{"name": "r2", "params": {"mission": "m", "seed": 2}}')
+    assert collect_runs(tmp_path)["left_behind"].tolist() == [1, 0]
