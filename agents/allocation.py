@@ -1,6 +1,15 @@
-"""Decentralized task allocation: an auction over the virtual stigmergy (docs/algorithm.md).
+"""Decentralized task allocation over the virtual stigmergy (docs/algorithm.md).
 
-Guides solve min Σ c_ij·a_ij (c_ij = distance in m from guide i to target j), each guide at
+Two methods, both of which the paper names for its single-assignment problem; the mission's
+``[guide] allocation`` picks one (``ALLOCATIONS``):
+
+- ``"consensus"`` (the default, the paper's method): each guide puts its row of costs once;
+  every guide that holds every guide's row solves the same assignment problem exactly
+  (:class:`Consensus`). One stigmergy version per guide and round, whatever the swarm's size.
+- ``"auction"``: Bertsekas' auction through the stigmergy (:class:`Auction`): ε-optimal, one
+  version per bid, and bids grow with the guides competing for repeated shape points.
+
+Auction: guides solve min Σ c_ij·a_ij (c_ij = distance in m from guide i to target j), each guide at
 most one target and each target at most one guide, with Bertsekas' auction run through a
 shared stigmergy opened with the merge rule :data:`MERGE`. Key ``"a<round>/<j>"`` holds the
 best bid ``{"b": [price, −guide_id]}`` for object j; the rule keeps the larger ``b`` (higher
@@ -26,6 +35,9 @@ import math
 from typing import Any, Sequence
 
 import numpy as np
+
+#: the allocation methods (``[guide] allocation``)
+ALLOCATIONS = ("consensus", "auction")
 
 STANDBY_COST = 0.0   # m: the same for every guide, so it does not change the optimum
 STANDBY_EPS = 0.1    # m: bid increment on stand-by objects, which are all alike (no price war)
@@ -111,6 +123,88 @@ class Auction:
         """This guide's target index (< number of targets), or None (stand-by / none)."""
         j = self.holding()
         return j if j is not None and j < self.n_targets else None
+
+
+class Consensus:
+    """One guide's side of one allocation round by consensus on the costs.
+
+    The guide puts its costs ``{"b": [0, −id], "c": [c_i0, c_i1, ...]}`` (m) under
+    ``"c<round>/<id>"`` once. When its replica holds a row from every guide of ``guides``,
+    it solves min Σ c_ij·a_ij exactly (``scipy.optimize.linear_sum_assignment`` over the rows
+    sorted by guide id): every guide solves the same problem from the same rows, so all reach
+    the same assignment without a further message. Guides beyond the number of targets stand
+    by; with fewer guides, the surplus targets stay unassigned. Targets that are the same
+    point (a shape's repeated lobe angles) go to the guides given that point in the order of
+    their ids, so the result never depends on the solver's choice among equal costs. A guide
+    still missing rows when the caller's timeout ends the round solves with the rows it holds
+    (:meth:`result`). Same interface as :class:`Auction`; ``bids`` counts the puts (1).
+    """
+
+    def __init__(self, me: int, guides: Sequence[int], costs: Sequence[float], stig: Any,
+                 round_id: int | str, targets: Sequence[Sequence[float]] | None = None) -> None:
+        self.me = int(me)
+        self.guides = sorted(int(g) for g in guides)
+        self.costs = [float(c) for c in costs]
+        self.stig = stig
+        self.prefix = f"c{round_id}/"
+        # which targets are one point: copies share a class (the first copy's index)
+        pts = [tuple(round(float(v), 9) for v in t) for t in targets] if targets is not None \
+            else list(range(len(self.costs)))
+        self.classes = [pts.index(p) for p in pts]
+        self.bids = 0
+        self._result: int | None = None
+        self._solved = False
+
+    def rows(self) -> dict[int, list[float]]:
+        """``{guide id: costs}`` of the rows in the local replica (well-formed ones only)."""
+        out = {}
+        n = len(self.costs)
+        for g in self.guides:
+            v = self.stig.get(f"{self.prefix}{g}")
+            c = v.get("c") if isinstance(v, dict) else None
+            if isinstance(c, (list, tuple)) and len(c) == n and all(
+                    isinstance(x, (int, float)) and math.isfinite(x) for x in c):
+                out[g] = [float(x) for x in c]
+        return out
+
+    def step(self) -> bool:
+        """Put this guide's row (first call); True once every guide's row is here and solved."""
+        if not self.bids:
+            self.stig.put(f"{self.prefix}{self.me}", {"b": [0.0, -self.me], "c": self.costs})
+            self.bids = 1
+        if self._solved:
+            return True
+        rows = self.rows()
+        if len(rows) < len(self.guides):
+            return False
+        self._solve(rows)
+        return True
+
+    def _solve(self, rows: dict[int, list[float]]) -> None:
+        from scipy.optimize import linear_sum_assignment  # only guides need scipy
+
+        ids = sorted(rows)
+        self._solved, self._result = True, None
+        if not ids or not self.costs:
+            return
+        got = dict(zip(*(a.tolist() for a in linear_sum_assignment(np.array([rows[g] for g in ids])))))
+        # the guides given a point, in id order, take its first copies in index order
+        mine = got.get(ids.index(self.me)) if self.me in ids else None
+        if mine is None:
+            return
+        cls = self.classes[mine]
+        members = [ids[i] for i in sorted(got) if self.classes[got[i]] == cls]
+        copies = [j for j, c in enumerate(self.classes) if c == cls]
+        self._result = copies[members.index(self.me)]
+
+    def result(self) -> int | None:
+        """This guide's target index, or None (stand-by); solves with the rows held if the
+        round has not been solved yet (a guide whose row never came)."""
+        if not self._solved:
+            rows = self.rows()
+            rows.setdefault(self.me, self.costs)
+            self._solve(rows)
+        return self._result
 
 
 def target_positions(centroid: Sequence[float], targets: Sequence[Sequence[float]]) -> np.ndarray:

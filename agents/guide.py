@@ -7,7 +7,8 @@ step on the guides' beacon (agents.roles) so workers know them as guides and gui
 yield and follow each other. :data:`PHASES` is the one table of phases: the state each
 belongs to and the phases it may go to.
 
-- task_allocation: ``bidding`` (auction, agents.allocation), then ``allocated``;
+- task_allocation: ``bidding`` (consensus on the costs or an auction, ``[guide] allocation``,
+  agents.allocation), then ``allocated``;
 - shaping_setup: ``approach`` the cluster, ``edge``/``yield`` (edge following,
   agents.edgefollow) to the target angle, ``inward`` until touching it, ``reached``;
 - shaping: ``pulse`` (density pulse), ``press`` (inward at the shaping speed to dˢ),
@@ -31,7 +32,7 @@ from enum import Enum
 import numpy as np
 
 from agents import GUIDES
-from agents.allocation import MERGE, Auction, target_positions
+from agents.allocation import MERGE, Auction, Consensus, target_positions
 from agents.centroid import CENTROID_STIGMERGY, CentroidKnowledge
 from agents.cp import CP_STIGMERGY, put_cp
 from agents.edgefollow import EdgeFollower
@@ -120,7 +121,7 @@ class Guide(Script):
         self.phase = P.BIDDING
         self.since = 0.0        # time (s) the current phase began
         self.shape_targets: list = []
-        self.auction: Auction | None = None
+        self.auction: Auction | Consensus | None = None
         self.target: int | None = None    # index of the allocated shape target; None: stand-by
         self.follower: EdgeFollower | None = None
         self.last_err: float | None = None   # last angle error (rad) while edge following
@@ -243,10 +244,14 @@ class Guide(Script):
         if self.auction is None:
             tp = target_positions(self.know.get(), self.shape_targets)
             costs = np.hypot(*(tp - self.pos).T)
-            quiet = max(1, int(round(self.to["allocation_quiet"] / robot.dt)))
-            self.auction = Auction(robot.id, self.ids, costs.tolist(), self.bids,
-                                   round_id=self.stage, quiet=quiet,
-                                   eps=self.g["auction_eps"])
+            if self.g["allocation"] == "consensus":
+                self.auction = Consensus(robot.id, self.ids, costs.tolist(), self.bids,
+                                         round_id=self.stage, targets=self.shape_targets)
+            else:
+                quiet = max(1, int(round(self.to["allocation_quiet"] / robot.dt)))
+                self.auction = Auction(robot.id, self.ids, costs.tolist(), self.bids,
+                                       round_id=self.stage, quiet=quiet,
+                                       eps=self.g["auction_eps"])
         done = self.auction.step()
         if done or robot.time - self.since > self.to["allocation"]:
             self.target = self.auction.result()

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from agents.allocation import ALLOCATIONS
 from agents.placement import place
 from agents.potential import LAWS
 from agents.shapes import SHAPES, shape_targets
@@ -86,7 +87,8 @@ SECTIONS: dict[str, dict[str, tuple]] = {
         "target_tolerance": ("num", 0.1, _POS), "loose_seconds": ("num", 5.0, _NONNEG),
         "recent_size": ("int", 10, _COUNT), "recent_forget": ("num", 60.0, _POS),
         "yield_distance": ("num", 0.70, _POS), "yield_angle": ("num", math.pi / 4, _ANGLE),
-        "yield_timeout": ("num", 20.0, _POS), "auction_eps": ("num", 0.2, _POS),
+        "yield_timeout": ("num", 20.0, _POS),
+        "allocation": ("str", "consensus", ALLOCATIONS), "auction_eps": ("num", 0.2, _POS),
         "formation_margin": ("num", 0.05, _NONNEG), "crossing_window": ("num", 0.2, _ANGLE),
         "touch_count": ("int", 2, _COUNT),
     },
