@@ -1,4 +1,5 @@
-"""The guides' auction at scale: ``python -m bench.auction WORKERS GUIDES [--max-steps N]``.
+"""The guides' task allocation at scale: ``python -m bench.auction WORKERS GUIDES
+[--allocation consensus|auction] [--max-steps N]``.
 
 Runs the bench's clover (``bench.suite.mission_config``, seed 1) in-process, the whole swarm
 in one host core, from step 0 until every guide has left bidding (and ``--after N`` steps
@@ -14,16 +15,25 @@ import argparse
 import sys
 import time
 
+from agents.allocation import ALLOCATIONS
 
-def run(workers: int, guides: int, max_steps: int, every: int = 10, after: int = 0) -> dict:
+
+def run(workers: int, guides: int, max_steps: int, every: int = 10, after: int = 0,
+        allocation: str | None = None) -> dict:
     """Step until no guide is bidding (or ``max_steps``), then ``after`` steps more; returns
-    steps (to the auction's end), bids, cpu_s (likewise), done."""
+    steps (to the allocation's end), bids, cpu_s (likewise), done. ``allocation`` overrides
+    the mission's ``[guide] allocation``."""
     from bench.scenarios import Scenario
     from bench.suite import mission_config
     from world.config import resolve
     from world.inprocess import inprocess_swarm, lockstep
 
-    cfg = resolve(mission_config(Scenario("auction", "inprocess", workers, guides), max_steps, 0))
+    raw = mission_config(Scenario("auction", "inprocess", workers, guides), max_steps, 0)
+    if allocation is not None:
+        for r in raw["robots"]:
+            if r["role"] == "guide":
+                r["params"]["guide"] = {**r["params"].get("guide", {}), "allocation": allocation}
+    cfg = resolve(raw)
     with inprocess_swarm(cfg) as (core, hosts, _):
         for h in hosts.values():
             h.start()
@@ -61,13 +71,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-steps", type=int, default=1000, help="give up after this many steps")
     ap.add_argument("--after", type=int, default=0, help="steps to run on after the auction (default 0)")
     ap.add_argument("--every", type=int, default=10, help="print a line every N steps (default 10)")
+    ap.add_argument("--allocation", choices=ALLOCATIONS, default=None,
+                    help="allocation method (default: the mission's, consensus)")
     args = ap.parse_args(argv)
     for name, label, low in (("workers", "WORKERS", 1), ("guides", "GUIDES", 1),
                              ("max_steps", "--max-steps", 1), ("after", "--after", 0),
                              ("every", "--every", 1)):
         if getattr(args, name) < low:
             ap.error(f"{label} must be an integer >= {low}")
-    r = run(args.workers, args.guides, args.max_steps, every=args.every, after=args.after)
+    r = run(args.workers, args.guides, args.max_steps, every=args.every, after=args.after,
+            allocation=args.allocation)
     state = "every guide allocated" if r["done"] else f"still bidding after {r['steps']} steps"
     print(f"{args.workers}+{args.guides}: {state}: {r['steps']} steps ({r['steps'] / 10:.1f} s "
           f"simulated), {r['bids']} bids, {r['cpu_s']} s CPU ({r['cpu_s'] / r['steps']:.3f} s per step)")

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import queue
+import random
 import socket
 from typing import Callable
 
@@ -39,8 +40,31 @@ _BASE = {
 }
 
 
+def _ephemeral_range() -> tuple[int, int]:
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range") as f:
+            low, high = (int(v) for v in f.read().split())
+            return low, high
+    except (OSError, ValueError):
+        return 32768, 60999  # Linux's default
+
+
 def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port free right now on ``host`` (for the embedded router)."""
+    """A TCP port free right now on ``host`` (for an embedded router to listen on).
+
+    Taken below the kernel's ephemeral range when there is room: a port from that range
+    (what binding port 0 gives) can be handed to another socket's outgoing connection before
+    the router binds it, and the router then fails with "address already in use"."""
+    low, _ = _ephemeral_range()
+    rng = random.Random()
+    for _ in range(200 if low > 11000 else 0):
+        port = rng.randrange(10000, low)
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind((host, port))
+            except OSError:
+                continue
+            return port
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return int(s.getsockname()[1])

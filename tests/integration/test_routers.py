@@ -59,3 +59,17 @@ def test_two_linked_routers_give_the_one_router_trajectory(tmp_path):
     embedded = run(cfg, str(tmp_path / "embedded"), routers=2)  # both routers in the supervisor
     assert embedded["trajectory_sha256"] == one["trajectory_sha256"]
     assert processes_mentioning(str(tmp_path)) == []
+
+
+def test_free_ports_stay_out_of_the_range_outgoing_connections_take():
+    """An embedded router's port comes from below the kernel's ephemeral range, so a client's
+    outgoing connection cannot take it between the choice and the router's bind; and it is
+    free: a router listens on it."""
+    from runtime.platform.transport import _ephemeral_range
+
+    low, _ = _ephemeral_range()
+    ports = [free_port() for _ in range(50)]
+    assert all(10000 <= p < low for p in ports), ports
+    endpoint = f"tcp/127.0.0.1:{ports[0]}"
+    with Transport.router(endpoint) as router:
+        assert router is not None
