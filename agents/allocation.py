@@ -3,9 +3,10 @@
 Two methods, both of which the paper names for its single-assignment problem; the mission's
 ``[guide] allocation`` picks one (``ALLOCATIONS``):
 
-- ``"consensus"`` (the default, the paper's method): each guide puts its row of costs once;
-  every guide that holds every guide's row solves the same assignment problem exactly
-  (:class:`Consensus`). One stigmergy version per guide and round, whatever the swarm's size.
+- ``"consensus"`` (the default, the paper's method): each guide puts its position and the
+  centroid it knows once; every guide that holds every guide's row builds the same costs and
+  solves the same assignment problem exactly (:class:`Consensus`). One small stigmergy
+  version per guide and round, whatever the swarm's size.
 - ``"auction"``: Bertsekas' auction through the stigmergy (:class:`Auction`): ε-optimal, one
   version per bid, and bids grow with the guides competing for repeated shape points.
 
@@ -126,13 +127,18 @@ class Auction:
 
 
 class Consensus:
-    """One guide's side of one allocation round by consensus on the costs.
+    """One guide's side of one allocation round by consensus on the problem's data.
 
-    The guide puts its costs ``{"b": [0, −id], "c": [c_i0, c_i1, ...]}`` (m) under
-    ``"c<round>/<id>"`` once. When its replica holds a row from every guide of ``guides``,
-    it solves min Σ c_ij·a_ij exactly (``scipy.optimize.linear_sum_assignment`` over the rows
-    sorted by guide id): every guide solves the same problem from the same rows, so all reach
-    the same assignment without a further message. Guides beyond the number of targets stand
+    The guide puts what its costs follow from, ``{"b": [0, −id], "p": [x, y, cx, cy]}`` (its
+    position and the worker centroid it knows, m, world frame), under ``"c<round>/<id>"``
+    once: four numbers whatever the number of guides, so the rows of G guides are O(G) bytes
+    for every robot that relays them. When its replica holds a row from every guide of
+    ``guides``, it builds every guide's costs (the distance from guide i to target j placed
+    around guide i's centroid, :func:`cost_matrix`) and solves min Σ c_ij·a_ij exactly
+    (``scipy.optimize.linear_sum_assignment``, rows sorted by guide id): every guide solves
+    the same problem from the same rows, so all reach the same assignment without a further
+    message. Costs are rounded to 1 µm first, so robots whose maths libraries round the last
+    bit differently still build the same problem. Guides beyond the number of targets stand
     by; with fewer guides, the surplus targets stay unassigned. Targets that are the same
     point (a shape's repeated lobe angles) go to the guides given that point in the order of
     their ids, so the result never depends on the solver's choice among equal costs. A guide
@@ -140,37 +146,37 @@ class Consensus:
     (:meth:`result`). Same interface as :class:`Auction`; ``bids`` counts the puts (1).
     """
 
-    def __init__(self, me: int, guides: Sequence[int], costs: Sequence[float], stig: Any,
-                 round_id: int | str, targets: Sequence[Sequence[float]] | None = None) -> None:
+    def __init__(self, me: int, guides: Sequence[int], stig: Any, round_id: int | str,
+                 targets: Sequence[Sequence[float]], position: Sequence[float],
+                 centroid: Sequence[float]) -> None:
         self.me = int(me)
         self.guides = sorted(int(g) for g in guides)
-        self.costs = [float(c) for c in costs]
+        self.targets = [(float(a), float(d)) for a, d in targets]
+        self.row = [float(v) for v in (*position, *centroid)]
         self.stig = stig
         self.prefix = f"c{round_id}/"
         # which targets are one point: copies share a class (the first copy's index)
-        pts = [tuple(round(float(v), 9) for v in t) for t in targets] if targets is not None \
-            else list(range(len(self.costs)))
+        pts = [(round(a, 9), round(d, 9)) for a, d in self.targets]
         self.classes = [pts.index(p) for p in pts]
         self.bids = 0
         self._result: int | None = None
         self._solved = False
 
     def rows(self) -> dict[int, list[float]]:
-        """``{guide id: costs}`` of the rows in the local replica (well-formed ones only)."""
+        """``{guide id: [x, y, cx, cy]}`` of the rows in the local replica (well-formed only)."""
         out = {}
-        n = len(self.costs)
         for g in self.guides:
             v = self.stig.get(f"{self.prefix}{g}")
-            c = v.get("c") if isinstance(v, dict) else None
-            if isinstance(c, (list, tuple)) and len(c) == n and all(
-                    isinstance(x, (int, float)) and math.isfinite(x) for x in c):
-                out[g] = [float(x) for x in c]
+            r = v.get("p") if isinstance(v, dict) else None
+            if isinstance(r, (list, tuple)) and len(r) == 4 and all(
+                    isinstance(x, (int, float)) and math.isfinite(x) for x in r):
+                out[g] = [float(x) for x in r]
         return out
 
     def step(self) -> bool:
         """Put this guide's row (first call); True once every guide's row is here and solved."""
         if not self.bids:
-            self.stig.put(f"{self.prefix}{self.me}", {"b": [0.0, -self.me], "c": self.costs})
+            self.stig.put(f"{self.prefix}{self.me}", {"b": [0.0, -self.me], "p": self.row})
             self.bids = 1
         if self._solved:
             return True
@@ -185,13 +191,14 @@ class Consensus:
 
         ids = sorted(rows)
         self._solved, self._result = True, None
-        if not ids or not self.costs:
+        if not ids or not self.targets or self.me not in rows:
             return
-        got = dict(zip(*(a.tolist() for a in linear_sum_assignment(np.array([rows[g] for g in ids])))))
-        # the guides given a point, in id order, take its first copies in index order
-        mine = got.get(ids.index(self.me)) if self.me in ids else None
+        costs = cost_matrix([rows[g] for g in ids], self.targets)
+        got = dict(zip(*(a.tolist() for a in linear_sum_assignment(costs))))
+        mine = got.get(ids.index(self.me))
         if mine is None:
-            return
+            return  # stand-by
+        # the guides given a point, in id order, take its first copies in index order
         cls = self.classes[mine]
         members = [ids[i] for i in sorted(got) if self.classes[got[i]] == cls]
         copies = [j for j, c in enumerate(self.classes) if c == cls]
@@ -202,9 +209,19 @@ class Consensus:
         round has not been solved yet (a guide whose row never came)."""
         if not self._solved:
             rows = self.rows()
-            rows.setdefault(self.me, self.costs)
+            rows.setdefault(self.me, self.row)
             self._solve(rows)
         return self._result
+
+
+def cost_matrix(rows: Sequence[Sequence[float]], targets: Sequence[Sequence[float]]) -> np.ndarray:
+    """c_ij (m, rounded to 1 µm): the distance from guide i at ``rows[i][:2]`` to target j
+    ``(angle, distance)`` placed around guide i's centroid ``rows[i][2:]``."""
+    out = np.empty((len(rows), len(targets)))
+    for i, (x, y, cx, cy) in enumerate(rows):
+        tp = target_positions((cx, cy), targets)
+        out[i] = np.hypot(tp[:, 0] - x, tp[:, 1] - y)
+    return np.round(out, 6)
 
 
 def target_positions(centroid: Sequence[float], targets: Sequence[Sequence[float]]) -> np.ndarray:

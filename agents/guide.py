@@ -242,12 +242,12 @@ class Guide(Script):
     def _bidding(self, robot: Robot) -> None:
         self._loose_cp()
         if self.auction is None:
-            tp = target_positions(self.know.get(), self.shape_targets)
-            costs = np.hypot(*(tp - self.pos).T)
             if self.g["allocation"] == "consensus":
-                self.auction = Consensus(robot.id, self.ids, costs.tolist(), self.bids,
-                                         round_id=self.stage, targets=self.shape_targets)
+                self.auction = Consensus(robot.id, self.ids, self.bids, self.stage,
+                                         self.shape_targets, self.pos, self.know.get())
             else:
+                tp = target_positions(self.know.get(), self.shape_targets)
+                costs = np.hypot(*(tp - self.pos).T)
                 quiet = max(1, int(round(self.to["allocation_quiet"] / robot.dt)))
                 self.auction = Auction(robot.id, self.ids, costs.tolist(), self.bids,
                                        round_id=self.stage, quiet=quiet,

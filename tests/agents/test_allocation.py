@@ -20,8 +20,7 @@ class Bidder(Script):
         p = robot.params
         stig = robot.stigmergy(3, merge=MERGE)
         if p.get("method") == "consensus":
-            self.auction = Consensus(robot.id, p["ids"], p["costs"], stig, round_id=0,
-                                     targets=p.get("targets"))
+            self.auction = Consensus(robot.id, p["ids"], stig, 0, p["targets"], p["xy"], (0, 0))
         else:
             self.auction = Auction(robot.id, p["ids"], p["costs"], stig, round_id=0,
                                    quiet=p["quiet"], eps=p.get("eps", 0.01))
@@ -38,7 +37,7 @@ def run_auction(xy, costs, quiet=20, max_steps=3000, loss=0.0, seed=0, eps=0.2,
     g = len(xy)
     ids = list(range(100, 100 + g))  # guide ids do not start at 0 in missions
     params = [{"ids": ids, "costs": costs[i].tolist(), "quiet": quiet, "eps": eps,
-               "method": method, "targets": targets} for i in range(g)]
+               "method": method, "targets": targets, "xy": list(xy[i])} for i in range(g)]
     keep = range(g) if speaking is None else speaking
     xy = np.asarray(xy)[list(keep)]
     vms = [VM(ids[i], Bidder(), role="guide", seed=seed, localization=True, params=params[i])
@@ -51,13 +50,21 @@ def run_auction(xy, costs, quiet=20, max_steps=3000, loss=0.0, seed=0, eps=0.2,
     return [v.script.auction.result() for v in vms], swarm
 
 
-def _case(rng, g, t):
-    # guides in a square as the placement of docs/algorithm.md puts them, targets around a cluster
+def _case(rng, g, t, polar=False):
+    """Guides in a square as the placement of docs/algorithm.md puts them, targets around a
+    cluster at the origin: ``(xy, costs)``, and with ``polar`` the targets as (angle,
+    distance) about the origin (what the consensus shares)."""
     side = np.sqrt(np.pi * 0.085 ** 2 * g / 0.1)
     xy = rng.uniform(0, side, (g, 2))
     targets = rng.uniform(-6, 6, (t, 2))
     costs = np.hypot(*(xy[:, None, :] - targets[None]).transpose(2, 0, 1))
+    if polar:
+        return xy, costs, _polar(targets)
     return xy, costs
+
+
+def _polar(points):
+    return [(float(np.arctan2(y, x)), float(np.hypot(x, y))) for x, y in points]
 
 
 def _check_valid(assign, g, t):
@@ -121,6 +128,9 @@ def test_repeated_targets_do_not_start_a_bidding_war():
 # -- consensus ----------------------------------------------------------------------------
 
 
+ROUNDING = 1e-6  # m: the consensus rounds its costs to 1 µm
+
+
 def _optimum(costs):
     r, c = linear_sum_assignment(costs)
     return costs[r, c].sum()
@@ -128,36 +138,37 @@ def _optimum(costs):
 
 def test_consensus_is_the_optimum_on_200_random_cases():
     """Every guide solves the same problem from the same rows: a valid assignment (no target
-    twice: the replicas agree) of exactly the optimal cost, one row put per guide."""
+    twice: the replicas agree) of the optimal cost (to the costs' rounding), one row put per
+    guide."""
     rng = np.random.default_rng(2024)
     for case in range(200):
         g = int(rng.integers(4, 33))
-        xy, costs = _case(rng, g, g)
-        assign, swarm = run_auction(xy, costs, method="consensus")
+        xy, costs, targets = _case(rng, g, g, polar=True)
+        assign, swarm = run_auction(xy, costs, method="consensus", targets=targets)
         _check_valid(assign, g, g)
         total = sum(costs[i, a] for i, a in enumerate(assign))
-        assert abs(total - _optimum(costs)) < 1e-9, f"case {case}: {total} vs the optimum"
+        assert total <= _optimum(costs) + ROUNDING * g, f"case {case}: {total} vs the optimum"
         assert sum(v.script.auction.bids for v in swarm.vms) == g
 
 
 @pytest.mark.parametrize("g,t", [(6, 4), (4, 7), (1, 3), (5, 1)])
 def test_consensus_with_more_or_fewer_guides_than_targets(g, t):
     rng = np.random.default_rng(g * 10 + t)
-    xy, costs = _case(rng, g, t)
-    assign, _ = run_auction(xy, costs, method="consensus")
+    xy, costs, targets = _case(rng, g, t, polar=True)
+    assign, _ = run_auction(xy, costs, method="consensus", targets=targets)
     _check_valid(assign, g, t)
-    assert abs(sum(costs[i, a] for i, a in enumerate(assign) if a is not None)
-               - _optimum(costs)) < 1e-9
+    assert sum(costs[i, a] for i, a in enumerate(assign) if a is not None) \
+        <= _optimum(costs) + ROUNDING * g
     if g > t:
         assert sum(a is None for a in assign) == g - t
 
 
 def test_consensus_despite_packet_loss():
     rng = np.random.default_rng(5)
-    xy, costs = _case(rng, 12, 12)
-    assign, _ = run_auction(xy, costs, loss=0.3, seed=3, method="consensus")
+    xy, costs, targets = _case(rng, 12, 12, polar=True)
+    assign, _ = run_auction(xy, costs, loss=0.3, seed=3, method="consensus", targets=targets)
     _check_valid(assign, 12, 12)
-    assert abs(sum(costs[i, a] for i, a in enumerate(assign)) - _optimum(costs)) < 1e-9
+    assert sum(costs[i, a] for i, a in enumerate(assign)) <= _optimum(costs) + ROUNDING * 12
 
 
 def test_consensus_gives_copies_of_a_point_in_id_order():
@@ -170,10 +181,10 @@ def test_consensus_gives_copies_of_a_point_in_id_order():
     points = [(2.0 * np.cos(a), 2.0 * np.sin(a)) for a in (0, np.pi / 2, np.pi, -np.pi / 2)]
     targets = points * (g // 4)
     costs = np.hypot(*(xy[:, None, :] - np.array(targets)[None]).transpose(2, 0, 1))
-    assign, swarm = run_auction(xy, costs, method="consensus", targets=targets)
+    assign, swarm = run_auction(xy, costs, method="consensus", targets=_polar(targets))
     assert sorted(assign) == list(range(g))
     assert sum(v.script.auction.bids for v in swarm.vms) == g
-    assert abs(sum(costs[i, a] for i, a in enumerate(assign)) - _optimum(costs)) < 1e-9
+    assert sum(costs[i, a] for i, a in enumerate(assign)) <= _optimum(costs) + ROUNDING * g
     for p in range(4):  # copies of point p: indices p, p + 4, ...; guides in id order
         holders = [i for i, a in enumerate(assign) if a % 4 == p]
         assert [assign[i] for i in holders] == sorted(assign[i] for i in holders)
@@ -184,12 +195,12 @@ def test_consensus_without_a_guide_solves_with_the_rows_held():
     by itself; at the caller's timeout each solves with the rows it holds and the present
     guides still get distinct targets."""
     rng = np.random.default_rng(7)
-    xy, costs = _case(rng, 6, 6)
+    xy, costs, targets = _case(rng, 6, 6, polar=True)
     g = len(xy)
     ids = list(range(100, 100 + g))
     present = [0, 1, 2, 4, 5]
     vms = [VM(ids[i], Bidder(), role="guide", seed=0, localization=True,
-              params={"ids": ids, "costs": costs[i].tolist(), "method": "consensus"})
+              params={"ids": ids, "targets": targets, "xy": list(xy[i]), "method": "consensus"})
            for i in present]
     swarm = LocalSwarm(vms, xy[present], np.zeros(len(present)), Medium(range_m=4.0),
                        kinematics="static")
@@ -198,4 +209,16 @@ def test_consensus_without_a_guide_solves_with_the_rows_held():
     assign = [v.script.auction.result() for v in vms]
     assert len(set(assign)) == len(present) and None not in assign
     sub = costs[present]
-    assert abs(sum(sub[k, a] for k, a in enumerate(assign)) - _optimum(sub)) < 1e-9
+    assert sum(sub[k, a] for k, a in enumerate(assign)) <= _optimum(sub) + ROUNDING * 5
+
+
+def test_cost_matrix_places_targets_around_each_guides_own_centroid():
+    """Row i's costs are guide i's distances to the targets around the centroid guide i
+    knows (so a guide estimating another centroid is costed as it would cost itself)."""
+    from agents.allocation import cost_matrix
+
+    targets = [(0.0, 1.0), (np.pi / 2, 2.0)]
+    rows = [[0.0, 0.0, 0.0, 0.0], [3.0, 4.0, 3.0, 3.0]]
+    got = cost_matrix(rows, targets)
+    assert got.tolist() == [[1.0, 2.0], [round(float(np.hypot(1.0, -1.0)), 6), 1.0]]
+    assert cost_matrix([[0.1, 0.2, 0.0, 0.0]], [(0.0, 1.0)])[0, 0] == round(float(np.hypot(0.9, 0.2)), 6)
