@@ -187,3 +187,32 @@ def test_auction_bench_runs_the_allocation_to_its_end():
     assert r["bids"] >= 8 and r["cpu_s"] > 0
     more = auction.run(30, 8, max_steps=400, after=10)  # runs on; the auction's figures stay
     assert (more["steps"], more["bids"], more["done"]) == (r["steps"], r["bids"], True)
+
+
+def test_auction_bench_compares_the_two_allocations():
+    """``--allocation``: by consensus each of the 8 guides puts one row; the auction bids more
+    often (8 guides on 4 repeated clover points)."""
+    from bench import auction
+
+    cons = auction.run(30, 8, max_steps=400, allocation="consensus")
+    auc = auction.run(30, 8, max_steps=400, allocation="auction")
+    assert cons["done"] and auc["done"]
+    assert cons["bids"] == 8 and auc["bids"] > 8
+    assert cons["steps"] < auc["steps"]
+
+
+def test_flood_bench_counts_what_the_stigmergy_sends_and_hears(capsys):
+    """``python -m bench.flood``: in a 54-robot swarm's first steps the stigmergy sends the
+    CPs (stigmergy 1), the guides' allocation rows (3) and the allocation barrier, and the
+    merges name their keys; counts are per step."""
+    from bench import flood
+
+    r = flood.run(50, 4, warmup=0, steps=10)
+    assert r["packets_sent"] > 0 and r["packets_in"] >= r["packets_sent"]
+    assert r["cpu_ms_per_robot_step"] > 0
+    assert {"1", "3", "!bar:s0.allocated"} <= set(r["items_sent"])
+    assert {"1 mod", "3 c0/"} <= set(r["merges"])
+    assert any(k.startswith("!bar:s0.allocated ") for k in r["merges"])
+    assert sum(r["phases"].values()) == 4
+    assert flood.main(["50", "4", "--warmup", "0", "--steps", "2"]) == 0
+    assert capsys.readouterr().out.startswith("50+4, steps 0-2, per step: CPU")
