@@ -16,6 +16,7 @@ import sys
 import time
 
 from agents.allocation import ALLOCATIONS
+from bench import at_least
 
 
 def run(workers: int, guides: int, max_steps: int, every: int = 10, after: int = 0,
@@ -74,11 +75,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--allocation", choices=ALLOCATIONS, default=None,
                     help="allocation method (default: the mission's, consensus)")
     args = ap.parse_args(argv)
-    for name, label, low in (("workers", "WORKERS", 1), ("guides", "GUIDES", 1),
+    at_least(ap, args, (("workers", "WORKERS", 1), ("guides", "GUIDES", 1),
                              ("max_steps", "--max-steps", 1), ("after", "--after", 0),
-                             ("every", "--every", 1)):
-        if getattr(args, name) < low:
-            ap.error(f"{label} must be an integer >= {low}")
+                             ("every", "--every", 1)))
     r = run(args.workers, args.guides, args.max_steps, every=args.every, after=args.after,
             allocation=args.allocation)
     state = "every guide allocated" if r["done"] else f"still bidding after {r['steps']} steps"

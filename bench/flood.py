@@ -19,6 +19,8 @@ import time
 from collections import Counter
 from typing import Any
 
+from bench import at_least
+
 HUB_COUNTERS = ("duplicates", "digest_mismatch", "summary_mismatch", "resends")
 
 
@@ -99,10 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=5, help="measured steps (default 5)")
     ap.add_argument("--top", type=int, default=8, help="stigmergy keys to list (default 8)")
     args = ap.parse_args(argv)
-    for name, label, low in (("workers", "WORKERS", 1), ("guides", "GUIDES", 1),
-                             ("warmup", "--warmup", 0), ("steps", "--steps", 1), ("top", "--top", 1)):
-        if getattr(args, name) < low:
-            ap.error(f"{label} must be an integer >= {low}")
+    at_least(ap, args, (("workers", "WORKERS", 1), ("guides", "GUIDES", 1),
+                             ("warmup", "--warmup", 0), ("steps", "--steps", 1), ("top", "--top", 1)))
     r = run(args.workers, args.guides, args.warmup, args.steps)
     w, s = args.warmup, args.steps
     print(f"{args.workers}+{args.guides}, steps {w}-{w + s}, per step: CPU {r['cpu_s']:.2f} s "

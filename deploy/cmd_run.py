@@ -284,16 +284,17 @@ def formation_lines(summary: dict, out_dir: str) -> list[str]:
     if summary.get("formation_speed") is not None:
         lines.append(f"formation_speed: {summary['formation_speed']:.4f} m/s")
     from agents.shapecheck import FORMED
-    from deploy.experiments.table import left_behind, mission_shape, shape_checks
+    from deploy.experiments.table import left_behind, mission_shape, read_recording, shape_checks
 
-    checks = shape_checks(Path(out_dir))
+    rec = read_recording(Path(out_dir))  # read once for both checks
+    checks = shape_checks(rec)
     if all(math.isfinite(v) for v in checks.values()):
         shape = mission_shape(Path(out_dir)).split("/")[0]
         meaning = ("a circle's is about 1" if shape == "circle" else
                    f"a round cluster about 1, a {shape} formed above {FORMED}")
         lines.append(f"shape: lobe ratio {checks['lobes_shaped']:.2f} at the end of shaping, "
                      f"{checks['lobes_goal']:.2f} at the end ({meaning})")
-    group = left_behind(Path(out_dir))
+    group = left_behind(rec)
     if group:
         n, sizes = sum(group["groups"]), group["groups"]
         lines.append(f"left_behind: {group['count']} of {n} workers outside the largest group at "

@@ -228,12 +228,9 @@ def provenance_section(runs: pd.DataFrame) -> list[str]:
     run ran the same, else a warning with the runs per version."""
     if runs.empty:
         return []
-    cols = [c for c in ("source", "commit") if c in runs.columns]
-    keys = runs[cols].astype(object).where(runs[cols].notna(), "").astype(str) if cols \
-        else pd.DataFrame(index=runs.index)
-    for c in ("source", "commit"):
-        if c not in keys:
-            keys[c] = ""
+    # an older runs.csv lacks the columns: its runs count as "code not recorded"
+    keys = runs.reindex(columns=["source", "commit"]).astype(object)
+    keys = keys.where(keys.notna(), "").astype(str)
     groups = keys.groupby(["source", "commit"], sort=True).size()
 
     def name(src: str, commit: str) -> str:

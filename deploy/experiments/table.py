@@ -49,8 +49,9 @@ def collect_runs(out: Path) -> pd.DataFrame:
         n = row.get("workers")
         row["distortion_pair"] = row["distortion"] / (n - 1) if isinstance(n, (int, np.integer)) \
             and n > 1 else float("nan")
-        row.update(shape_checks(run_dir))
-        row["left_behind"] = left_behind(run_dir).get("count", float("nan"))
+        rec = read_recording(run_dir)  # read once for both checks
+        row.update(shape_checks(rec))
+        row["left_behind"] = left_behind(rec).get("count", float("nan"))
         row.update(run_source(run_dir))
         rows.append(row)
     df = pd.DataFrame(rows)
@@ -59,15 +60,26 @@ def collect_runs(out: Path) -> pd.DataFrame:
     return df
 
 
-def shape_checks(run_dir: Path) -> dict[str, float]:
+def read_recording(run: Path | metrics.Recording | None) -> metrics.Recording | None:
+    """A recording as read, or the one in directory ``run``; None if it cannot be read."""
+    if run is None or isinstance(run, metrics.Recording):
+        return run
+    try:
+        return metrics.load_recording(run)
+    except metrics.RecordingError:
+        return None
+
+
+def shape_checks(run: Path | metrics.Recording | None) -> dict[str, float]:
     """``lobes_shaped`` and ``lobes_goal``: the workers' lobe ratio around the first stage's
     target angles at the end of shaping (t_s) and at the end of the run (t_f); NaN without a
-    movement phase or with fewer than two distinct target angles."""
+    movement phase or with fewer than two distinct target angles. ``run``: a recording's
+    directory or the recording read."""
     out = {"lobes_shaped": float("nan"), "lobes_goal": float("nan")}
+    rec = read_recording(run)
     try:
-        rec = metrics.load_recording(run_dir)
         angles = [t[0] for t in rec.config["mission"]["stage"][0]["shape_targets"]]
-    except (metrics.RecordingError, KeyError, IndexError, TypeError):
+    except (AttributeError, KeyError, IndexError, TypeError):
         return out
     t_s, t_f = metrics.all_in_state_time(rec, "movement"), metrics.completion_time(rec)
     workers = rec.ids_with_role("worker")
@@ -80,16 +92,17 @@ def shape_checks(run_dir: Path) -> dict[str, float]:
     return out
 
 
-def left_behind(run_dir: Path) -> dict[str, Any]:
+def left_behind(run: Path | metrics.Recording | None) -> dict[str, Any]:
     """The workers' groups at the end of the run (:func:`agents.shapecheck.groups`, linked at
     the bond reach: the mission's CP ``fov`` + the worker's ``fov_margin``, m):
     ``{"count": workers outside the largest group, "groups": sizes, "link": m}``; empty for a
-    run without workers or a recording that does not say the reach."""
+    run without workers or a recording that does not say the reach. ``run``: a recording's
+    directory or the recording read."""
+    rec = read_recording(run)
     try:
-        rec = metrics.load_recording(run_dir)
         mission = rec.config["mission"]
         link = float(mission["cp"]["fov"]) + float(mission["worker"]["fov_margin"])
-    except (metrics.RecordingError, KeyError, TypeError, ValueError):
+    except (AttributeError, KeyError, TypeError, ValueError):
         return {}
     t_f = metrics.completion_time(rec)
     workers = metrics.survivors(rec, rec.ids_with_role("worker"), t_f)

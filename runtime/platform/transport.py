@@ -40,13 +40,13 @@ _BASE = {
 }
 
 
-def _ephemeral_range() -> tuple[int, int]:
+def _ephemeral_low() -> int:
+    """The lowest port the kernel hands out to outgoing connections."""
     try:
         with open("/proc/sys/net/ipv4/ip_local_port_range") as f:
-            low, high = (int(v) for v in f.read().split())
-            return low, high
-    except (OSError, ValueError):
-        return 32768, 60999  # Linux's default
+            return int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768  # Linux's default
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -55,7 +55,7 @@ def free_port(host: str = "127.0.0.1") -> int:
     Taken below the kernel's ephemeral range when there is room: a port from that range
     (what binding port 0 gives) can be handed to another socket's outgoing connection before
     the router binds it, and the router then fails with "address already in use"."""
-    low, _ = _ephemeral_range()
+    low = _ephemeral_low()
     rng = random.Random()
     for _ in range(200 if low > 11000 else 0):
         port = rng.randrange(10000, low)

@@ -65,9 +65,9 @@ def test_free_ports_stay_out_of_the_range_outgoing_connections_take():
     """An embedded router's port comes from below the kernel's ephemeral range, so a client's
     outgoing connection cannot take it between the choice and the router's bind; and it is
     free: a router listens on it."""
-    from runtime.platform.transport import _ephemeral_range
+    from runtime.platform.transport import _ephemeral_low
 
-    low, _ = _ephemeral_range()
+    low = _ephemeral_low()
     ports = [free_port() for _ in range(50)]
     assert all(10000 <= p < low for p in ports), ports
     endpoint = f"tcp/127.0.0.1:{ports[0]}"
