@@ -9,9 +9,10 @@ the world's publisher nor the feed ever holds zenoh back, so a slow viewer canno
 hosts' ``act/*`` answers, through a ring buffer too.
 
 :meth:`LiveFeed.pump`, called at the viewer's frame rate, keeps only the newest frame and turns
-it into one compact frame (``deploy.viewer.data.pack_frame``), and samples the run's figures
-(seconds per guide state, distortion since every guide is in ``movement``) at that rate,
-whether or not a browser is connected. A click on a robot queries its ``robot/<id>/state``
+it into one compact frame (``deploy.viewer.data.pack_frame``), whether or not a browser is
+connected. The seconds per guide state are timed by the status changes themselves (their
+step's time), so a state shorter than the feed's period is counted as ``world.metrics``
+counts it; the distortion since every guide is in ``movement`` is sampled at the feed's rate. A click on a robot queries its ``robot/<id>/state``
 (the VM snapshot its host serves).
 """
 from __future__ import annotations
@@ -119,10 +120,12 @@ class LiveFeed:
         self.step: int | None = None
         self.ended = False
         self._last: tuple | None = None  # step, time, ids, xy, theta of the newest frame
-        # figures so far, sampled at each pump (so at the feed's rate, not every step)
+        # seconds per guide state up to _acc_time (the union over guides, as world.metrics),
+        # advanced at each status change by its time; _present: the guides' states since then
         self.state_seconds: dict[str, float] = {}
         self._present: set[str] = set()
         self._acc_time: float | None = None
+        self.dt = float(self.config["dt"]) if isinstance(self.config.get("dt"), (int, float)) else None
         self.t_s: float | None = None
         self._xy_s: np.ndarray | None = None  # the workers at t_s
         self.version = 0  # bumped when labels, roles or progress change (meta re-sent)
@@ -150,7 +153,12 @@ class LiveFeed:
                 self._set_status(rid, snap.get("status") or {})
                 self.version += 1
 
-    def _set_status(self, rid: int, changed: dict[str, Any]) -> None:
+    def _set_status(self, rid: int, changed: dict[str, Any], time: float | None = None) -> None:
+        """Robot ``rid``'s status updated with ``changed``, which took effect at ``time`` (s;
+        None: not known, as for a snapshot's)."""
+        guide = self.roles.get(rid) == "guide"
+        if guide and time is not None:
+            self._advance(time)
         st = self.status.setdefault(rid, {})
         st.update(changed)
         lab = label_of(st)
@@ -158,14 +166,30 @@ class LiveFeed:
         self.code[rid] = self.labels.of(lab) if lab else 0
         if len(self.labels.names) != n_before:
             self.version += 1
+        if guide:
+            self._present = self._guide_states()
+
+    def _guide_states(self) -> set[str]:
+        labels = (label_of(self.status.get(i, {})) for i, r in self.roles.items() if r == "guide")
+        return {lab for lab in labels if lab and lab != DONE_STATE}
+
+    def _advance(self, time: float) -> None:
+        """Count the seconds from the last status change to ``time`` for the states held."""
+        if self._acc_time is not None and time > self._acc_time:
+            for st in self._present:
+                self.state_seconds[st] = self.state_seconds.get(st, 0.0) + time - self._acc_time
+        if self._acc_time is None or time > self._acc_time:
+            self._acc_time = time
 
     def _drain(self) -> None:
         if self._tail is not None:
             for ev in self._tail.read():
                 rid = ev.get("robot")
                 if ev.get("kind") == "status" and isinstance(rid, int):
+                    time = ev.get("time")
                     self._set_status(rid, {k: v for k, v in ev.items()
-                                           if k not in ("step", "time", "robot", "kind")})
+                                           if k not in ("step", "time", "robot", "kind")},
+                                     float(time) if isinstance(time, (int, float)) else None)
                 elif ev.get("kind") != "status":
                     self.events.append(ev)
         while self._acts is not None and (data := self._acts.try_recv()) is not None:
@@ -176,9 +200,10 @@ class LiveFeed:
             except wire.WireError:
                 self.malformed += 1
                 continue
+            time = act.t * self.dt if self.dt is not None else (self._last[1] if self._last else None)
             for rid, st in zip(act.ids.tolist(), act.status):
                 if st:
-                    self._set_status(rid, st)
+                    self._set_status(rid, st, time)
             for robot, kind, fields in act.events:
                 self.events.append({"step": act.t, "robot": robot, "kind": kind, **fields})
         while (msg := self._progress.recv(timeout=0)) is not None:
@@ -212,20 +237,17 @@ class LiveFeed:
             codes = np.fromiter((self.code.get(i, 0) for i in ids), dtype=np.uint8, count=len(ids))
             self.step = state.t
             self._last = (state.t, state.time, ids, state.xy.copy(), state.theta.copy())
-            self._account(state.time, ids, state.xy)
+            if self._acc_time is None and self._present:
+                self._acc_time = state.time  # states known before any timed change (a snapshot's)
+            self._mark_t_s(state.time, ids, state.xy)
             self.frames += 1
             self.ended = self.ended or state.stop
             return pack_frame(state.t, state.time, state.ids, state.xy, state.theta, codes)
 
-    def _account(self, time: float, ids: list[int], xy: np.ndarray) -> None:
-        """Per-state seconds (the union over guides, as ``world.metrics``) and t_s."""
+    def _mark_t_s(self, time: float, ids: list[int], xy: np.ndarray) -> None:
+        """t_s and the workers then, at the first frame with every guide in ``movement``."""
         guides = [i for i in ids if self.roles.get(i) == "guide"]
         labels = [label_of(self.status.get(i, {})) for i in guides]
-        if self._acc_time is not None and time > self._acc_time:
-            for st in self._present:
-                self.state_seconds[st] = self.state_seconds.get(st, 0.0) + time - self._acc_time
-        self._present = {lab for lab in labels if lab and lab != DONE_STATE}
-        self._acc_time = time
         if self.t_s is None and guides and all(lab == "movement" for lab in labels):
             self.t_s = time
             self._xy_s = xy[self._workers(ids)].copy()
@@ -234,8 +256,13 @@ class LiveFeed:
         return np.array([self.roles.get(i) == "worker" for i in ids], dtype=bool)
 
     def figures(self) -> dict[str, Any]:
-        """Seconds per guide state so far, t_s and the workers' distortion since then (m)."""
-        secs = {k: round(v, 3) for k, v in self.state_seconds.items()}
+        """Seconds per guide state so far (to the newest frame), t_s and the workers'
+        distortion since then (m)."""
+        secs = dict(self.state_seconds)
+        if self._last is not None and self._acc_time is not None and self._last[1] > self._acc_time:
+            for st in self._present:  # the states held now, up to the newest frame
+                secs[st] = secs.get(st, 0.0) + self._last[1] - self._acc_time
+        secs = {k: round(v, 3) for k, v in secs.items()}
         out: dict[str, Any] = {"state_seconds": secs, "t_s": self.t_s, "distortion": None}
         if self._xy_s is not None and self._last is not None:
             now = self._last[3][self._workers(self._last[2])]

@@ -136,3 +136,40 @@ def test_world_offers_view_frames_only_when_wanted_and_bounded():
         assert first.t == 7 and first.xy.tolist() == [[1.0, 1.0]] * n and not first.stop
         assert first.packets == [] and first.send.tolist() == [] and last.stop
         assert state.packets == [b"pkt%d" % i for i in range(n)]  # the tick itself untouched
+
+
+def test_state_seconds_are_timed_by_the_status_changes(tmp_path):
+    """A state shorter than the feed's period (allocation by consensus takes 3 steps) is
+    counted in full, by the times of the status changes, not by the frames the feed samples."""
+    import json
+
+    from deploy.viewer.live import EventsTail
+
+    events = tmp_path / "events.jsonl"
+    changes = [(0, 1, "task_allocation"), (0, 2, "task_allocation"), (2, 2, "shaping"),
+               (3, 1, "shaping"), (3, 3, "loose")]  # (step, robot, state); robot 3 is a worker
+    events.write_text("".join(json.dumps({"step": s, "time": s * 0.1, "robot": r, "kind": "status",
+                                          "state": st}) + "\n" for s, r, st in changes))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with Transport.router(endpoint) as router, Transport.client(endpoint) as pub, \
+            Transport.client(endpoint) as sub:
+        cfg = {"run": RUN, "dt": 0.1, "robots": [{"id": i, "role": "guide" if i in (1, 2) else "worker"}
+                                                 for i in range(5)]}
+        feed = LiveFeed(sub, RUN, cfg, events=EventsTail(str(events)))
+        deadline = time.monotonic() + 30
+        while not router.get(f"@/*/router/subscriber/{keys.view(RUN)}") and time.monotonic() < deadline:
+            time.sleep(0.05)
+        pub.put(keys.view(RUN), _state(10))  # the first frame the feed sees: t = 1.0 s
+        _pump_until(feed, lambda f: f is not None)
+        secs = feed.figures()["state_seconds"]
+        assert secs == {"task_allocation": 0.3, "shaping": 0.8}  # union over guides 1, 2; not the worker
+        with open(events, "a") as f:  # both guides move on at step 12
+            for r in (1, 2):
+                f.write(json.dumps({"step": 12, "time": 1.2, "robot": r, "kind": "status",
+                                    "state": "movement"}) + "\n")
+        pub.put(keys.view(RUN), _state(15))
+        _pump_until(feed, lambda f: f is not None)
+        fig = feed.figures()
+        assert fig["state_seconds"] == {"task_allocation": 0.3, "shaping": 1.0, "movement": 0.3}
+        assert fig["t_s"] == 1.5  # the first frame with every guide in movement
+        feed.close()

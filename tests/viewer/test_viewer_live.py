@@ -61,10 +61,15 @@ def test_live_run_in_the_browser_and_attached(tmp_path):
     from deploy.viewer.data import unpack_frame
 
     out = tmp_path / "run"
+    # a goal too far to reach while the test looks: the run is still going when it is stopped
+    # (the demo's goal, with 6 workers, is reached in under a minute of wall time)
+    mission = tmp_path / "far.toml"
+    mission.write_text('workers = 6\nguides = 4\nmax_time = 100000.0\n'
+                       '[[stage]]\nshape = "clover"\ndistance = 1.2\ntargets = [[100.0, 0.0]]\n')
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     run = subprocess.Popen(
-        [sys.executable, "-m", "deploy", "run", "--workers", "6", "--guides", "4", "--max-time",
-         "100000", "--view", "--view-port", "0", "--out", str(out), "--quiet"],
+        [sys.executable, "-m", "deploy", "run", str(mission), "--view", "--view-port", "0",
+         "--out", str(out), "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     attached = None
     try:
@@ -78,7 +83,7 @@ def test_live_run_in_the_browser_and_attached(tmp_path):
             step0 = page.evaluate("viewer.step")
             pos0 = page.evaluate("viewer.positions()")
             assert [r[0] for r in pos0] == list(range(10))
-            # the robots stand still until the guides have bid for their targets (a few s)
+            # the robots stand still until the guides have allocated their targets
             page.wait_for_function(
                 "p0 => viewer.positions().some((p, i) => Math.hypot(p[1] - p0[i][1], p[2] - p0[i][2]) > 0.01)",
                 arg=pos0, timeout=120_000)
@@ -94,7 +99,13 @@ def test_live_run_in_the_browser_and_attached(tmp_path):
             page.evaluate("viewer.fit()")
             x, y = page.evaluate("viewer.screenOf(7)")
             page.mouse.click(x, y)
-            page.wait_for_function("viewer.robotState && viewer.robotState.id === 7", timeout=30_000)
+            try:
+                page.wait_for_function("viewer.robotState && viewer.robotState.id === 7", timeout=30_000)
+            except Exception:
+                pytest.fail(f"clicked robot 7 at {x:.0f}, {y:.0f} px (drawn at "
+                            f"{page.evaluate('viewer.screenOf(7)')}); the panel says: "
+                            f"{page.inner_text('#robot-head')!r}; the run "
+                            f"{'is going' if run.poll() is None else 'ended'}")
             st = page.evaluate("viewer.robotState")
             assert st["role"] == "guide" and st["source"].endswith("/robot/7/state")
             assert "stigmergy" in st and "swarms" in st and st["status"]["state"]
