@@ -3,10 +3,12 @@ arguments on stdin (a run config is too big for a command line) and prints one J
 
 Run apart from the bench so that its memory (PSS) is the measured swarm's alone.
 
-- ``inprocess {"config", "warmup", "steps"[, "split_hosts"]}``: the lockstep loop of
+- ``inprocess {"config", "warmup", "steps"[, "split_hosts"][, "spy"]}``: the lockstep loop of
   ``world.inprocess.run_inprocess`` (world core, its one host core, every tick and act through the wire
   codec), timed by part: world physics, the rest of the world core, the hosts' routing (the
   medium), VM steps, the rest of the host cores, the codec. The first ``warmup`` steps are not timed.
+  ``spy {"output", "rate"[, "exe"]}``: py-spy records this process over the measured steps only
+  (attached when they begin, stopped when they end), raw stacks to ``output``.
 - ``cpprop {"workers", "guides", "seed"}``: ``deploy.experiments.cpprop.run_cp``, whole.
 """
 from __future__ import annotations
@@ -35,7 +37,33 @@ class _Timed:
 
 
 def inprocess(config: dict, warmup: int, steps: int,
-              on_measure: Callable[[], None] | None = None, split_hosts: bool = False) -> dict:
+              on_measure: Callable[[], None] | None = None, split_hosts: bool = False,
+              spy: dict | None = None) -> dict:
+    """As :func:`_inprocess`; ``spy``: py-spy records the measured steps (module docs)."""
+    if spy is None:
+        return _inprocess(config, warmup, steps, on_measure, split_hosts)
+    import signal
+    import subprocess
+
+    procs: list[subprocess.Popen] = []
+
+    def attach() -> None:
+        procs.append(subprocess.Popen(
+            [spy.get("exe", "py-spy"), "record", "--format", "raw", "--rate", str(int(spy["rate"])),
+             "--output", str(spy["output"]), "--pid", str(os.getpid())],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        time.sleep(1.0)  # py-spy samples from its first second on: let it attach
+
+    try:
+        return _inprocess(config, warmup, steps, attach, split_hosts)
+    finally:
+        for p in procs:  # py-spy writes its file on SIGINT
+            p.send_signal(signal.SIGINT)
+            p.wait(timeout=120)
+
+
+def _inprocess(config: dict, warmup: int, steps: int,
+               on_measure: Callable[[], None] | None = None, split_hosts: bool = False) -> dict:
     """Drive ``warmup + steps`` steps; seconds per part over the last ``steps``.
 
     The swarm runs in one host core, as ``smartswarm run --inprocess`` and sweeps run it;
@@ -43,6 +71,7 @@ def inprocess(config: dict, warmup: int, steps: int,
 
     ``on_measure()`` (for profilers) is called when the measured steps begin."""
     from runtime.platform import wire
+    from runtime.platform.idlegc import IdleGC
     from world.config import resolve
     from world.inprocess import inprocess_swarm
 
@@ -63,38 +92,40 @@ def inprocess(config: dict, warmup: int, steps: int,
         reason = "steps"
         done = 0
         t0 = time.perf_counter()
-        for step in range(warmup + steps):
-            if step == warmup:
-                world = host = codec = 0.0
-                for k in acc:
-                    acc[k] = 0.0
-                if on_measure is not None:
-                    on_measure()
-                t0 = time.perf_counter()
-            end = core.finished()
-            if end is not None:
-                reason = end[1]
-                break
-            a = time.perf_counter()
-            state = core.state()
-            b = time.perf_counter()
-            state = wire.decode_state(wire.encode_state(state))
-            codec += time.perf_counter() - b
-            world += b - a
-            acts = {}
-            for name in core.live_hosts():
-                c1 = time.perf_counter()
-                act = hosts[name].step(hosts[name].view(state))
-                c2 = time.perf_counter()
-                acts[name] = wire.decode_act(wire.encode_act(act))
-                c3 = time.perf_counter()
-                codec += c3 - c2
-                host += c2 - c1
-            d = time.perf_counter()
-            core.apply(acts)
-            world += time.perf_counter() - d
-            if step >= warmup:
-                done += 1
+        with IdleGC(unfreeze=True) as idle:  # as world.inprocess.run_inprocess
+            for step in range(warmup + steps):
+                if step == warmup:
+                    world = host = codec = 0.0
+                    for k in acc:
+                        acc[k] = 0.0
+                    if on_measure is not None:
+                        on_measure()
+                    t0 = time.perf_counter()
+                end = core.finished()
+                if end is not None:
+                    reason = end[1]
+                    break
+                a = time.perf_counter()
+                state = core.state()
+                b = time.perf_counter()
+                state = wire.decode_state(wire.encode_state(state))
+                codec += time.perf_counter() - b
+                world += b - a
+                acts = {}
+                for name in core.live_hosts():
+                    c1 = time.perf_counter()
+                    act = hosts[name].step(hosts[name].view(state))
+                    c2 = time.perf_counter()
+                    acts[name] = wire.decode_act(wire.encode_act(act))
+                    c3 = time.perf_counter()
+                    codec += c3 - c2
+                    host += c2 - c1
+                d = time.perf_counter()
+                core.apply(acts)
+                world += time.perf_counter() - d
+                idle.collect()  # between steps: in loop_rest
+                if step >= warmup:
+                    done += 1
         seconds = time.perf_counter() - t0
         pss_end = pss_kib(os.getpid())  # before the VMs are torn down
     parts = {

@@ -3,11 +3,11 @@
 Two sources, one set of categories (world physics, medium routing, codec, VM runtime, worker
 law, guide law, world core and recording, zenoh's Python side, other):
 
-- ``python -m bench.profile inprocess WORKERS GUIDES [--steps N] [--pack K]``: runs the clover
-  in-process (``python -m bench.child inprocess``) under py-spy (``pip install py-spy``),
-  which samples from outside the process, so the GIL does not bias the samples and time in
-  numpy, scipy or pymunk is charged to the code of ours that called it. Only samples of the
-  lockstep loop count (not imports and set-up).
+- ``python -m bench.profile inprocess WORKERS GUIDES [--warmup W] [--steps N] [--pack K]``:
+  runs the clover in-process (``python -m bench.child inprocess``) with py-spy (``pip install
+  py-spy``) attached over the ``--steps`` measured steps only (not the warmup, not imports
+  and set-up). py-spy samples from outside the process, so the GIL does not bias the samples
+  and time in numpy, scipy or pymunk is charged to the code of ours that called it.
 - ``python -m bench.profile collapsed FILE ...``: the same table from py-spy's collapsed
   stacks (``py-spy record --format raw -p PID -o FILE``), e.g. of a running world or host
   process of a ``smartswarm bench`` scenario.
@@ -114,14 +114,14 @@ def profile_inprocess(workers: int, guides: int, steps: int, warmup: int, pack: 
         raise SystemExit("bench.profile: py-spy not found (pip install py-spy)")
     cfg = resolve(mission_config(Scenario("profile", "inprocess", workers, guides), steps, warmup),
                   pack=pack or 1)
-    payload = json.dumps({"config": cfg, "warmup": warmup, "steps": steps,
-                          "split_hosts": pack is not None}).encode()
     fd, out = tempfile.mkstemp(prefix="smartswarm-profile-", suffix=".txt")
     os.close(fd)
+    payload = json.dumps({"config": cfg, "warmup": warmup, "steps": steps,
+                          "split_hosts": pack is not None,
+                          "spy": {"exe": spy, "output": out, "rate": rate}}).encode()
     try:
-        subprocess.run([spy, "record", "--format", "raw", "--rate", str(rate), "--output", out,
-                        "--", sys.executable, "-m", "bench.child", "inprocess"],
-                       input=payload, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
+        subprocess.run([sys.executable, "-m", "bench.child", "inprocess"],
+                       input=payload, stdout=subprocess.DEVNULL, check=True)
         return collapsed([out], loop_only=True)
     finally:
         os.unlink(out)

@@ -249,6 +249,8 @@ class Stigmergy:
 
     def collect(self, now: float, ttl: float) -> None:
         """Drop tombstones older than ``ttl`` seconds."""
+        if self.live == len(self.entries):
+            return  # no tombstone: nothing to scan (a swarm's replicas hold O(guides) keys)
         dead = [k for k, e in self.entries.items() if e.dtime is not None and now - e.dtime > ttl]
         held = self._hub.held
         for k in dead:

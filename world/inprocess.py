@@ -20,6 +20,7 @@ from contextlib import contextmanager
 from typing import Callable, Iterator
 
 from runtime.platform import wire
+from runtime.platform.idlegc import IdleGC
 from runtime.platform.hostcore import HostCore
 from runtime.medium import Medium
 from world.config import resolve
@@ -97,18 +98,20 @@ def run_inprocess(
         try:
             for h in hosts.values():
                 h.start()
-            while True:
-                end = core.finished()
-                if end is not None:
-                    completed, reason = end
-                    break
-                if should_stop is not None and should_stop():
-                    break
-                lockstep(core, hosts)
-                now = _time.perf_counter()
-                if progress is not None and now - last >= progress_every:
-                    last = now
-                    progress(core.progress(now - t0))
+            with IdleGC(unfreeze=True) as idle:
+                while True:
+                    end = core.finished()
+                    if end is not None:
+                        completed, reason = end
+                        break
+                    if should_stop is not None and should_stop():
+                        break
+                    lockstep(core, hosts)
+                    idle.collect()  # between steps; the set-up frozen (runtime.platform.idlegc)
+                    now = _time.perf_counter()
+                    if progress is not None and now - last >= progress_every:
+                        last = now
+                        progress(core.progress(now - t0))
         finally:
             core.record()
             summary = recorder.finish(core.summary(completed, reason, _time.perf_counter() - t0))

@@ -9,6 +9,12 @@ schedule (CPython's thresholds: a young collection when enough objects were allo
 older generation every ``threshold[g]`` collections of the one below) at a point the caller
 picks: right after it has sent its message and before it waits for the answer.
 
+A swarm stepped in one process (``world.inprocess``) has no idle moment, but it gains the
+freeze: the set-up's objects (every VM, script and table) are out of every full
+collection's scan, which otherwise grows with the swarm; it collects between two steps and
+unfreezes on exit (``unfreeze=True``), so a test process running many swarms keeps a
+complete collector.
+
 Collection timing never changes results (scripts see no finalizer order we depend on); the
 only cost is that garbage cycles live up to one step longer.
 """
@@ -24,8 +30,9 @@ class IdleGC:
     exit (also on an exception), so code after the loop runs as before.
     """
 
-    def __init__(self, freeze: bool = True) -> None:
+    def __init__(self, freeze: bool = True, unfreeze: bool = False) -> None:
         self.freeze = freeze
+        self.unfreeze = unfreeze
         self.was_enabled = False
         self.collections = [0, 0, 0]  # per generation, for tests and the curious
 
@@ -40,6 +47,8 @@ class IdleGC:
         return self
 
     def __exit__(self, *exc: object) -> None:
+        if self.freeze and self.unfreeze:
+            gc.unfreeze()
         if self.was_enabled:
             gc.enable()
 
