@@ -216,3 +216,23 @@ def test_flood_bench_counts_what_the_stigmergy_sends_and_hears(capsys):
     assert sum(r["phases"].values()) == 4
     assert flood.main(["50", "4", "--warmup", "0", "--steps", "2"]) == 0
     assert capsys.readouterr().out.startswith("50+4, steps 0-2, per step: CPU")
+
+
+def test_formed_bench_stops_on_the_step_the_shape_is_formed(capsys):
+    """``python -m bench.formed``: a small clover run in-process until every guide is in
+    movement; the run stops there (movement lasted one step), and says so; a time limit the
+    shape cannot be formed within is reported, with exit code 1."""
+    import io
+
+    from bench import formed
+
+    log = io.StringIO()
+    r = formed.run(6, 4, max_time=2000.0, every=1e9, out=log)
+    assert r["formed"] and r["robots"] == 10 and r["steps"] > 0 and r["wall_seconds"] > 0
+    assert r["states"]["shaping"] > 0 and r["states"]["movement"] <= 0.1 + 1e-9
+    assert log.getvalue().startswith("  wall ")  # the first progress line
+    assert formed.main(["6", "4", "--max-time", "5"]) == 1
+    assert "NOT formed within 5 simulated s" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        formed.main(["6", "4", "--every", "0"])
+    assert "--every: 0; accepted: a number > 0" in capsys.readouterr().err

@@ -1,0 +1,83 @@
+"""Wall time to a formed shape: ``python -m bench.formed WORKERS GUIDES [--max-time S]``.
+
+Runs the bench's clover (``bench.suite.mission_config``, seed 1) in this process
+(``world.inprocess.run_inprocess``, the swarm in one host core, one core) until every guide
+is in ``movement`` (the shape is formed and the guides set off), and prints the wall time
+to then, the simulated time, the seconds per guide state and the mean cost per robot-step
+over the whole run so far. A progress line every ``--every`` wall seconds says how many
+guides are in each state, so a run stopped early still tells how far it got. Units: s;
+steps of 0.1 s; ms of wall time per robot-step.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Any
+
+from bench import at_least
+
+MOVEMENT = "movement"
+
+
+def run(workers: int, guides: int, max_time: float, every: float = 60.0,
+        out: Any = sys.stdout) -> dict[str, Any]:
+    """Run to the formed shape (or ``max_time`` simulated s); the figures (module docs)."""
+    from bench.scenarios import Scenario
+    from bench.suite import mission_config
+    from world.inprocess import run_inprocess
+
+    cfg = mission_config(Scenario("formed", "inprocess", workers, guides), 0, 0)
+    cfg["max_time"] = float(max_time)
+    n = workers + guides
+    seen: dict[str, Any] = {"formed": False, "last": None}
+    t0 = time.perf_counter()
+
+    def progress(info: dict) -> None:
+        seen["last"] = info
+        states = info.get("states") or {}
+        # the guides' states: every key but the workers' modes (workers report none)
+        if states.get(MOVEMENT, 0) >= guides:
+            seen["formed"] = True
+        wall = time.perf_counter() - t0
+        if wall - seen.get("printed", -every) >= every:
+            seen["printed"] = wall
+            print(f"  wall {wall:7.0f} s, simulated {info['time']:7.1f} s, step {info['t']}, "
+                  f"{info['rsps']:.0f} robot-steps/s, guides: {states}", file=out, flush=True)
+
+    # progress every step: the formed shape is seen on the step it happens
+    summary = run_inprocess(cfg, progress=progress, progress_every=0.0,
+                            should_stop=lambda: seen["formed"])
+    wall = float(summary["wall_seconds"])
+    steps = int(summary["steps"])
+    return {"robots": n, "formed": seen["formed"], "wall_seconds": wall,
+            "sim_seconds": float(summary["sim_seconds"]), "steps": steps,
+            "states": summary.get("states"),
+            "ms_per_robot_step": 1e3 * wall / max(1, steps * n)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench.formed", description=__doc__.split("\n")[0])
+    ap.add_argument("workers", type=int, help="workers (>= 1)")
+    ap.add_argument("guides", type=int, help="guides (>= 1)")
+    ap.add_argument("--max-time", type=float, default=20000.0,
+                    help="simulated seconds before giving up (> 0, default 20000)")
+    ap.add_argument("--every", type=float, default=60.0,
+                    help="wall seconds between progress lines (> 0, default 60)")
+    args = ap.parse_args(argv)
+    at_least(ap, args, (("workers", "WORKERS", 1), ("guides", "GUIDES", 1)))
+    for flag, v in (("--max-time", args.max_time), ("--every", args.every)):
+        if not v > 0:
+            ap.error(f"{flag}: {v:g}; accepted: a number > 0")
+    print(f"clover {args.workers}+{args.guides} in-process, seed 1, to the formed shape "
+          f"(every guide in {MOVEMENT}):", flush=True)
+    r = run(args.workers, args.guides, args.max_time, args.every)
+    what = "formed" if r["formed"] else f"NOT formed within {args.max_time:g} simulated s"
+    print(f"{what}: wall {r['wall_seconds']:.0f} s, simulated {r['sim_seconds']:.1f} s "
+          f"({r['steps']} steps), {r['ms_per_robot_step']:.3f} ms per robot-step over the run; "
+          f"seconds per guide state: {r['states']}")
+    return 0 if r["formed"] else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
