@@ -121,7 +121,7 @@ class Guide(Script):
         self.phase = P.BIDDING
         self.since = 0.0        # time (s) the current phase began
         self.shape_targets: list = []
-        self.auction: Auction | Consensus | None = None
+        self.allocator: Auction | Consensus | None = None
         self.target: int | None = None    # index of the allocated shape target; None: stand-by
         self.follower: EdgeFollower | None = None
         self.last_err: float | None = None   # last angle error (rad) while edge following
@@ -230,7 +230,7 @@ class Guide(Script):
 
     def _start_allocation(self, robot: Robot) -> None:
         self.shape_targets = self.stages[self.stage]["targets"]
-        self.auction = None
+        self.allocator = None
         self.target = None
         self._loose_cp()
         self._set(robot, P.BIDDING)
@@ -241,22 +241,22 @@ class Guide(Script):
 
     def _bidding(self, robot: Robot) -> None:
         self._loose_cp()
-        if self.auction is None:
+        if self.allocator is None:
             if self.g["allocation"] == "consensus":
-                self.auction = Consensus(robot.id, self.ids, self.bids, self.stage,
+                self.allocator = Consensus(robot.id, self.ids, self.bids, self.stage,
                                          self.shape_targets, self.pos, self.know.get())
             else:
                 tp = target_positions(self.know.get(), self.shape_targets)
                 costs = np.hypot(*(tp - self.pos).T)
                 quiet = max(1, int(round(self.to["allocation_quiet"] / robot.dt)))
-                self.auction = Auction(robot.id, self.ids, costs.tolist(), self.bids,
+                self.allocator = Auction(robot.id, self.ids, costs.tolist(), self.bids,
                                        round_id=self.stage, quiet=quiet,
                                        eps=self.g["auction_eps"])
-        done = self.auction.step()
+        done = self.allocator.step()
         if done or robot.time - self.since > self.to["allocation"]:
-            self.target = self.auction.result()
+            self.target = self.allocator.result()
             robot.log("allocated", stage=self.stage, target=-1 if self.target is None
-                      else self.target, bids=self.auction.bids)
+                      else self.target, bids=self.allocator.bids)
             self._set(robot, P.ALLOCATED)
 
     def _allocated(self, robot: Robot) -> None:

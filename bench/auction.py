@@ -42,7 +42,7 @@ def run(workers: int, guides: int, max_steps: int, every: int = 10, after: int =
         vms = [vm for vm in every_vm if vm.robot.role == "guide"]
 
         def bids() -> int:
-            return sum(vm.script.auction.bids for vm in vms if getattr(vm.script, "auction", None))
+            return sum(vm.script.allocator.bids for vm in vms if getattr(vm.script, "allocator", None))
 
         def stored() -> int:  # versions that changed a replica, all robots
             return sum(vm.hub.stats["merges"] for vm in every_vm)

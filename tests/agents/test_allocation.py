@@ -20,13 +20,13 @@ class Bidder(Script):
         p = robot.params
         stig = robot.stigmergy(3, merge=MERGE)
         if p.get("method") == "consensus":
-            self.auction = Consensus(robot.id, p["ids"], stig, 0, p["targets"], p["xy"], (0, 0))
+            self.allocator = Consensus(robot.id, p["ids"], stig, 0, p["targets"], p["xy"], (0, 0))
         else:
-            self.auction = Auction(robot.id, p["ids"], p["costs"], stig, round_id=0,
+            self.allocator = Auction(robot.id, p["ids"], p["costs"], stig, round_id=0,
                                    quiet=p["quiet"], eps=p.get("eps", 0.01))
 
     def step(self, robot):
-        if robot.finished is None and self.auction.step():
+        if robot.finished is None and self.allocator.step():
             robot.finish("allocated")
 
 
@@ -47,7 +47,7 @@ def run_auction(xy, costs, quiet=20, max_steps=3000, loss=0.0, seed=0, eps=0.2,
                        kinematics="static")
     swarm.run(max_steps, until=lambda s: all(v.robot.finished for v in s.vms))
     assert all(v.robot.finished for v in vms), "auction did not finish"
-    return [v.script.auction.result() for v in vms], swarm
+    return [v.script.allocator.result() for v in vms], swarm
 
 
 def _case(rng, g, t, polar=False):
@@ -118,7 +118,7 @@ def test_repeated_targets_do_not_start_a_bidding_war():
     costs = np.hypot(*(xy[:, None, :] - targets[None]).transpose(2, 0, 1))
     assign, swarm = run_auction(xy, costs, quiet=30, eps=0.01)
     assert sorted(assign) == list(range(g))
-    bids = sum(v.script.auction.bids for v in swarm.vms)
+    bids = sum(v.script.allocator.bids for v in swarm.vms)
     assert bids <= 2 * g, f"{bids} bids for {g} guides"
     total = sum(costs[i, a] for i, a in enumerate(assign))
     r, c = linear_sum_assignment(costs)
@@ -148,7 +148,7 @@ def test_consensus_is_the_optimum_on_200_random_cases():
         _check_valid(assign, g, g)
         total = sum(costs[i, a] for i, a in enumerate(assign))
         assert total <= _optimum(costs) + ROUNDING * g, f"case {case}: {total} vs the optimum"
-        assert sum(v.script.auction.bids for v in swarm.vms) == g
+        assert sum(v.script.allocator.bids for v in swarm.vms) == g
 
 
 @pytest.mark.parametrize("g,t", [(6, 4), (4, 7), (1, 3), (5, 1)])
@@ -183,7 +183,7 @@ def test_consensus_gives_copies_of_a_point_in_id_order():
     costs = np.hypot(*(xy[:, None, :] - np.array(targets)[None]).transpose(2, 0, 1))
     assign, swarm = run_auction(xy, costs, method="consensus", targets=_polar(targets))
     assert sorted(assign) == list(range(g))
-    assert sum(v.script.auction.bids for v in swarm.vms) == g
+    assert sum(v.script.allocator.bids for v in swarm.vms) == g
     assert sum(costs[i, a] for i, a in enumerate(assign)) <= _optimum(costs) + ROUNDING * g
     for p in range(4):  # copies of point p: indices p, p + 4, ...; guides in id order
         holders = [i for i, a in enumerate(assign) if a % 4 == p]
@@ -206,7 +206,7 @@ def test_consensus_without_a_guide_solves_with_the_rows_held():
                        kinematics="static")
     swarm.run(200)
     assert not any(v.robot.finished for v in vms)  # still waiting for guide 103's row
-    assign = [v.script.auction.result() for v in vms]
+    assign = [v.script.allocator.result() for v in vms]
     assert len(set(assign)) == len(present) and None not in assign
     sub = costs[present]
     assert sum(sub[k, a] for k, a in enumerate(assign)) <= _optimum(sub) + ROUNDING * 5
