@@ -5,12 +5,14 @@ Runs the bench's clover (``bench.suite.mission_config``, seed 1) in this process
 is in ``movement`` (the shape is formed and the guides set off), and prints the wall time
 to then, the simulated time, the seconds per guide state and the mean cost per robot-step
 over the whole run so far. A progress line every ``--every`` wall seconds says how many
-guides are in each state, so a run stopped early still tells how far it got. Units: s;
+guides are in each state, and Ctrl-C (SIGINT, also in a background job, or SIGTERM) stops
+it at the next step with the same summary, so a run stopped early tells how far it got. Units: s;
 steps of 0.1 s; ms of wall time per robot-step.
 """
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from typing import Any
@@ -21,8 +23,9 @@ MOVEMENT = "movement"
 
 
 def run(workers: int, guides: int, max_time: float, every: float = 60.0,
-        out: Any = sys.stdout) -> dict[str, Any]:
-    """Run to the formed shape (or ``max_time`` simulated s); the figures (module docs)."""
+        out: Any = sys.stdout, stop: Any = None) -> dict[str, Any]:
+    """Run to the formed shape (or ``max_time`` simulated s, or until ``stop()`` is true);
+    the figures (module docs)."""
     from bench.scenarios import Scenario
     from bench.suite import mission_config
     from world.inprocess import run_inprocess
@@ -47,10 +50,10 @@ def run(workers: int, guides: int, max_time: float, every: float = 60.0,
 
     # progress every step: the formed shape is seen on the step it happens
     summary = run_inprocess(cfg, progress=progress, progress_every=0.0,
-                            should_stop=lambda: seen["formed"])
+                            should_stop=lambda: seen["formed"] or (stop is not None and stop()))
     wall = float(summary["wall_seconds"])
     steps = int(summary["steps"])
-    return {"robots": n, "formed": seen["formed"], "wall_seconds": wall,
+    return {"robots": n, "formed": seen["formed"], "reason": summary["reason"], "wall_seconds": wall,
             "sim_seconds": float(summary["sim_seconds"]), "steps": steps,
             "states": summary.get("states"),
             "ms_per_robot_step": 1e3 * wall / max(1, steps * n)}
@@ -71,8 +74,17 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"{flag}: {v:g}; accepted: a number > 0")
     print(f"clover {args.workers}+{args.guides} in-process, seed 1, to the formed shape "
           f"(every guide in {MOVEMENT}):", flush=True)
-    r = run(args.workers, args.guides, args.max_time, args.every)
-    what = "formed" if r["formed"] else f"NOT formed within {args.max_time:g} simulated s"
+    stopped: list[int] = []
+    # a background job inherits SIGINT ignored: handle it (and SIGTERM) here, restored after
+    before = {sig: signal.signal(sig, lambda signum, _frame: stopped.append(signum))
+              for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        r = run(args.workers, args.guides, args.max_time, args.every, stop=lambda: bool(stopped))
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
+    what = ("formed" if r["formed"] else "NOT formed: interrupted" if stopped
+            else f"NOT formed within {args.max_time:g} simulated s")
     print(f"{what}: wall {r['wall_seconds']:.0f} s, simulated {r['sim_seconds']:.1f} s "
           f"({r['steps']} steps), {r['ms_per_robot_step']:.3f} ms per robot-step over the run; "
           f"seconds per guide state: {r['states']}")

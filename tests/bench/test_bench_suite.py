@@ -231,6 +231,8 @@ def test_formed_bench_stops_on_the_step_the_shape_is_formed(capsys):
     assert r["formed"] and r["robots"] == 10 and r["steps"] > 0 and r["wall_seconds"] > 0
     assert r["states"]["shaping"] > 0 and r["states"]["movement"] <= 0.1 + 1e-9
     assert log.getvalue().startswith("  wall ")  # the first progress line
+    stopped = formed.run(6, 4, max_time=2000.0, every=1e9, out=io.StringIO(), stop=lambda: True)
+    assert not stopped["formed"] and stopped["steps"] == 0 and stopped["reason"] == "interrupted"
     assert formed.main(["6", "4", "--max-time", "5"]) == 1
     assert "NOT formed within 5 simulated s" in capsys.readouterr().out
     with pytest.raises(SystemExit):
