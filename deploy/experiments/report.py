@@ -109,6 +109,11 @@ def grid_table(results: pd.DataFrame) -> pd.DataFrame:
 #: a difference between two configurations' means is "clear" when it exceeds this many
 #: standard errors of the difference (sqrt(se_a² + se_b²), se = std / sqrt(runs))
 CLEAR_SE = 2.0
+SAME = 1e-9  # relative: means closer than this are equal (sums of 0.1 s steps differ in the last bits)
+
+
+def _same(x: float, y: float) -> bool:
+    return abs(x - y) <= SAME * max(1.0, abs(x), abs(y))
 
 
 def _series(grid: pd.DataFrame, shape: str, col: str) -> list[tuple[int, float, float]]:
@@ -128,7 +133,8 @@ def _se(row: pd.Series, col: str) -> float:
 def _clear(a: tuple, b: tuple) -> bool | None:
     """Whether means a[1] and b[1] differ by more than CLEAR_SE standard errors (None: no spread)."""
     se = math.hypot(a[2], b[2])
-    return None if not math.isfinite(se) else abs(b[1] - a[1]) > CLEAR_SE * se
+    return None if not math.isfinite(se) else (not _same(a[1], b[1])
+                                               and abs(b[1] - a[1]) > CLEAR_SE * se)
 
 
 def _all(flags: list[bool | None]) -> bool | None:
@@ -140,7 +146,8 @@ def _trend(points: list[tuple], rising: bool) -> tuple[bool | None, bool | None]
     if len(points) < 2:
         return None, None
     pairs = list(zip(points, points[1:]))
-    return (all((b[1] > a[1]) if rising else (b[1] < a[1]) for a, b in pairs),
+    return (all(not _same(a[1], b[1]) and ((b[1] > a[1]) if rising else (b[1] < a[1]))
+                for a, b in pairs),
             _all([_clear(a, b) for a, b in pairs]))
 
 
@@ -158,7 +165,8 @@ def _extreme(grid: pd.DataFrame, n: int, col: str, shape: str, lowest: bool):
         return None
     order = sorted(pts, key=lambda sh: pts[sh][1], reverse=not lowest)
     best, second = order[0], order[1]
-    return (best == shape, _clear(pts[best], pts[second]),
+    # a tie with the runner-up is not "the lowest" (or highest)
+    return (best == shape and not _same(pts[best][1], pts[second][1]), _clear(pts[best], pts[second]),
             f"N={n}: " + ", ".join(f"{sh} {pts[sh][1]:.{0 if col.startswith('time') else 2}f}"
                                    for sh in order))
 

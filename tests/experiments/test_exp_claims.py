@@ -54,3 +54,15 @@ def test_a_shape_with_one_size_leaves_the_trend_undecided():
     assert v["Dumbbell distortion falls with N"] == (None, None)
     assert v["Dumbbell distortion is the highest"] == (True, True)
     assert v["Task allocation time grows with N"][0] is None
+
+
+def test_equal_means_are_no_trend_even_without_spread():
+    """Allocation takes 3 steps at every N: 0.3 s, summed as 0.30000000000000004 in some runs;
+    with no spread at all that must not read as "grows, beyond the spread"."""
+    rows = [(sh, w, 0.3 if w == 50 else 0.1 + 0.2, mv, d) for sh, w, _a, mv, d in PAPER_LIKE]
+    assert rows[1][2] != 0.3  # the float noise the check must see through
+    v = verdicts(grid(rows, std=0.0))
+    assert v["Task allocation time grows with N"] == (False, False)
+    tie = [r for r in PAPER_LIKE if r[1] == 50]
+    tie = [(sh, w, a, 1000.0, d) for sh, w, a, _mv, d in tie]  # every shape moves 1000 s
+    assert verdicts(grid(tie, std=0.0))["The circle has the shortest movement"] == (False, False)
