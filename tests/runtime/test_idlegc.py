@@ -54,3 +54,17 @@ def test_exit_restores_a_disabled_collector_as_disabled():
         assert not gc.isenabled()
     finally:
         gc.enable()
+
+
+def test_unfreeze_on_exit_gives_the_frozen_objects_back_to_the_collector():
+    """In-process runs freeze their set-up and unfreeze on exit: a test process running
+    many swarms must not keep every earlier swarm out of the collector's reach."""
+    gc.unfreeze()
+    keep = [_Cycle() for _ in range(100)]
+    with IdleGC(unfreeze=True):
+        assert gc.get_freeze_count() >= len(keep)  # the set-up, out of every scan
+    assert gc.get_freeze_count() == 0
+    with IdleGC():  # the default (a process that exits after its loop) stays frozen
+        pass
+    assert gc.get_freeze_count() > 0
+    gc.unfreeze()
