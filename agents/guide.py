@@ -32,7 +32,7 @@ from enum import Enum
 import numpy as np
 
 from agents import GUIDES
-from agents.allocation import MERGE, Auction, Consensus, target_positions
+from agents.allocation import MERGE, Auction, Consensus, cost_matrix
 from agents.centroid import CENTROID_STIGMERGY, CentroidKnowledge
 from agents.cp import CP_STIGMERGY, put_cp
 from agents.edgefollow import EdgeFollower
@@ -246,8 +246,8 @@ class Guide(Script):
                 self.allocator = Consensus(robot.id, self.ids, self.bids, self.stage,
                                          self.shape_targets, self.pos, self.know.get())
             else:
-                tp = target_positions(self.know.get(), self.shape_targets)
-                costs = np.hypot(*(tp - self.pos).T)
+                # the costs the consensus builds, for this guide's row
+                costs = cost_matrix([[*self.pos, *self.know.get()]], self.shape_targets)[0]
                 quiet = max(1, int(round(self.to["allocation_quiet"] / robot.dt)))
                 self.allocator = Auction(robot.id, self.ids, costs.tolist(), self.bids,
                                        round_id=self.stage, quiet=quiet,
