@@ -16,7 +16,7 @@ from world.metrics import GUIDE_STATES, Recording, all_in_state_time, load_recor
 
 from . import figures
 from .runner import FAILED_FILE
-from .table import config_columns
+from .table import config_columns, write_tables
 
 TABLE_METRICS = [(f"time_{s}", s.replace("_", " ") + " (s)") for s in GUIDE_STATES] + [
     ("distortion", "Υ (m)"), ("distortion_pair", "Υ/(N−1) (m)"), ("speed", "speed (m/s)"),
@@ -265,13 +265,18 @@ def _last_line(path: Path) -> str:
 
 
 def write_report(out: Path, cp_csv: Path | None = None, title: str | None = None) -> Path:
-    """Make the figures and ``report.md`` under ``out``; returns the report's path.
+    """Make the figures and ``report.md`` under ``out``; returns the report's path. With a
+    sweep's ``runs/`` there, its tables (runs.csv, results.csv) are written again first.
 
     ``title`` defaults to "Experiment report: <the directory's name>".
     """
     out = Path(out)
     fig_dir = out / "figures"
     sections = [f"# {title or f'Experiment report: {out.name}'}", ""]
+    if (out / "runs").is_dir():
+        # the tables from every run finished by now (a sweep still running, or interrupted,
+        # last wrote them when it stopped)
+        write_tables(out)
     have_sweep = (out / "results.csv").exists() and (out / "runs.csv").exists()
     cp_csv = cp_csv or (out / "cpprop.csv")
     if not have_sweep and not cp_csv.exists():

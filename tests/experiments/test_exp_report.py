@@ -152,3 +152,17 @@ def test_left_behind_counts_workers_no_bond_chain_ties_to_the_formation(tmp_path
     (run / "run.json").write_text('{"name": "r", "params": {"mission": "m", "seed": 1}}')
     (run2 / "run.json").write_text('{"name": "r2", "params": {"mission": "m", "seed": 2}}')
     assert collect_runs(tmp_path)["left_behind"].tolist() == [1, 0]
+
+
+def test_report_counts_every_run_finished_since_the_sweep_last_wrote_its_tables(sweep_dir, tmp_path):
+    """A sweep writes runs.csv when it stops; a report made while another sweep adds runs to the
+    same dir (or after one was killed) reads the runs themselves, not the stale tables."""
+    import shutil
+
+    grown = tmp_path / "grown"
+    shutil.copytree(sweep_dir, grown)
+    stale = pd.read_csv(grown / "runs.csv")
+    stale.iloc[:5].to_csv(grown / "runs.csv", index=False)  # as if 3 runs finished after it
+    assert cli_main(["report", str(grown)]) == 0
+    assert "All 8 runs ran the same code" in (grown / "report.md").read_text()
+    assert len(pd.read_csv(grown / "runs.csv")) == 8
