@@ -11,12 +11,11 @@ the guides, so this is where a large swarm's allocation spends its time (bench/R
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 
 from agents.allocation import ALLOCATIONS
-from bench import at_least
+from bench import SWARM, at_least, swarm_parser
 
 
 def run(workers: int, guides: int, max_steps: int, every: int = 10, after: int = 0,
@@ -66,18 +65,15 @@ def run(workers: int, guides: int, max_steps: int, every: int = 10, after: int =
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench.auction", description=__doc__.split("\n")[0])
-    ap.add_argument("workers", type=int, help="workers (>= 1)")
-    ap.add_argument("guides", type=int, help="guides (>= 1)")
+    ap = swarm_parser("auction", __doc__)
     ap.add_argument("--max-steps", type=int, default=1000, help="give up after this many steps")
     ap.add_argument("--after", type=int, default=0, help="steps to run on after the auction (default 0)")
     ap.add_argument("--every", type=int, default=10, help="print a line every N steps (default 10)")
     ap.add_argument("--allocation", choices=ALLOCATIONS, default=None,
                     help="allocation method (default: the mission's, consensus)")
     args = ap.parse_args(argv)
-    at_least(ap, args, (("workers", "WORKERS", 1), ("guides", "GUIDES", 1),
-                             ("max_steps", "--max-steps", 1), ("after", "--after", 0),
-                             ("every", "--every", 1)))
+    at_least(ap, args, SWARM + (("max_steps", "--max-steps", 1), ("after", "--after", 0),
+                                ("every", "--every", 1)))
     r = run(args.workers, args.guides, args.max_steps, every=args.every, after=args.after,
             allocation=args.allocation)
     state = "every guide allocated" if r["done"] else f"still bidding after {r['steps']} steps"

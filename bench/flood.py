@@ -13,13 +13,12 @@ Units: CPU seconds and milliseconds; steps of 0.1 s.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from collections import Counter
 from typing import Any
 
-from bench import at_least
+from bench import SWARM, at_least, swarm_parser
 
 HUB_COUNTERS = ("duplicates", "digest_mismatch", "summary_mismatch", "resends")
 
@@ -94,15 +93,12 @@ def run(workers: int, guides: int, warmup: int, steps: int) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench.flood", description=__doc__.split("\n")[0])
-    ap.add_argument("workers", type=int, help="workers (>= 1)")
-    ap.add_argument("guides", type=int, help="guides (>= 1)")
+    ap = swarm_parser("flood", __doc__)
     ap.add_argument("--warmup", type=int, default=20, help="steps before the measured ones (default 20)")
     ap.add_argument("--steps", type=int, default=5, help="measured steps (default 5)")
     ap.add_argument("--top", type=int, default=8, help="stigmergy keys to list (default 8)")
     args = ap.parse_args(argv)
-    at_least(ap, args, (("workers", "WORKERS", 1), ("guides", "GUIDES", 1),
-                             ("warmup", "--warmup", 0), ("steps", "--steps", 1), ("top", "--top", 1)))
+    at_least(ap, args, SWARM + (("warmup", "--warmup", 0), ("steps", "--steps", 1), ("top", "--top", 1)))
     r = run(args.workers, args.guides, args.warmup, args.steps)
     w, s = args.warmup, args.steps
     print(f"{args.workers}+{args.guides}, steps {w}-{w + s}, per step: CPU {r['cpu_s']:.2f} s "

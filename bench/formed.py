@@ -11,13 +11,12 @@ steps of 0.1 s; ms of wall time per robot-step.
 """
 from __future__ import annotations
 
-import argparse
 import signal
 import sys
 import time
 from typing import Any
 
-from bench import at_least
+from bench import SWARM, at_least, swarm_parser
 
 MOVEMENT = "movement"
 
@@ -33,13 +32,12 @@ def run(workers: int, guides: int, max_time: float, every: float = 60.0,
     cfg = mission_config(Scenario("formed", "inprocess", workers, guides), 0, 0)
     cfg["max_time"] = float(max_time)
     n = workers + guides
-    seen: dict[str, Any] = {"formed": False, "last": None}
+    seen: dict[str, Any] = {"formed": False}
     t0 = time.perf_counter()
 
     def progress(info: dict) -> None:
-        seen["last"] = info
         states = info.get("states") or {}
-        # the guides' states: every key but the workers' modes (workers report none)
+        # states counts robots by status "state": only guides report one
         if states.get(MOVEMENT, 0) >= guides:
             seen["formed"] = True
         wall = time.perf_counter() - t0
@@ -60,15 +58,13 @@ def run(workers: int, guides: int, max_time: float, every: float = 60.0,
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench.formed", description=__doc__.split("\n")[0])
-    ap.add_argument("workers", type=int, help="workers (>= 1)")
-    ap.add_argument("guides", type=int, help="guides (>= 1)")
+    ap = swarm_parser("formed", __doc__)
     ap.add_argument("--max-time", type=float, default=20000.0,
                     help="simulated seconds before giving up (> 0, default 20000)")
     ap.add_argument("--every", type=float, default=60.0,
                     help="wall seconds between progress lines (> 0, default 60)")
     args = ap.parse_args(argv)
-    at_least(ap, args, (("workers", "WORKERS", 1), ("guides", "GUIDES", 1)))
+    at_least(ap, args, SWARM)
     for flag, v in (("--max-time", args.max_time), ("--every", args.every)):
         if not v > 0:
             ap.error(f"{flag}: {v:g}; accepted: a number > 0")

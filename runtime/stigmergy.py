@@ -632,8 +632,7 @@ class StigmergyHub:
         t = self.trickle
         if due:
             for s in self.stigs.values():
-                if s.entries:
-                    s.collect(time, self.tombstone_ttl)
+                s.collect(time, self.tombstone_ttl)
             if nbr_ids is not None and len(nbr_ids):
                 ids = set(nbr_ids.tolist())
                 if not ids <= self._nbrs:

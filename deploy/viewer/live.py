@@ -11,9 +11,9 @@ hosts' ``act/*`` answers, through a ring buffer too.
 :meth:`LiveFeed.pump`, called at the viewer's frame rate, keeps only the newest frame and turns
 it into one compact frame (``deploy.viewer.data.pack_frame``), whether or not a browser is
 connected. The seconds per guide state are timed by the status changes themselves (their
-step's time), so a state shorter than the feed's period is counted as ``world.metrics``
-counts it; the distortion since every guide is in ``movement`` is sampled at the feed's rate. A click on a robot queries its ``robot/<id>/state``
-(the VM snapshot its host serves).
+step's time), so a state shorter than the feed's period counts as ``world.metrics`` counts
+it; the distortion since every guide is in ``movement`` is sampled at the feed's rate. A
+click on a robot queries its ``robot/<id>/state`` (the VM snapshot its host serves).
 """
 from __future__ import annotations
 

@@ -65,6 +65,6 @@ def test_unfreeze_on_exit_gives_the_frozen_objects_back_to_the_collector():
         assert gc.get_freeze_count() >= len(keep)  # the set-up, out of every scan
     assert gc.get_freeze_count() == 0
     with IdleGC():  # the default (a process that exits after its loop) stays frozen
-        pass
-    assert gc.get_freeze_count() > 0
+        frozen = gc.get_freeze_count()
+    assert frozen >= len(keep) and gc.get_freeze_count() > 0  # not given back on exit
     gc.unfreeze()
