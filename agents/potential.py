@@ -20,34 +20,25 @@ def phi(x: np.ndarray | float, k: float) -> np.ndarray:
     return 0.5 * k * x * np.abs(x)
 
 
-def units(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit vectors (n, 2) toward relative positions ``xy`` (n, 2) m, and their distances (n,) m."""
-    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-    d = np.hypot(xy[:, 0], xy[:, 1])
-    safe = np.where(d > 1e-9, d, 1.0)  # a neighbour at distance 0 has no direction
-    return xy / safe[:, None], d
-
-
-def bond_terms(xy: np.ndarray, rest: np.ndarray | float, k: float) -> np.ndarray:
-    """phi(d_j − rest_j)·unit(x_j) per bonded neighbour (n, 2) m/s."""
-    u, d = units(xy)
-    return phi(d - rest, k)[:, None] * u
+def _unit(xy: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """``xy`` (n, 2) divided by its distances ``d`` (n,); a point at distance 0 has no direction."""
+    return xy / np.where(d > 1e-9, d, 1.0)[:, None]
 
 
 def _mean(v: np.ndarray) -> np.ndarray:
     return v.sum(axis=0) / len(v) if len(v) else np.zeros(2)
 
 
-def worker_command(bonds_xy: np.ndarray, bonds_rest: np.ndarray | float, guides_xy: np.ndarray,
-                   near_xy: np.ndarray, *, mode: str, law: str = "reference", k: float,
+def worker_command(xy: np.ndarray, bonded: np.ndarray, rest: np.ndarray | float,
+                   guides: np.ndarray, *, mode: str, law: str = "reference", k: float,
                    alpha: float, beta: float, rfov: float, density: float, safety: float,
                    rigid_gain: float, guide_speed: float) -> np.ndarray:
     """The worker's velocity command (m/s, own frame), before the robot's speed limit.
 
-    ``bonds_xy`` are the bonded worker neighbours (which ones depends on the mode; the caller
-    chooses) with rest distances ``bonds_rest`` (m), ``guides_xy`` the guides heard,
-    ``near_xy`` every neighbour. With w_j = phi(d_j − rest_j)·x̂_j and G = ``rigid_gain`` in
-    ``rigid`` mode, else 1:
+    ``xy`` (n, 2) are the relative positions of every neighbour heard (m); ``bonded`` selects
+    (indices or a mask) the bonded worker neighbours among them (which ones depends on the
+    mode; the caller chooses), with rest distances ``rest`` (m); ``guides`` selects the
+    guides. With w_j = phi(d_j − rest_j)·x̂_j and G = ``rigid_gain`` in ``rigid`` mode, else 1:
 
     - safety: if any neighbour is closer than ``safety``, u = Σ_{d_j < safety}
       phi(d_j − density)·x̂_j, whatever the law and mode;
@@ -58,19 +49,25 @@ def worker_command(bonds_xy: np.ndarray, bonds_rest: np.ndarray | float, guides_
     - ``law = "paper"``: the means of the paper's text: u = G·mean_j w_j, or
       G·(α·mean_j w_j + β·mean_g(−x̂_g)) with a guide within ``rfov``.
     """
-    nu, nd = units(near_xy)
-    close = nd < safety
+    # the distances once for every neighbour; each term takes its rows
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    d = np.hypot(xy[:, 0], xy[:, 1])
+    close = d < safety
     if close.any():
-        return (phi(nd[close] - density, k)[:, None] * nu[close]).sum(axis=0)
+        dc = d[close]
+        return (phi(dc - density, k)[:, None] * _unit(xy[close], dc)).sum(axis=0)
     gain = rigid_gain if mode == "rigid" else 1.0
-    w = bond_terms(bonds_xy, bonds_rest, k)
-    gu, gd = units(guides_xy)
+    bd = d[bonded]
+    w = phi(bd - rest, k)[:, None] * _unit(xy[bonded], bd)
+    gd = d[guides]
     near = gd < rfov
     if not near.any():
         return gain * (w.sum(axis=0) if law == "reference" else _mean(w))
+    gd = gd[near]
+    gu = _unit(xy[guides][near], gd)
     if law == "reference":
-        length = gd[near] if mode == "shape" else np.full(int(near.sum()), guide_speed)
-        flee = -(length[:, None] * gu[near]).sum(axis=0)
+        length = gd if mode == "shape" else np.full(len(gd), guide_speed)
+        flee = -(length[:, None] * gu).sum(axis=0)
     else:
-        flee = -_mean(gu[near])
+        flee = -_mean(gu)
     return gain * (alpha * _mean(w) + beta * flee)

@@ -6,6 +6,7 @@ for more than ``max_age`` steps is no longer counted.
 """
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -21,15 +22,19 @@ class GuideTracker:
         self.robot = robot
         self.max_age = max_age
         self.heard: dict[int, tuple[str, int]] = {}   # id -> (phase, step heard)
-        self._lut = np.zeros(1, dtype=bool)  # lut[id]: a guide heard lately, as of _lut_step
-        self._fresh: list[int] = []          # the ids set in _lut
-        self._lut_step: int | None = None
+        self._lut = np.zeros(1, dtype=bool)  # lut[id]: a guide heard lately
+        self._fresh: set[int] = set()        # the ids set in _lut
+        # _lut holds until a guide not in it is heard or the step its oldest entry expires
+        self._stale = True
+        self._expiry: float = 0
         robot.neighbors.listen(TOPIC, self._on)
 
     def _on(self, _topic: object, value: Any, sender: int) -> None:
         if isinstance(value, str):
-            self.heard[int(sender)] = (value, self.robot.step_count)
-            self._lut_step = None
+            rid = int(sender)
+            self.heard[rid] = (value, self.robot.step_count)
+            if rid not in self._fresh:
+                self._stale = True
 
     def announce(self, phase: str) -> None:
         """Broadcast this guide's phase (call once per step)."""
@@ -43,14 +48,16 @@ class GuideTracker:
     def mask(self, ids: np.ndarray) -> np.ndarray:
         """Boolean mask of ``ids`` (robot ids, >= 0) that are guides heard lately."""
         # a few dozen guides against hundreds of neighbours: one table lookup, no Python loop;
-        # the table is rebuilt only when the set of guides heard lately changes
+        # the table is rebuilt only when the set of guides heard lately may have changed
         now = self.robot.step_count
-        if self._lut_step != now:
-            fresh = [i for i, (_, s) in self.heard.items() if now - s <= self.max_age and i >= 0]
-            if fresh != self._fresh:
-                self._fresh = fresh
+        if self._stale or now >= self._expiry:
+            fresh = {i: s for i, (_, s) in self.heard.items() if now - s <= self.max_age and i >= 0}
+            if fresh.keys() != self._fresh:
+                self._fresh = set(fresh)
                 # one False past the largest guide id: ids beyond it are clipped onto it
                 self._lut = np.zeros(max(fresh) + 2 if fresh else 1, dtype=bool)
-                self._lut[fresh] = True
-            self._lut_step = now
+                self._lut[list(fresh)] = True
+            # entries are only ever heard again (newer), so the oldest bounds the next expiry
+            self._expiry = min(fresh.values()) + self.max_age + 1 if fresh else math.inf
+            self._stale = False
         return self._lut.take(ids, mode="clip")

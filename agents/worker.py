@@ -78,34 +78,36 @@ class Worker(Script):
         ids, dist, _ = nb.arrays()
         xy = nb.xy()
         is_guide = self.guides.mask(ids)
-        wid, wd, wxy = ids[~is_guide], dist[~is_guide].astype(float), xy[~is_guide]
+        # masks over every neighbour's row (not index arrays: cheaper at a few hundred rows)
+        d = dist.astype(float)
         reach = float(cp["fov"]) + p["fov_margin"]
         density = float(cp["density"])
+        within = ~is_guide & (d < reach)  # the worker neighbours within reach
         mode = cp["mode"]
         if mode != self.mode:
             if mode in ("shape", "rigid"):
-                within = wd < reach
-                self.table = BondTable(wid[within], wd[within])
+                self.table = BondTable(ids[within], d[within])
             self.mode = mode
         # what the viewer colours a worker by (sent only when it changes)
         robot.status["mode"] = mode
         robot.status["guide_in_sight"] = bool(is_guide.any())
         rest: np.ndarray | float = density
         if mode == "loose":
-            bond = wd < reach
+            bond = within
         else:
-            known, stored = self.table.lookup(wid)
+            # a robot heard as a guide is never bonded, even if the table holds its id
+            known, stored = self.table.lookup(ids)
             if mode == "shape":
                 if p["shape_table"] == "grow":
-                    new = ~known & (wd < reach)
+                    new = ~known & within
                     if new.any():
-                        self.table = self.table.joined(wid[new], wd[new])
+                        self.table = self.table.joined(ids[new], d[new])
                         known = known | new
-                bond = known & (wd < reach)
+                bond = known & within
             else:  # rigid: every stored neighbour heard, at its stored distance
-                bond = known
+                bond = known & ~is_guide
                 rest = stored[bond]
-        v = worker_command(wxy[bond], rest, xy[is_guide], xy, mode=mode, law=p["law"],
+        v = worker_command(xy, bond, rest, is_guide, mode=mode, law=p["law"],
                            k=p["k"], alpha=p["alpha"], beta=p["beta"], rfov=float(cp["rfov"]),
                            density=density, safety=p["safety"], rigid_gain=p["rigid_gain"],
                            guide_speed=p["guide_speed"])

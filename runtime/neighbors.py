@@ -28,6 +28,17 @@ if TYPE_CHECKING:
 
 Listener = Callable[[Hashable, Any, int], None]
 
+
+def relative_xy(dist: np.ndarray, azi: np.ndarray) -> np.ndarray:
+    """Relative positions (k, 2) m, robot frame, of range ``dist`` (m) and bearing ``azi``
+    (rad); read-only. A host computes its robots' tables in one call (the same values, row by
+    row, as one robot's)."""
+    out = np.empty((len(azi), 2))
+    np.multiply(dist, np.cos(azi), out=out[:, 0])
+    np.multiply(dist, np.sin(azi), out=out[:, 1])
+    out.flags.writeable = False
+    return out
+
 _EMPTY_I = np.zeros(0, dtype=np.int32)
 _EMPTY_F = np.zeros(0, dtype=np.float32)
 
@@ -71,15 +82,9 @@ class NeighborView:
     def xy(self) -> np.ndarray:
         """Relative positions, float64[k, 2] in m, robot frame (computed once per step,
         read-only)."""
-        out = self._xy
-        if out is None:
-            a = self._azi
-            out = np.empty((len(a), 2))
-            np.multiply(self._dist, np.cos(a), out=out[:, 0])
-            np.multiply(self._dist, np.sin(a), out=out[:, 1])
-            out.flags.writeable = False
-            self._xy = out
-        return out
+        if self._xy is None:
+            self._xy = relative_xy(self._dist, self._azi)
+        return self._xy
 
     def count(self) -> int:
         """Number of neighbours."""
@@ -155,13 +160,15 @@ class Neighbors(NeighborView):
 
     # -- the VM's side (runtime/vm.py calls these; scripts do not) --
 
-    def vm_refresh(self, ids: np.ndarray, dist: np.ndarray, azi: np.ndarray) -> None:
-        """This step's table: ``ids`` int32[k], ``dist`` m, ``azi`` rad (robot frame)."""
+    def vm_refresh(self, ids: np.ndarray, dist: np.ndarray, azi: np.ndarray,
+                   xy: np.ndarray | None = None) -> None:
+        """This step's table: ``ids`` int32[k], ``dist`` m, ``azi`` rad (robot frame), and
+        ``xy`` (``relative_xy``'s rows for them) if the caller has it."""
         self._ids = ids
         self._dist = dist
         self._azi = azi
         self._index = None
-        self._xy = None
+        self._xy = xy
 
     def broadcast(self, topic: int | str, value: Any) -> None:
         """Send ``value`` (msgpack-able) on ``topic`` to every robot in range, once.

@@ -97,6 +97,8 @@ class TickIn:
     nbr_azi: np.ndarray                          # float32[k], rad, robot frame
     inbox: list[bytes] = field(default_factory=list)   # raw packets, by sender id
     dead: list[int] = field(default_factory=list)      # robots known lost
+    nbr_xy: np.ndarray | None = None             # float64[k, 2] m, robot frame, read-only:
+                                                 # dist·(cos, sin)(azi), if the host has it
 
 
 @dataclass(slots=True)
@@ -198,7 +200,7 @@ class VM:
         p = t.pose
         r.vm_begin(step, t.time, Pose(float(p[0]), float(p[1]), float(p[2]))
                    if self.localization and p is not None else None)
-        self.neighbors.vm_refresh(t.nbr_ids, t.nbr_dist, t.nbr_azi)
+        self.neighbors.vm_refresh(t.nbr_ids, t.nbr_dist, t.nbr_azi, t.nbr_xy)
         if t.dead:
             forget = self.swarms.table.forget
             for d in t.dead:

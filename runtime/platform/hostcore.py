@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from runtime.medium import Medium
+from runtime.neighbors import relative_xy
 from runtime.platform.wire import ActBatch, StateBatch, TickBatch
 
 
@@ -199,6 +200,7 @@ class HostCore:
         heard = tick.inbox_idx.tolist()
         pkts = tick.packets
         nbr_ids, nbr_dist, nbr_azi = tick.nbr_ids, tick.nbr_dist, tick.nbr_azi
+        nbr_xy = relative_xy(nbr_dist, nbr_azi)  # one call for the host, not one per robot
         t, time = tick.t, tick.time
         isnan = math.isnan
         for k, vm in enumerate(self.vms):
@@ -206,7 +208,7 @@ class HostCore:
             a, b = no[k], no[k + 1]
             tin = TickIn(t, time, None if isnan(p[0]) else (p[0], p[1], p[2]),
                          nbr_ids[a:b], nbr_dist[a:b], nbr_azi[a:b],
-                         [pkts[j] for j in heard[io[k]:io[k + 1]]], dead)
+                         [pkts[j] for j in heard[io[k]:io[k + 1]]], dead, nbr_xy[a:b])
             try:
                 out = vm.tick(tin)
             except Exception:  # a VM bug: report it, command zero, keep the others going

@@ -32,3 +32,18 @@ def test_mask_marks_guides_heard_lately_and_forgets_silent_ones():
     robot.step_count = 4                                     # 3 and 7 silent for 4 steps
     assert tracker.mask(ids).tolist() == [False, False, False, False, True]
     assert tracker.mask(np.zeros(0, dtype=np.int64)).shape == (0,)
+
+
+def test_a_guide_heard_again_stays_marked_past_its_first_expiry():
+    robot = _Robot()
+    tracker = GuideTracker(robot, max_age=3)
+    ids = np.array([2, 5], dtype=np.int64)
+    robot.neighbors.fn(TOPIC, "edge", 5)
+    assert tracker.mask(ids).tolist() == [False, True]       # heard at 0: lately until 3
+    robot.step_count = 3
+    robot.neighbors.fn(TOPIC, "edge", 5)                     # again: lately until 6
+    for step, marked in ((5, True), (6, True), (7, False)):
+        robot.step_count = step
+        assert tracker.mask(ids).tolist() == [False, marked], step
+    robot.neighbors.fn(TOPIC, "edge", 2)                     # a new one, at once
+    assert tracker.mask(ids).tolist() == [True, False]

@@ -14,7 +14,6 @@ NONE = np.zeros((0, 2))
 # each, toward them) and one guide 0.5 m away along +x
 BONDS = np.array([[1.0, 0.0], [0.0, 1.0]])
 GUIDE = np.array([[0.5, 0.0]])
-EVERYONE = np.vstack([BONDS, GUIDE])
 
 
 def test_phi_is_a_signed_harmonic():
@@ -23,18 +22,23 @@ def test_phi_is_a_signed_harmonic():
     assert phi(0.0, 2.0) == 0.0
 
 
-def law(mode, guides=GUIDE, near=EVERYONE, bonds=BONDS, **kw):
-    return worker_command(bonds, 0.7, guides, near, mode=mode, **{**LAW, **kw})
+def law(mode, guides=GUIDE, others=NONE, bonds=BONDS, **kw):
+    """The command with ``bonds`` bonded, ``guides`` the guides and ``others`` other neighbours."""
+    xy = np.vstack([bonds, guides, others])
+    bonded = np.arange(len(bonds))
+    is_guide = np.zeros(len(xy), bool)
+    is_guide[len(bonds):len(bonds) + len(guides)] = True
+    return worker_command(xy, bonded, 0.7, is_guide, mode=mode, **{**LAW, **kw})
 
 
 def test_no_guide_near_the_bonds_add_up():
     # reference: the sum of the bond terms, 0.09 m/s toward each neighbour
-    assert law("loose", guides=NONE, near=BONDS) == pytest.approx([0.09, 0.09])
+    assert law("loose", guides=NONE) == pytest.approx([0.09, 0.09])
     # a guide beyond rfov (0.8 m) is no guide near
     far = np.array([[0.9, 0.0]])
-    assert law("loose", guides=far, near=np.vstack([BONDS, far])) == pytest.approx([0.09, 0.09])
+    assert law("loose", guides=far) == pytest.approx([0.09, 0.09])
     # the paper's text: their mean
-    assert law("loose", guides=NONE, near=BONDS, law="paper") == pytest.approx([0.045, 0.045])
+    assert law("loose", guides=NONE, law="paper") == pytest.approx([0.045, 0.045])
 
 
 def test_a_guide_near_loose_nudges_at_one_centimetre_per_second():
@@ -49,7 +53,7 @@ def test_a_guide_near_in_shape_mode_pushes_by_its_distance():
 
 def test_rigid_multiplies_the_whole_command_by_five():
     assert law("rigid") == pytest.approx([5 * (0.0045 - 0.009), 5 * 0.0045])
-    assert law("rigid", guides=NONE, near=BONDS) == pytest.approx([0.45, 0.45])
+    assert law("rigid", guides=NONE) == pytest.approx([0.45, 0.45])
 
 
 def test_the_paper_variant_pushes_away_by_the_mean_unit_vector():
@@ -60,9 +64,8 @@ def test_a_neighbour_inside_the_safety_distance_replaces_the_command():
     # a worker 0.2 m ahead: phi(0.2 - 0.7) = -0.25 m/s, away from it; a guide 0.25 m to the
     # right: phi(-0.45) = -0.2025 m/s, away from it; the sum, in every mode
     guide = np.array([[0.0, -0.25]])
-    near = np.vstack([BONDS, [[0.2, 0.0]], guide])
     for mode in ("loose", "shape", "rigid"):
-        assert law(mode, guides=guide, near=near) == pytest.approx([-0.25, 0.2025])
+        assert law(mode, guides=guide, others=np.array([[0.2, 0.0]])) == pytest.approx([-0.25, 0.2025])
 
 
 class CPWriter(Script):
