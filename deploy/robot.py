@@ -254,8 +254,7 @@ class _Loop:
         every = max(1, int(round(opts.status_every / dt)))
         gone_since: float | None = None
         while not self.stopping.is_set():
-            wait = clock.start_time() - _time.monotonic()
-            if wait > 0 and self.stopping.wait(wait):
+            if clock.wait(self.stopping):
                 break
             now = _time.monotonic()
             if self._ended():
@@ -304,12 +303,9 @@ class _Loop:
         act.pkt = [None]  # the bridge relays nothing: the beacon carried the packet
         if report:
             act.status = [dict(self.vm.robot.status)]
-        deadline = clock.deadline()
-        missed = clock.finish(_time.monotonic())
-        if missed:
-            act.events.append([rid, "deadline_missed", {
-                "missed": missed, "total": clock.missed, "periods": clock.periods,
-                "late": round(_time.monotonic() - deadline, 6), "period": k}])
+        late = clock.close(_time.monotonic())
+        if late is not None:
+            act.events.append([rid, "deadline_missed", late])
         self.tx.put(self.act_key, self.sealer.seal("act", wire.encode_act(act)))
         if report:
             st = self.vm.robot.status.get("state", "-")

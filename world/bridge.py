@@ -131,8 +131,7 @@ class BridgeWorld(RealtimeWorld):
         last = t0
         shown = 0.0
         while not self.stopping.is_set():
-            wait = clock.start_time() - _time.monotonic()
-            if wait > 0 and self.stopping.wait(wait):
+            if clock.wait(self.stopping):
                 break
             now = _time.monotonic()
             self._events()

@@ -151,8 +151,7 @@ class RealtimeWorld(WorldProcess):
         while not self.stopping.is_set():
             # Period k starts with step k: physics to t = k dt, ticks out; done
             # before period k + 1 starts, or it is a late period.
-            wait = clock.start_time() - _time.monotonic()
-            if wait > 0 and self.stopping.wait(wait):
+            if clock.wait(self.stopping):
                 break
             now = _time.monotonic()
             self._events()

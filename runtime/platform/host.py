@@ -236,9 +236,7 @@ def _realtime_loop(core: HostCore, inbox: _Ticks, ticks, put,  # noqa: ANN001
     pending = [first]
     ids = core.ids.tolist()
     while not stopping.is_set():
-        wait = clock.start_time() - _time.monotonic()
-        if wait > 0:
-            _time.sleep(wait)  # cheaper than an Event wait; a stop waits at most one period
+        clock.wait()  # a stop waits at most one period
         while (data := ticks.try_recv()) is not None:
             if not data:
                 continue  # a wake (stop) or an empty sample
@@ -256,14 +254,9 @@ def _realtime_loop(core: HostCore, inbox: _Ticks, ticks, put,  # noqa: ANN001
         with lock:
             act = core.step(tick)
         data = inbox.answer(act)
-        deadline = clock.deadline()
-        missed = clock.finish(_time.monotonic())
-        if missed:
-            late = round(_time.monotonic() - deadline, 6)
-            events = [[rid, "deadline_missed", {"missed": missed, "total": clock.missed,
-                                                "periods": clock.periods, "late": late,
-                                                "period": k}] for rid in ids]
-            act.events.extend(events)
+        late = clock.close(_time.monotonic())
+        if late is not None:
+            act.events.extend([rid, "deadline_missed", dict(late)] for rid in ids)
             data = inbox.answer(act)
         put(data)
 

@@ -14,6 +14,10 @@ without a step completed in time.
 """
 from __future__ import annotations
 
+import threading
+import time as _time
+from typing import Any
+
 import numpy as np
 
 from runtime.platform.wire import TickBatch
@@ -46,6 +50,27 @@ class PeriodClock:
     def periods(self) -> int:
         """Periods elapsed so far (stepped or missed)."""
         return self.k
+
+    def wait(self, stop: threading.Event | None = None) -> bool:
+        """Wait until period ``k`` starts (``time.sleep``, or on ``stop`` so that setting it
+        wakes the wait); True if ``stop`` is set."""
+        wait = self.start_time() - _time.monotonic()
+        if stop is None:
+            if wait > 0:
+                _time.sleep(wait)  # cheaper than an Event wait where a stop can wait a period
+            return False
+        return stop.wait(wait) if wait > 0 else stop.is_set()
+
+    def close(self, end: float) -> dict[str, Any] | None:
+        """:meth:`finish` the step of period ``k`` that ended at ``end``; the fields of its
+        ``deadline_missed`` event if it missed (``missed`` this time, ``total``, ``periods``,
+        ``late`` s past the deadline, ``period``), else None."""
+        k, deadline = self.k, self.deadline()
+        missed = self.finish(end)
+        if not missed:
+            return None
+        return {"missed": missed, "total": self.missed, "periods": self.periods,
+                "late": round(end - deadline, 6), "period": k}
 
     def finish(self, end: float) -> int:
         """The step of period ``k`` ended at ``end``; advance; returns the misses it caused

@@ -1,4 +1,7 @@
 """The real-time clock's transport-free parts: deadline accounting and delivery merging."""
+import threading
+import time
+
 import numpy as np
 import pytest
 
@@ -25,6 +28,29 @@ def test_a_late_step_misses_its_deadline_and_the_skipped_periods():
     assert c.finish(0.61) == 1  # period 5 ended just after 0.6: one miss, no skip
     with pytest.raises(ValueError, match="period"):
         PeriodClock(0.0, 0.0)
+
+
+def test_close_gives_the_deadline_missed_fields_of_a_late_step():
+    c = PeriodClock(0.1, 0.0)
+    assert c.close(0.05) is None                                  # period 0 on time
+    late = c.close(0.43)                                          # period 1, 0.23 s late
+    assert late == {"missed": 3, "total": 3, "periods": 4, "late": pytest.approx(0.23),
+                    "period": 1}
+    assert c.close(0.45) is None and c.missed == 3
+
+
+def test_wait_returns_at_the_period_start_or_when_stopped():
+    now = time.monotonic()
+    c = PeriodClock(0.05, now)
+    c.finish(now)                                                 # period 1 starts at now + 0.05
+    assert c.wait() is False and time.monotonic() >= c.start_time()
+    stop = threading.Event()
+    c = PeriodClock(60.0, time.monotonic())
+    c.finish(time.monotonic())                                    # period 1: a minute away
+    threading.Timer(0.05, stop.set).start()
+    t0 = time.monotonic()
+    assert c.wait(stop) is True and time.monotonic() - t0 < 30.0  # woken by the stop
+    assert PeriodClock(60.0, 0.0).wait(stop) is True              # already set, already due
 
 
 def _tick(t, inbox, pose_x):
