@@ -12,8 +12,10 @@ hosts' ``act/*`` answers, through a ring buffer too.
 it into one compact frame (``deploy.viewer.data.pack_frame``), whether or not a browser is
 connected. The seconds per guide state are timed by the status changes themselves (their
 step's time), so a state shorter than the feed's period counts as ``world.metrics`` counts
-it; the distortion since every guide is in ``movement`` is sampled at the feed's rate. A
-click on a robot queries its ``robot/<id>/state`` (the VM snapshot its host serves).
+it. t_s, when every guide is in ``movement``, is that status change's time too; the
+distortion since then is measured from the first frame at or after t_s to the newest (frames
+are what the feed has of the workers' positions). A click on a robot queries its
+``robot/<id>/state`` (the VM snapshot its host serves).
 """
 from __future__ import annotations
 
@@ -127,7 +129,7 @@ class LiveFeed:
         self._acc_time: float | None = None
         self.dt = float(self.config["dt"]) if isinstance(self.config.get("dt"), (int, float)) else None
         self.t_s: float | None = None
-        self._xy_s: np.ndarray | None = None  # the workers at t_s
+        self._xy_s: np.ndarray | None = None  # the workers at the first frame from t_s on
         self.version = 0  # bumped when labels, roles or progress change (meta re-sent)
         self._frames = transport.latest(keys.view(run), 1)
         # Statuses and events: from the world's events.jsonl when the out dir is here (it has
@@ -168,6 +170,12 @@ class LiveFeed:
             self.version += 1
         if guide:
             self._present = self._guide_states()
+            if time is not None and self.t_s is None and self._all_moving():
+                self.t_s = time
+
+    def _all_moving(self) -> bool:
+        labels = [label_of(self.status.get(i, {})) for i, r in self.roles.items() if r == "guide"]
+        return bool(labels) and all(lab == "movement" for lab in labels)
 
     def _guide_states(self) -> set[str]:
         labels = (label_of(self.status.get(i, {})) for i, r in self.roles.items() if r == "guide")
@@ -245,11 +253,11 @@ class LiveFeed:
             return pack_frame(state.t, state.time, state.ids, state.xy, state.theta, codes)
 
     def _mark_t_s(self, time: float, ids: list[int], xy: np.ndarray) -> None:
-        """t_s and the workers then, at the first frame with every guide in ``movement``."""
-        guides = [i for i in ids if self.roles.get(i) == "guide"]
-        labels = [label_of(self.status.get(i, {})) for i in guides]
-        if self.t_s is None and guides and all(lab == "movement" for lab in labels):
+        """The workers at the first frame at or after t_s (t_s is this frame's time when the
+        status changes' times are not known, as for a snapshot's)."""
+        if self.t_s is None and self._all_moving():
             self.t_s = time
+        if self.t_s is not None and self._xy_s is None and time >= self.t_s - 1e-9:
             self._xy_s = xy[self._workers(ids)].copy()
 
     def _workers(self, ids: list[int]) -> np.ndarray:

@@ -167,9 +167,14 @@ def test_state_seconds_are_timed_by_the_status_changes(tmp_path):
             for r in (1, 2):
                 f.write(json.dumps({"step": 12, "time": 1.2, "robot": r, "kind": "status",
                                     "state": "movement"}) + "\n")
+        pub.put(keys.view(RUN), _state(11))  # a frame from before the change, read after it
+        _pump_until(feed, lambda f: f is not None)
+        fig = feed.figures()
+        assert fig["t_s"] == 1.2 and fig["distortion"] is None  # no frame from t_s on yet
         pub.put(keys.view(RUN), _state(15))
         _pump_until(feed, lambda f: f is not None)
         fig = feed.figures()
         assert fig["state_seconds"] == {"task_allocation": 0.3, "shaping": 1.0, "movement": 0.3}
-        assert fig["t_s"] == 1.5  # the first frame with every guide in movement
+        assert fig["t_s"] == 1.2  # the status change, not the frame that showed it
+        assert fig["distortion"] == 0.0  # from the first frame at or after t_s: this one
         feed.close()
