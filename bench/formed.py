@@ -6,11 +6,13 @@ is in ``movement`` (the shape is formed and the guides set off), and prints the 
 to then, the simulated time, the seconds per guide state and the mean cost per robot-step
 over the whole run so far. A progress line every ``--every`` wall seconds says how many
 guides are in each state, and Ctrl-C (SIGINT, also in a background job, or SIGTERM) stops
-it at the next step with the same summary, so a run stopped early tells how far it got. Units: s;
-steps of 0.1 s; ms of wall time per robot-step.
+it at the next step with the same summary, so a run stopped early tells how far it got.
+``--json FILE`` writes the figures with the machine and versions (``world.environment``), as
+the other bench records. Units: s; steps of 0.1 s; ms of wall time per robot-step.
 """
 from __future__ import annotations
 
+import json
 import signal
 import sys
 import time
@@ -22,13 +24,14 @@ MOVEMENT = "movement"
 
 
 def run(workers: int, guides: int, max_time: float, every: float = 60.0,
-        out: Any = sys.stdout, stop: Any = None) -> dict[str, Any]:
+        out: Any = None, stop: Any = None) -> dict[str, Any]:
     """Run to the formed shape (or ``max_time`` simulated s, or until ``stop()`` is true);
-    the figures (module docs)."""
+    the figures (module docs). Progress lines go to ``out`` (default: stdout at the call)."""
     from bench.scenarios import Scenario
     from bench.suite import mission_config
     from world.inprocess import run_inprocess
 
+    out = sys.stdout if out is None else out
     cfg = mission_config(Scenario("formed", "inprocess", workers, guides), 0, 0)
     cfg["max_time"] = float(max_time)
     n = workers + guides
@@ -63,6 +66,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="simulated seconds before giving up (> 0, default 20000)")
     ap.add_argument("--every", type=float, default=60.0,
                     help="wall seconds between progress lines (> 0, default 60)")
+    ap.add_argument("--json", metavar="FILE", help="write the figures and the machine here")
     args = ap.parse_args(argv)
     at_least(ap, args, SWARM)
     for flag, v in (("--max-time", args.max_time), ("--every", args.every)):
@@ -84,6 +88,15 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{what}: wall {r['wall_seconds']:.0f} s, simulated {r['sim_seconds']:.1f} s "
           f"({r['steps']} steps), {r['ms_per_robot_step']:.3f} ms per robot-step over the run; "
           f"seconds per guide state: {r['states']}")
+    if args.json:
+        from world.environment import environment
+
+        record = {"scenario": f"formed-{args.workers}+{args.guides}", "workers": args.workers,
+                  "guides": args.guides, "seed": 1, "interrupted": bool(stopped), **r,
+                  "environment": environment()}
+        with open(args.json, "w") as f:
+            json.dump(record, f, indent=1)
+        print(f"record: {args.json}")
     return 0 if r["formed"] else 1
 
 

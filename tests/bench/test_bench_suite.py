@@ -238,3 +238,15 @@ def test_formed_bench_stops_on_the_step_the_shape_is_formed(capsys):
     with pytest.raises(SystemExit):
         formed.main(["6", "4", "--every", "0"])
     assert "--every: 0; accepted: a number > 0" in capsys.readouterr().err
+
+
+def test_formed_bench_record_carries_the_machine(tmp_path):
+    import json
+
+    from bench import formed
+
+    path = tmp_path / "formed.json"
+    assert formed.main(["6", "4", "--max-time", "5", "--json", str(path)]) == 1
+    rec = json.loads(path.read_text())
+    assert rec["scenario"] == "formed-6+4" and rec["formed"] is False and rec["steps"] == 50
+    assert rec["environment"]["cores"] >= 1 and rec["environment"]["python"]
