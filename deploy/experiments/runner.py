@@ -94,7 +94,12 @@ def _run_one(runner: str, spec: RunSpec, run_dir: Path) -> dict[str, Any]:
 
 
 def _child(runner: str, spec: RunSpec, run_dir: Path, results: Any) -> None:
-    results.put((spec.name, _run_one(runner, spec, run_dir)))
+    try:
+        results.put((spec.name, _run_one(runner, spec, run_dir)))
+    except KeyboardInterrupt:
+        # Ctrl-C reaches the whole process group: the run has recorded what it had (its
+        # summary says interrupted) and the parent reports the interruption; no traceback
+        sys.exit(130)
 
 
 def _run_parallel(runner: str, todo: list[RunSpec], runs_dir: Path, jobs: int):
