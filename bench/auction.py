@@ -35,8 +35,6 @@ def run(workers: int, guides: int, max_steps: int, every: int = 10, after: int =
                 r["params"]["guide"] = {**r["params"].get("guide", {}), "allocation": allocation}
     cfg = resolve(raw)
     with inprocess_swarm(cfg) as (core, hosts, _):
-        for h in hosts.values():
-            h.start()
         every_vm = [vm for h in hosts.values() for vm in h.vms]
         vms = [vm for vm in every_vm if vm.robot.role == "guide"]
 

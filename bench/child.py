@@ -71,7 +71,7 @@ def _inprocess(config: dict, warmup: int, steps: int,
 
     ``on_measure()`` (for profilers) is called when the measured steps begin."""
     from runtime.platform import wire
-    from runtime.platform.idlegc import IdleGC
+    from runtime.platform.idlegc import collect_due
     from world.config import resolve
     from world.inprocess import inprocess_swarm
 
@@ -86,46 +86,44 @@ def _inprocess(config: dict, warmup: int, steps: int,
             h.medium.routes = _Timed(h.medium.routes, acc, "medium")
             for vm in h.vms:
                 vm.tick = _Timed(vm.tick, acc, "vm")
-            h.start()
         startup = time.perf_counter() - t_begin
         world = host = codec = 0.0
         reason = "steps"
         done = 0
         t0 = time.perf_counter()
-        with IdleGC(unfreeze=True) as idle:  # as world.inprocess.run_inprocess
-            for step in range(warmup + steps):
-                if step == warmup:
-                    world = host = codec = 0.0
-                    for k in acc:
-                        acc[k] = 0.0
-                    if on_measure is not None:
-                        on_measure()
-                    t0 = time.perf_counter()
-                end = core.finished()
-                if end is not None:
-                    reason = end[1]
-                    break
-                a = time.perf_counter()
-                state = core.state()
-                b = time.perf_counter()
-                state = wire.decode_state(wire.encode_state(state))
-                codec += time.perf_counter() - b
-                world += b - a
-                acts = {}
-                for name in core.live_hosts():
-                    c1 = time.perf_counter()
-                    act = hosts[name].step(hosts[name].view(state))
-                    c2 = time.perf_counter()
-                    acts[name] = wire.decode_act(wire.encode_act(act))
-                    c3 = time.perf_counter()
-                    codec += c3 - c2
-                    host += c2 - c1
-                d = time.perf_counter()
-                core.apply(acts)
-                world += time.perf_counter() - d
-                idle.collect()  # between steps: in loop_rest
-                if step >= warmup:
-                    done += 1
+        for step in range(warmup + steps):
+            if step == warmup:
+                world = host = codec = 0.0
+                for k in acc:
+                    acc[k] = 0.0
+                if on_measure is not None:
+                    on_measure()
+                t0 = time.perf_counter()
+            end = core.finished()
+            if end is not None:
+                reason = end[1]
+                break
+            a = time.perf_counter()
+            state = core.state()
+            b = time.perf_counter()
+            state = wire.decode_state(wire.encode_state(state))
+            codec += time.perf_counter() - b
+            world += b - a
+            acts = {}
+            for name in core.live_hosts():
+                c1 = time.perf_counter()
+                act = hosts[name].step(hosts[name].view(state))
+                c2 = time.perf_counter()
+                acts[name] = wire.decode_act(wire.encode_act(act))
+                c3 = time.perf_counter()
+                codec += c3 - c2
+                host += c2 - c1
+            d = time.perf_counter()
+            core.apply(acts)
+            world += time.perf_counter() - d
+            collect_due()  # between steps, as lockstep: in loop_rest
+            if step >= warmup:
+                done += 1
         seconds = time.perf_counter() - t0
         pss_end = pss_kib(os.getpid())  # before the VMs are torn down
     parts = {

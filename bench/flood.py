@@ -60,8 +60,6 @@ def run(workers: int, guides: int, warmup: int, steps: int) -> dict[str, Any]:
     stigmergy.Stigmergy.merge, packet.Outbox.build = counted_merge, counted_build
     try:
         with inprocess_swarm(cfg) as (core, hosts, _):
-            for h in hosts.values():
-                h.start()
             vms = [vm for h in hosts.values() for vm in h.vms]
             for _ in range(warmup):
                 lockstep(core, hosts)

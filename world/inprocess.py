@@ -20,7 +20,7 @@ from contextlib import contextmanager
 from typing import Callable, Iterator
 
 from runtime.platform import wire
-from runtime.platform.idlegc import IdleGC
+from runtime.platform.idlegc import IdleGC, collect_due
 from runtime.platform.hostcore import HostCore
 from runtime.medium import Medium
 from world.config import resolve
@@ -45,28 +45,34 @@ def inprocess_hosts(cfg: dict, split_hosts: bool = False) -> tuple[dict, dict[st
 
 def lockstep(core: WorldCore, hosts: dict[str, HostCore]) -> None:
     """One control step: the world's state and every live host's act through the wire codec,
-    as over zenoh."""
+    as over zenoh; then the garbage collection due, between two steps (``collect_due``)."""
     state = wire.decode_state(wire.encode_state(core.state()))
     acts = {}
     for name in core.live_hosts():
         acts[name] = wire.decode_act(wire.encode_act(hosts[name].step(hosts[name].view(state))))
     core.apply(acts)
+    collect_due()
 
 
 @contextmanager
 def inprocess_swarm(cfg: dict, out_dir: str | None = None, *, split_hosts: bool = False,
                     ) -> Iterator[tuple[WorldCore, dict[str, HostCore], Recorder]]:
-    """The world core, its host cores (start them in the block) and the recorder of resolved
-    ``cfg``; step it with :func:`lockstep`. ``out_dir`` None records into a temporary
-    directory removed at the end. On exit the hosts are stopped and the recorder closed (a
-    caller that wants ``summary.json`` calls ``recorder.finish`` inside the block)."""
+    """The world core, its host cores (started: every script's ``init`` has run) and the
+    recorder of resolved ``cfg``; step it with :func:`lockstep`. In the block the automatic
+    garbage collector is off and the set-up frozen (``runtime.platform.idlegc.IdleGC``; each
+    lockstep collects what is due). ``out_dir`` None records into a temporary directory
+    removed at the end. On exit the hosts are stopped and the recorder closed (a caller that
+    wants ``summary.json`` calls ``recorder.finish`` inside the block)."""
     tmp = tempfile.mkdtemp(prefix="smartswarm-") if out_dir is None else None
     try:
         recorder = Recorder(out_dir if tmp is None else tmp, cfg)
         layout, hosts = inprocess_hosts(cfg, split_hosts)
         core = WorldCore(layout, recorder)
         try:
-            yield core, hosts, recorder
+            for h in hosts.values():
+                h.start()
+            with IdleGC(unfreeze=True):
+                yield core, hosts, recorder
         finally:
             for h in hosts.values():
                 h.stop()
@@ -96,22 +102,18 @@ def run_inprocess(
         last = t0
         completed, reason = False, "interrupted"
         try:
-            for h in hosts.values():
-                h.start()
-            with IdleGC(unfreeze=True) as idle:
-                while True:
-                    end = core.finished()
-                    if end is not None:
-                        completed, reason = end
-                        break
-                    if should_stop is not None and should_stop():
-                        break
-                    lockstep(core, hosts)
-                    idle.collect()  # between steps; the set-up frozen (runtime.platform.idlegc)
-                    now = _time.perf_counter()
-                    if progress is not None and now - last >= progress_every:
-                        last = now
-                        progress(core.progress(now - t0))
+            while True:
+                end = core.finished()
+                if end is not None:
+                    completed, reason = end
+                    break
+                if should_stop is not None and should_stop():
+                    break
+                lockstep(core, hosts)
+                now = _time.perf_counter()
+                if progress is not None and now - last >= progress_every:
+                    last = now
+                    progress(core.progress(now - t0))
         finally:
             core.record()
             summary = recorder.finish(core.summary(completed, reason, _time.perf_counter() - t0))

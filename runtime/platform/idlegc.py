@@ -11,9 +11,9 @@ picks: right after it has sent its message and before it waits for the answer.
 
 A swarm stepped in one process (``world.inprocess``) has no idle moment, but it gains the
 freeze: the set-up's objects (every VM, script and table) are out of every full
-collection's scan, which otherwise grows with the swarm; it collects between two steps and
-unfreezes on exit (``unfreeze=True``), so a test process running many swarms keeps a
-complete collector.
+collection's scan, which otherwise grows with the swarm; each lockstep ends with
+:func:`collect_due`, and the swarm unfreezes on exit (``unfreeze=True``), so a test process
+running many swarms keeps a complete collector.
 
 Collection timing never changes results (scripts see no finalizer order we depend on); the
 only cost is that garbage cycles live up to one step longer.
@@ -53,14 +53,21 @@ class IdleGC:
             gc.enable()
 
     def collect(self) -> int:
-        """Run the collection CPython would have run by now, if one is due; its generation
-        (-1 if none). At most one per call: a young collection takes every young object,
-        however many steps' worth."""
-        c0, c1, c2 = gc.get_count()
-        t0, t1, t2 = gc.get_threshold()
-        if t0 <= 0 or c0 <= t0:
-            return -1
-        gen = 2 if c2 > t2 else 1 if c1 > t1 else 0  # CPython's order and comparisons
-        gc.collect(gen)
-        self.collections[gen] += 1
+        """:func:`collect_due`, counted in ``collections``."""
+        gen = collect_due()
+        if gen >= 0:
+            self.collections[gen] += 1
         return gen
+
+
+def collect_due() -> int:
+    """Run the collection CPython would have run by now, if one is due; its generation (-1 if
+    none). At most one per call: a young collection takes every young object, however many
+    steps' worth. Harmless with the automatic collector on (it would have run it)."""
+    c0, c1, c2 = gc.get_count()
+    t0, t1, t2 = gc.get_threshold()
+    if t0 <= 0 or c0 <= t0:
+        return -1
+    gen = 2 if c2 > t2 else 1 if c1 > t1 else 0  # CPython's order and comparisons
+    gc.collect(gen)
+    return gen

@@ -186,8 +186,6 @@ def test_inprocess_swarm_cleans_up_after_an_error(config):
 
     with pytest.raises(RuntimeError, match="stop here"):
         with inprocess_swarm(resolve(config)) as (core, hosts, recorder):
-            for h in hosts.values():
-                h.start()
             lockstep(core, hosts)
             out = recorder.out_dir
             assert os.path.isdir(out) and all(h.started for h in hosts.values())
