@@ -39,6 +39,7 @@ def relative_xy(dist: np.ndarray, azi: np.ndarray) -> np.ndarray:
     out.flags.writeable = False
     return out
 
+
 _EMPTY_I = np.zeros(0, dtype=np.int32)
 _EMPTY_F = np.zeros(0, dtype=np.float32)
 
