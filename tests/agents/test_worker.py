@@ -68,6 +68,16 @@ def test_a_neighbour_inside_the_safety_distance_replaces_the_command():
         assert law(mode, guides=guide, others=np.array([[0.2, 0.0]])) == pytest.approx([-0.25, 0.2025])
 
 
+def test_bonds_and_guides_select_rows_by_mask_or_index_alike():
+    xy = np.vstack([BONDS, GUIDE, [[0.0, -1.2]]])  # two bonded, the guide, one not bonded
+    mask = np.array([True, True, False, False])
+    guide = np.array([False, False, True, False])
+    for mode in ("loose", "shape", "rigid"):
+        by_mask = worker_command(xy, mask, 0.7, guide, mode=mode, **LAW)
+        by_index = worker_command(xy, np.array([0, 1]), 0.7, np.array([2]), mode=mode, **LAW)
+        assert by_mask.tolist() == by_index.tolist() == law(mode).tolist()
+
+
 class CPWriter(Script):
     """Puts a CP schedule {step: cps} into the stigmergy (a stand-in for the guides)."""
 
