@@ -20,6 +20,7 @@ COMMANDS: list[str] = [
     "deploy.cmd_sweep",
     "deploy.cmd_cpprop",
     "deploy.cmd_report",
+    "deploy.cmd_reproduce",
     "deploy.cmd_replay",
     "deploy.cmd_bench",
     "deploy.cmd_robot",

@@ -57,22 +57,30 @@ def _assignment(text: str) -> tuple[str, object]:
         return field.strip(), value.strip()
 
 
-def select(sweep: sweepspec.Sweep, only: list[str]) -> sweepspec.Sweep:
-    """The runs of ``sweep`` matching every ``FIELD=V1,V2`` filter (values compared as text)."""
-    from deploy.experiments import sweepspec
-    runs = sweep.runs
+def matching(params: list[dict], only: list[str]) -> list[int]:
+    """Indices of the runs (their ``params``) matching every ``--only FIELD=V1,V2`` filter
+    (values compared as text). Raises UsageError for a malformed filter, an unknown field or
+    no match."""
+    keep = list(range(len(params)))
+    fields = sorted({k for p in params for k in p})
     for spec in only:
         field, sep, values = spec.partition("=")
         if not sep or not field or not values:
             raise UsageError(f"--only: expected FIELD=V1,V2,..., got {spec!r}")
-        fields = sorted({k for r in sweep.runs for k in r.params})
         if field not in fields:
-            raise UsageError(f"--only: unknown field {field!r}; fields of this sweep: {', '.join(fields)}")
+            raise UsageError(f"--only: unknown field {field!r}; fields of these runs: {', '.join(fields)}")
         wanted = set(values.split(","))
-        runs = [r for r in runs if str(r.params.get(field)) in wanted]
-    if not runs:
-        raise UsageError("--only: no run of the sweep matches")
-    return sweepspec.Sweep(sweep.name, sweep.runner, runs)
+        keep = [i for i in keep if str(params[i].get(field)) in wanted]
+    if not keep:
+        raise UsageError(f"--only: no run matches {' '.join(only)}")
+    return keep
+
+
+def select(sweep: sweepspec.Sweep, only: list[str]) -> sweepspec.Sweep:
+    """The runs of ``sweep`` matching every ``FIELD=V1,V2`` filter (:func:`matching`)."""
+    from deploy.experiments import sweepspec
+    return sweepspec.Sweep(sweep.name, sweep.runner,
+                           [sweep.runs[i] for i in matching([r.params for r in sweep.runs], only)])
 
 
 def main(args: argparse.Namespace) -> int:

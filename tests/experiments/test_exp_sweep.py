@@ -154,7 +154,7 @@ def test_only_selects_runs_and_names_bad_fields(tmp_path, capsys):
     names = capsys.readouterr().out.split()
     assert len(names) == 2 and all("seed-2" in n for n in names)
     assert cli_main(["sweep", str(path), "--out", str(tmp_path / "o"), "--only", "shape=x"]) == 2
-    assert "fields of this sweep: mission, seed" in capsys.readouterr().err
+    assert "fields of these runs: mission, seed" in capsys.readouterr().err
 
 
 def test_set_adds_a_field_to_every_run(tmp_path, capsys):
