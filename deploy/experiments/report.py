@@ -251,7 +251,9 @@ def provenance_section(runs: pd.DataFrame) -> list[str]:
         return ["## Code", "", f"All {n} runs ran the same {name(src, commit)} (SHA-256 of agents/, "
                 "runtime/ and world/, 12 hex digits).", ""]
     lines = ["## Code", "", f"**The runs ran {len(groups)} versions of the code**: results of "
-             "different versions are not one experiment; rerun the sweep at one commit.", ""]
+             "different versions are one experiment only if they give the same trajectories; "
+             "`smartswarm reproduce DIR --until S` compares the recorded runs with the code "
+             "installed now, or rerun the sweep at one commit.", ""]
     label = runs["mission"].astype(str) if "mission" in runs.columns else runs["run"].astype(str)
     for (src, commit), n in groups.items():
         mine = label[(keys["source"] == src) & (keys["commit"] == commit)]
