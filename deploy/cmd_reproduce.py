@@ -54,12 +54,16 @@ def main(args: argparse.Namespace) -> int:
     differ = 0
     for k, d in enumerate(dirs, 1):
         t0 = time.perf_counter()
+        head = f"[{k}/{len(dirs)}] {d.name}:"
+
+        def progress(now: float, end: float, head: str = head) -> None:
+            print(f"{head} rerun at {now:.0f} s of at most {end:g} s", file=sys.stderr, flush=True)
+
         try:
-            r = reproduce(d, args.until)
+            r = reproduce(d, args.until, progress=progress)
         except ReproduceError as exc:
             raise UsageError(str(exc)) from None
         wall = time.perf_counter() - t0
-        head = f"[{k}/{len(dirs)}] {r.run}:"
         if r.identical:
             print(f"{head} identical, {r.rows} rows to {r.time:g} s ({wall:.0f} s wall); "
                   f"recorded with code {r.recorded_code}, now {r.code}", flush=True)

@@ -16,7 +16,7 @@ import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 TRAJECTORY = "trajectory.csv"
 
@@ -71,8 +71,10 @@ def _lines(path: Path) -> Iterator[str]:
         yield from f
 
 
-def reproduce(run_dir: Path, until: float | None = None, keep: Path | None = None) -> Outcome:
-    """Rerun ``run_dir``'s config in this process (to ``until`` s if given) and compare."""
+def reproduce(run_dir: Path, until: float | None = None, keep: Path | None = None,
+              progress: Callable[[float, float], None] | None = None) -> Outcome:
+    """Rerun ``run_dir``'s config in this process (to ``until`` s if given) and compare;
+    ``progress(simulated s, of s)`` about every 10 s of wall time."""
     from world.environment import source
     from world.inprocess import run_inprocess
 
@@ -93,7 +95,9 @@ def reproduce(run_dir: Path, until: float | None = None, keep: Path | None = Non
     env = cfg.get("environment") if isinstance(cfg.get("environment"), dict) else {}
     out = keep if keep is not None else Path(tempfile.mkdtemp(prefix="smartswarm-reproduce-"))
     try:
-        run_inprocess(cfg, str(out), progress=None)
+        end = float(cfg.get("max_time", 0.0))
+        run_inprocess(cfg, str(out), progress_every=10.0,
+                      progress=None if progress is None else lambda i: progress(i["time"], end))
         return _compare(run_dir.name, recorded, out / TRAJECTORY, until is None,
                         _code(env.get("source")), _code(source()))
     finally:
