@@ -97,12 +97,22 @@ def test_live_run_in_the_browser_and_attached(tmp_path):
             assert all(d["colour"] == STATE_COLOURS[d["label"]] for d in drawn if d["label"])
             # a guide's state comes from its host's robot/<id>/state queryable
             page.evaluate("viewer.fit()")
-            x, y = page.evaluate("viewer.screenOf(7)")
-            page.mouse.click(x, y)
-            try:
-                page.wait_for_function("viewer.robotState && viewer.robotState.id === 7", timeout=30_000)
-            except Exception:
-                pytest.fail(f"clicked robot 7 at {x:.0f}, {y:.0f} px (drawn at "
+            # the guide moves on screen while the run goes (many simulated seconds per wall
+            # second), so a click can land where it was a moment ago: click it where it is
+            # drawn now, again, until its panel opens
+            clicks = []
+            for _ in range(10):
+                x, y = page.evaluate("viewer.screenOf(7)")
+                page.mouse.click(x, y)
+                clicks.append(f"{x:.0f},{y:.0f}")
+                try:
+                    page.wait_for_function("viewer.robotState && viewer.robotState.id === 7",
+                                           timeout=10_000)
+                    break
+                except Exception:
+                    continue
+            else:
+                pytest.fail(f"clicked robot 7 at {' '.join(clicks)} px (drawn at "
                             f"{page.evaluate('viewer.screenOf(7)')}); the panel says: "
                             f"{page.inner_text('#robot-head')!r}; the run "
                             f"{'is going' if run.poll() is None else 'ended'}")
