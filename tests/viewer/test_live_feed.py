@@ -31,6 +31,20 @@ def _act(t: int, status: list) -> bytes:
         [[1, "allocated", {"target": 2}]])))
 
 
+def _until_routed(pub, probe, timeout: float = 30.0) -> None:
+    """Put junk on the view key until ``probe`` hears it: the router then routes every
+    subscription its session declared before the probe (the feed's). Not the router's admin
+    space: a query there can deadlock zenoh's routing tables against a concurrent declare
+    (eclipse-zenoh/zenoh#2619)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        pub.put(keys.view(RUN), b"\x93not yet")
+        time.sleep(0.05)
+        if probe.try_recv() is not None:
+            return
+    raise AssertionError("the router never routed the feed's subscriptions")
+
+
 def _pump_until(feed: LiveFeed, cond, timeout: float = 30.0):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -50,9 +64,7 @@ def test_newest_frame_wins_and_garbage_is_dropped():
         cfg = {"run": RUN, "robots": [{"id": i, "role": "guide" if i == 1 else "worker"} for i in range(5)]}
         feed = LiveFeed(sub, RUN, cfg)
         probe = sub.channel(keys.view(RUN))  # tells when this session has every frame
-        deadline = time.monotonic() + 30
-        while not router.get(f"@/*/router/subscriber/{keys.view(RUN)}") and time.monotonic() < deadline:
-            time.sleep(0.05)  # until the router knows the subscriptions
+        _until_routed(pub, probe)
         pub.put(keys.act(RUN, "h0"), _act(0, [None, {"state": "shaping", "phase": "x"}, None, None, None]))
         pub.put(keys.view(RUN), b"\x93garbage")
         for t in range(1, 101):
@@ -156,9 +168,7 @@ def test_state_seconds_are_timed_by_the_status_changes(tmp_path):
         cfg = {"run": RUN, "dt": 0.1, "robots": [{"id": i, "role": "guide" if i in (1, 2) else "worker"}
                                                  for i in range(5)]}
         feed = LiveFeed(sub, RUN, cfg, events=EventsTail(str(events)))
-        deadline = time.monotonic() + 30
-        while not router.get(f"@/*/router/subscriber/{keys.view(RUN)}") and time.monotonic() < deadline:
-            time.sleep(0.05)
+        _until_routed(pub, sub.channel(keys.view(RUN)))
         pub.put(keys.view(RUN), _state(10))  # the first frame the feed sees: t = 1.0 s
         _pump_until(feed, lambda f: f is not None)
         secs = feed.figures()["state_seconds"]
