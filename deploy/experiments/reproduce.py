@@ -71,7 +71,7 @@ def _lines(path: Path) -> Iterator[str]:
         yield from f
 
 
-def reproduce(run_dir: Path, until: float | None = None, keep: Path | None = None,
+def reproduce(run_dir: Path, until: float | None = None,
               progress: Callable[[float, float], None] | None = None) -> Outcome:
     """Rerun ``run_dir``'s config in this process (to ``until`` s if given) and compare;
     ``progress(simulated s, of s)`` about every 10 s of wall time."""
@@ -93,7 +93,7 @@ def reproduce(run_dir: Path, until: float | None = None, keep: Path | None = Non
     if until is not None:
         cfg["max_time"] = min(float(until), float(cfg.get("max_time", until)))
     env = cfg.get("environment") if isinstance(cfg.get("environment"), dict) else {}
-    out = keep if keep is not None else Path(tempfile.mkdtemp(prefix="smartswarm-reproduce-"))
+    out = Path(tempfile.mkdtemp(prefix="smartswarm-reproduce-"))
     try:
         end = float(cfg.get("max_time", 0.0))
         run_inprocess(cfg, str(out), progress_every=10.0,
@@ -101,37 +101,47 @@ def reproduce(run_dir: Path, until: float | None = None, keep: Path | None = Non
         return _compare(run_dir.name, recorded, out / TRAJECTORY, until is None,
                         _code(env.get("source")), _code(source()))
     finally:
-        if keep is None:
-            shutil.rmtree(out, ignore_errors=True)
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def _last_line(path: Path) -> str:
+    """The file's last line (read from its end: a recording can be hundreds of MB)."""
+    with open(path, "rb") as f:
+        f.seek(0, 2)
+        pos, tail = f.tell(), b""
+        while pos > 0 and tail.count(b"\n") < 2:
+            step = min(pos, 1 << 16)
+            pos -= step
+            f.seek(pos)
+            tail = f.read(step) + tail
+    return tail.rstrip(b"\r\n").rsplit(b"\n", 1)[-1].decode("utf-8")
 
 
 def _compare(name: str, recorded: Path, now: Path, whole: bool, recorded_code: str,
              code: str) -> Outcome:
-    """Row by row; a partial rerun stops before its last step (the step it was cut at)."""
-    new_lines = list(_lines(now))
-    if whole:
-        keep = len(new_lines)
-    else:  # only complete steps: rows whose step is below the rerun's last one
-        last = new_lines[-1].split(",", 1)[0] if len(new_lines) > 1 else None
-        keep = len(new_lines)
-        while keep > 1 and new_lines[keep - 1].split(",", 1)[0] == last:
-            keep -= 1
-    rows, time = 0, 0.0
+    """Row by row, streaming both files; a partial rerun is compared up to the step before its
+    last (the step it was cut at)."""
+    cut = None if whole else _last_line(now).split(",", 1)[0]
+    rows, last = 0, None
     old_iter = _lines(recorded)
-    for i in range(keep):
+    for i, line in enumerate(_lines(now)):
+        if i and line.split(",", 1)[0] == cut:
+            break
         old = next(old_iter, None)
-        line = new_lines[i]
         if old != line:
-            return Outcome(name, False, rows, time, recorded_code, code, row=i,
+            return Outcome(name, False, rows, _time_of(last), recorded_code, code, row=i,
                            recorded=None if old is None else old.rstrip("\r\n"),
                            now=line.rstrip("\r\n"))
         if i:
-            rows += 1
-            time = float(line.split(",", 2)[1])
+            rows, last = rows + 1, line
     if whole:
         extra = next(old_iter, None)
         if extra is not None:  # the recording goes on where the rerun ended
-            return Outcome(name, False, rows, time, recorded_code, code, row=keep,
+            return Outcome(name, False, rows, _time_of(last), recorded_code, code, row=rows + 1,
                            recorded=extra.rstrip("\r\n"), now=None)
-    return Outcome(name, True, rows, time, recorded_code, code)
+    return Outcome(name, True, rows, _time_of(last), recorded_code, code)
 
+
+def _time_of(line: str | None) -> float:
+    """The simulated time (s) of a trajectory row, 0 before the first."""
+    return 0.0 if line is None else float(line.split(",", 2)[1])
