@@ -86,6 +86,8 @@ PHASES: dict[Phase, tuple[str, frozenset[Phase]]] = {
 #: ``centroid = "estimated"``): movement starts from the shared centroid, not the mission's
 #: initial one, which the cluster has drifted from while it was shaped
 SHARE_CENTROID = frozenset({P.PRESS, P.SHAPED, P.LOOSE})
+#: with ``[guide] movement_centroid = "shared"`` the guides keep sharing while they move
+SHARE_MOVING = SHARE_CENTROID | {P.MOVING, P.ARRIVED}
 #: the phases of a guide that stands at its target: others may edge-follow it
 AFTER_REACHED = frozenset({P.REACHED, P.PULSE, P.PRESS, P.SHAPED, P.LOOSE, P.MOVING, P.ARRIVED})
 
@@ -131,6 +133,8 @@ class Guide(Script):
         self.final_centroid = np.zeros(2)
         self.keep = 0.0
         self.angle0 = 0.0
+        self.share = SHARE_MOVING if self.g["movement_centroid"] == "shared" else SHARE_CENTROID
+        self.to_centroid = np.zeros(2)  # the last vector (m, world) movement kept
         # progress to the current waypoint: the closest distance (m) so far and when (s)
         self.best = math.inf
         self.best_time = 0.0
@@ -191,6 +195,14 @@ class Guide(Script):
         w = self._workers_xy()
         return self.rot @ w.mean(axis=0) if len(w) else fallback
 
+    def _to_formation_centroid(self, fallback: np.ndarray) -> np.ndarray:
+        """World vector (m) to the centroid movement keeps to (``[guide] movement_centroid``):
+        of the workers this guide hears, or the guides' pooled estimate (which reaches the
+        parts of a formation longer than the radio range that no one guide hears)."""
+        if self.g["movement_centroid"] == "shared":
+            return self.know.pooled() - self.pos
+        return self._to_heard_centroid(fallback)
+
     def _blocked(self, direction_world: np.ndarray) -> bool:
         """A guide ahead (within block_distance and ±block_angle of ``direction_world``)."""
         if not self.is_guide.any():
@@ -222,7 +234,7 @@ class Guide(Script):
         self._sense(robot)
         p = robot.pose
         self.know.observe(robot.step_count, (p.x, p.y, p.theta), self._workers_xy(),
-                          share=self.phase in SHARE_CENTROID)
+                          share=self.phase in self.share)
         self.handlers[self.phase](robot)
         self.tracker.announce(self.phase.value)
 
@@ -361,7 +373,7 @@ class Guide(Script):
         goals = np.asarray(self.stages[self.stage]["goals"], dtype=float)
         self.waypoints = self.pos + (goals - ref)
         self.final_centroid = goals[-1]
-        to_c = self._to_heard_centroid(ref - self.pos)
+        to_c = self._to_formation_centroid(ref - self.pos)
         self.keep = float(np.hypot(*to_c)) + self.g["formation_margin"]
         self.angle0 = math.atan2(-to_c[1], -to_c[0])  # world angle of (centroid -> guide)
         self._start_moving(robot)
@@ -390,7 +402,8 @@ class Guide(Script):
                       distance=round(dist, 3))
             self._set(robot, P.ARRIVED)
             return
-        u = movement_command(to_wp, self._to_heard_centroid(np.zeros(2)), self.keep,
+        self.to_centroid = self._to_formation_centroid(np.zeros(2))
+        u = movement_command(to_wp, self.to_centroid, self.keep,
                              self.angle0, speed=self.g["move_speed"], k=self.k,
                              alpha_g=self.g["alpha_g"], beta_g=self.g["beta_g"],
                              gamma_g=self.g["gamma_g"])

@@ -91,6 +91,9 @@ SECTIONS: dict[str, dict[str, tuple]] = {
         "allocation": ("str", "consensus", ALLOCATIONS), "auction_eps": ("num", 0.2, _POS),
         "formation_margin": ("num", 0.05, _NONNEG), "crossing_window": ("num", 0.2, _ANGLE),
         "touch_count": ("int", 2, _COUNT),
+        # the centroid a guide keeps its distance and angle to in movement: "heard" (the
+        # workers it hears, SPEC section 4) or "shared" (the guides' pooled estimate)
+        "movement_centroid": ("str", "heard", ("heard", "shared")),
     },
     "timeouts": {
         "barrier": ("num", 900.0, _POS), "allocation_quiet": ("num", 3.0, _POS),

@@ -17,10 +17,13 @@ from runtime import VM, LocalSwarm, Medium
 CLOVER = (0.0, math.pi / 2, math.pi, -math.pi / 2)
 
 
-def build(name, seed=1, **over):
+def build(name, seed=1, guide=None, **over):
+    """The mission's LocalSwarm; ``guide`` overrides fields of its ``[guide]`` table."""
     cfg = load_mission(name, **over).run_config(seed)
     vms = []
     for r in cfg["robots"]:
+        if guide and r["role"] == "guide":
+            r["params"]["guide"] = {**r["params"]["guide"], **guide}
         mod, cls = r["script"].split(":")
         script = getattr(importlib.import_module(mod), cls)()
         vms.append(VM(r["id"], script, role=r["role"], seed=seed, params=r["params"],
