@@ -382,30 +382,56 @@ def goal_times(rec: Recording) -> dict[tuple[int, int], float]:
 def arrival(rec: Recording) -> dict[str, Any]:
     """The workers' centroid against each goal when the guides reached it.
 
-    ``{"goals": [{"stage", "goal", "target", "time", "error"}], "error", "tolerance"}``:
-    ``target`` the goal (m, world frame), ``time`` from :func:`goal_times`, ``error`` the
-    distance (m) from the workers' centroid to the goal then; the top-level ``error`` is the
-    largest (None when no goal was reached) and ``tolerance`` the mission's
-    ``arrival_tolerance`` (m; None for a run without one).
+    ``{"goals": [{"stage", "goal", "target", "time", "error", "along"}], "error", "along",
+    "tolerance"}``: ``target`` the goal (m, world frame), ``time`` from :func:`goal_times`,
+    ``error`` the distance (m) from the workers' centroid to the goal then, ``along`` its
+    signed part (m) along the way to the goal (from the previous goal; for the first, from the
+    workers' centroid when movement began): > 0 past the goal, < 0 short of it (None without
+    a way). The top-level ``error`` is the largest (None when no goal was reached), ``along``
+    that goal's, and ``tolerance`` the mission's ``arrival_tolerance`` (m; None for a run
+    without one).
     """
     mission = rec.config.get("mission") or {}
     stages = mission.get("stage") or []
     workers = rec.ids_with_role("worker")
+    t_s = all_in_state_time(rec, "movement")
+    start = None
+    if len(workers) and t_s is not None:
+        start = np.nanmean(rec.positions(t_s, workers), axis=0)
     goals = []
     for (stage, goal), t in goal_times(rec).items():
         try:
-            target = [float(v) for v in stages[stage]["targets"][goal]]
+            target = np.array([float(v) for v in stages[stage]["targets"][goal]])
         except (IndexError, KeyError, TypeError):
             continue
-        err = None
+        err = along = None
         if len(workers):
-            c = np.nanmean(rec.positions(t, workers), axis=0)
-            err = round(float(np.hypot(c[0] - target[0], c[1] - target[1])), 6)
-        goals.append({"stage": stage, "goal": goal, "target": target, "time": t, "error": err})
-    errors = [g["error"] for g in goals if g["error"] is not None]
+            off = np.nanmean(rec.positions(t, workers), axis=0) - target
+            err = round(float(np.hypot(*off)), 6)
+            way = None if start is None else target - start
+            if way is not None and np.hypot(*way) > 1e-9:
+                along = round(float(off @ way / np.hypot(*way)), 6)
+        goals.append({"stage": stage, "goal": goal, "target": target.tolist(), "time": t,
+                      "error": err, "along": along})
+        start = target
+    reached = [g for g in goals if g["error"] is not None]
+    worst = max(reached, key=lambda g: g["error"]) if reached else None
     tol = mission.get("arrival_tolerance")
-    return {"goals": goals, "error": max(errors) if errors else None,
+    return {"goals": goals, "error": worst["error"] if worst else None,
+            "along": worst["along"] if worst else None,
             "tolerance": float(tol) if isinstance(tol, (int, float)) else None}
+
+
+def arrival_reason(arr: dict[str, Any]) -> str:
+    """Why a run whose workers' centroid ended beyond the tolerance from a goal did not
+    complete (``arr`` from :func:`arrival`): short of the goal, or past it."""
+    along = arr.get("along")
+    where = ("formation short of a goal" if along is not None and along < 0 else
+             "formation past a goal" if along is not None else "formation off a goal")
+    way = f", {abs(along):.2f} m {'short of it' if along < 0 else 'beyond it'} along the way" \
+        if along is not None else ""
+    return (f"{where}: the workers' centroid ended {arr['error']:.2f} m from it{way} "
+            f"(arrival_tolerance {arr['tolerance']:g} m)")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -436,7 +462,7 @@ def summarize(out_dir: str | Path) -> dict[str, Any]:
     """The metric fields of summary.json for a recording directory: ``states``,
     ``distortion``, ``arrival`` and ``formation_speed``; and ``completed: false`` with the
     reason when the guides finished but the workers' centroid ended farther than the
-    mission's ``arrival_tolerance`` from a goal (the formation was left behind)."""
+    mission's ``arrival_tolerance`` from a goal (short of it or past it, :func:`arrival_reason`)."""
     rec = load_recording(out_dir)
     out: dict[str, Any] = {"states": state_seconds(rec), "distortion": distortion_of(rec),
                            "arrival": arrival(rec), "formation_speed": movement_speed(rec)}
@@ -444,8 +470,7 @@ def summarize(out_dir: str | Path) -> dict[str, Any]:
     if rec.summary and rec.summary.get("completed") and arr["error"] is not None \
             and arr["tolerance"] is not None and arr["error"] > arr["tolerance"]:
         out["completed"] = False
-        out["reason"] = (f"formation left behind: the workers' centroid ended {arr['error']:.2f} m "
-                         f"from a goal (arrival_tolerance {arr['tolerance']:g} m)")
+        out["reason"] = arrival_reason(arr)
     return out
 
 
@@ -454,7 +479,8 @@ def run_metrics(out_dir: str | Path) -> dict[str, Any]:
 
     Columns: ``completed`` (bool), ``reason``, ``workers``, ``guides``, ``sim_seconds`` (s),
     ``wall_seconds`` (s), ``time_<state>`` (s) per guide state, ``distortion`` (Υ, m),
-    ``speed`` (m/s, the formation's), ``arrival_error`` (m, :func:`arrival`), and the counts ``n_fault``, ``n_error``, ``n_lost``, ``n_deadline_missed``.
+    ``speed`` (m/s, the formation's), ``arrival_error`` and ``arrival_along`` (m, :func:`arrival`;
+    the latter < 0 short of the goal, > 0 past it), and the counts ``n_fault``, ``n_error``, ``n_lost``, ``n_deadline_missed``.
     """
     rec = load_recording(out_dir)
     completed, reason = completion(rec)
@@ -474,7 +500,9 @@ def run_metrics(out_dir: str | Path) -> dict[str, Any]:
     row["t_s"] = _float_or_nan(dist["t_s"])
     row["t_f"] = _float_or_nan(dist["t_f"])
     row["speed"] = _float_or_nan(movement_speed(rec))
-    row["arrival_error"] = _float_or_nan(arrival(rec)["error"])
+    arr = arrival(rec)
+    row["arrival_error"] = _float_or_nan(arr["error"])
+    row["arrival_along"] = _float_or_nan(arr["along"])
     for kind, n in event_counts(rec).items():
         row[f"n_{kind}"] = n
     return row

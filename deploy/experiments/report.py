@@ -20,11 +20,12 @@ from .table import config_columns, write_tables
 
 TABLE_METRICS = [(f"time_{s}", s.replace("_", " ") + " (s)") for s in GUIDE_STATES] + [
     ("distortion", "Υ (m)"), ("distortion_pair", "Υ/(N−1) (m)"), ("speed", "speed (m/s)"),
-    ("arrival_error", "arrival error (m)"), ("lobes_shaped", "lobes shaped"),
+    ("arrival_error", "arrival error (m)"), ("arrival_along", "past (+) / short (−) (m)"),
+    ("lobes_shaped", "lobes shaped"),
     ("lobes_goal", "lobes at goal"), ("left_behind", "left behind"),
     ("sim_seconds", "sim time (s)")]
 DIGITS = {"speed": 4, "distortion": 2, "distortion_pair": 3, "arrival_error": 2,
-          "lobes_shaped": 2, "lobes_goal": 2, "left_behind": 1}
+          "arrival_along": 2, "lobes_shaped": 2, "lobes_goal": 2, "left_behind": 1}
 #: the paper's grid missions: "<shape>-<workers>", goal 10 m along +x
 GRID_MISSION = r"^(clover|dumbbell|circle)-\d+$"
 

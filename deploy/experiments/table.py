@@ -2,14 +2,15 @@
 
 Columns of ``runs.csv``: the run's fields (``mission``, ``seed``, mission overrides such as
 ``workers``, ``guides``, ``shape``), then :func:`world.metrics.run_metrics`'s columns (times in
-s, ``distortion`` Υ in m, ``speed`` in m/s, ``arrival_error`` in m), ``distortion_pair`` (Υ/(N−1),
-m: the mean change of one worker's distance to another), ``lobes_shaped`` and ``lobes_goal``
-(the shape check, :func:`agents.shapecheck.lobe_ratio` of the workers around the first
-stage's target angles at the end of shaping and at the end of the run), ``left_behind``
-(workers outside the largest group at the end, :func:`left_behind`) and ``distortion_norm``
-(Υ over the largest Υ of the sweep), ``source`` and ``commit`` (the code the run ran:
-:func:`world.environment.source`'s SHA-256, 12 hex digits, and git commit). ``results.csv`` and ``results.parquet`` hold, per configuration (the fields without
-the seed), ``<metric>_mean``, ``<metric>_std`` and ``<metric>_n`` (runs with a value) for every
+s, ``distortion`` Υ in m, ``speed`` in m/s, ``arrival_error`` and ``arrival_along`` in m),
+``distortion_pair`` (Υ/(N−1), m: the mean change of one worker's distance to another),
+``lobes_shaped`` and ``lobes_goal`` (the shape check, :func:`agents.shapecheck.lobe_ratio` of
+the workers around the first stage's target angles at the end of shaping and at the end of the
+run), ``left_behind`` (workers outside the largest group at the end, :func:`left_behind`) and
+``distortion_norm`` (Υ over the largest Υ of the sweep), ``source`` and ``commit`` (the code
+the run ran: :func:`world.environment.source`'s SHA-256, 12 hex digits, and git commit).
+``results.csv`` and ``results.parquet`` hold, per configuration (the fields without the seed),
+``<metric>_mean``, ``<metric>_std`` and ``<metric>_n`` (runs with a value) for every
 numeric metric, ``runs`` (runs in the configuration), ``completed_rate`` and ``reasons``
 (``reason:count`` pairs), and ``distortion_norm`` (the configuration's mean Υ over the largest
 configuration mean).
@@ -30,7 +31,7 @@ from .runner import RUN_FILE
 
 METRIC_COLUMNS = ("sim_seconds", "wall_seconds", "time_task_allocation", "time_shaping_setup",
                   "time_shaping", "time_movement", "distortion", "distortion_pair", "speed",
-                  "arrival_error", "lobes_shaped", "lobes_goal", "left_behind", "n_fault", "n_error",
+                  "arrival_error", "arrival_along", "lobes_shaped", "lobes_goal", "left_behind", "n_fault", "n_error",
                   "n_lost", "n_deadline_missed")
 
 

@@ -182,3 +182,54 @@ def test_metrics_are_over_the_survivors(tmp_path):
     assert s["distortion"]["t_s"] == pytest.approx(120.0)  # the surviving guide is in movement
     assert s["distortion"]["raw"] == pytest.approx(0.0, abs=1e-9)  # workers 0..2 kept still
     assert metrics.lost_times(metrics.load_recording(out)) == {3: 15.0, 5: 30.0}
+
+
+def _arrived(guides, workers, events):
+    """Status events: every guide arrives at (stage, goal) at time t, for (t, stage, goal)."""
+    return [{"step": int(round(t / 0.1)), "time": t, "robot": g, "kind": "status",
+             "phase": "arrived", "stage": stage, "goal": goal}
+            for t, stage, goal in events for g in range(workers, workers + guides)]
+
+
+@pytest.mark.parametrize("end_x, along, word", [(11.6, 1.6, "past"), (8.0, -2.0, "short of")])
+def test_a_formation_past_or_short_of_its_goal_is_not_completed_and_the_reason_says_which(
+        tmp_path, end_x, along, word):
+    """Workers from centroid (0, 0) at movement to (end_x, 0.3) when the guides reach the goal
+    (10, 0): 1.6 m past it or 2 m short, 0.3 m aside; the tolerance is 0.5 m."""
+    w, g = 9, 2
+    base = np.vstack([np.zeros((w, 2)), [[-2.0, 1.0], [-2.0, -1.0]]])
+    shift = lambda t: np.array([0.0, 0.0]) if t < 20.0 else \
+        np.array([end_x, 0.3]) * min(1.0, (t - 20.0) / 20.0)
+    run = write_recording(tmp_path / "r", workers=w, guides=g, steps=400,
+                          timeline=[(0.0, "shaping"), (20.0, "movement")],
+                          xy=lambda t: base + shift(t),
+                          extra_events=_arrived(g, w, [(40.0, 0, 0)]),
+                          params={"arrival_tolerance": 0.5,
+                                  "stage": [{"shape": "clover", "targets": [[10.0, 0.0]]}]})
+    arr = metrics.arrival(metrics.load_recording(run))
+    assert arr["goals"][0]["along"] == pytest.approx(along, abs=1e-6)
+    assert arr["error"] == pytest.approx(math.hypot(end_x - 10.0, 0.3), abs=1e-6)
+    assert arr["along"] == arr["goals"][0]["along"] and arr["tolerance"] == 0.5
+    out = metrics.summarize(run)
+    assert out["completed"] is False
+    assert out["reason"].startswith(f"formation {word} a goal: the workers' centroid ended "
+                                    f"{arr['error']:.2f} m from it, {abs(along):.2f} m "), out
+    assert metrics.run_metrics(run)["arrival_along"] == pytest.approx(along, abs=1e-6)
+
+
+def test_a_later_goals_way_starts_at_the_previous_goal(tmp_path):
+    """Goals (5, 0) then (5, 5): at the second the workers stand at (5.2, 4.0), 1 m short along
+    the way from (5, 0), 0.2 m aside; the first goal was met exactly."""
+    w, g = 4, 2
+    base = np.vstack([np.zeros((w, 2)), [[-2.0, 1.0], [-2.0, -1.0]]])
+    pos = lambda t: [0.0, 0.0] if t < 22.0 else [5.0, 0.0] if t < 30.0 else [5.2, 4.0]
+    run = write_recording(tmp_path / "r", workers=w, guides=g, steps=400,
+                          timeline=[(0.0, "shaping"), (20.0, "movement")],
+                          xy=lambda t: base + np.array(pos(t)),
+                          extra_events=_arrived(g, w, [(25.0, 0, 0), (35.0, 0, 1)]),
+                          params={"arrival_tolerance": 0.5, "stage": [
+                              {"shape": "clover", "targets": [[5.0, 0.0], [5.0, 5.0]]}]})
+    arr = metrics.arrival(metrics.load_recording(run))
+    assert [gl["along"] for gl in arr["goals"]] == [pytest.approx(0.0, abs=1e-9),
+                                                    pytest.approx(-1.0, abs=1e-6)]
+    assert arr["along"] == pytest.approx(-1.0, abs=1e-6)

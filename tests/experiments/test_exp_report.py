@@ -92,10 +92,11 @@ def test_run_summary_says_where_the_formation_ended_and_its_shape(tmp_path):
                           timeline=[(0.0, "task_allocation"), (10.0, "shaping"), (20.0, "movement")],
                           xy=lambda t: np.vstack([disc, guides]),
                           params={"stage": [{"shape": "clover", "shape_targets": clover}]})
-    summary = {"arrival": {"goals": [{"error": 0.31}], "error": 0.31, "tolerance": 0.5},
-               "formation_speed": 0.0075}
+    summary = {"arrival": {"goals": [{"error": 0.31}], "error": 0.31, "along": -0.25,
+                           "tolerance": 0.5}, "formation_speed": 0.0075}
     lines = formation_lines(summary, str(run))
-    assert lines[0].startswith("arrival: the workers' centroid ended 0.31 m from its goal")
+    assert lines[0].startswith("arrival: the workers' centroid ended 0.31 m from its goal, "
+                               "0.25 m short of it"), lines[0]
     assert lines[1] == "formation_speed: 0.0075 m/s"
     # a round cluster: a ratio near 1, named against the clover's bar
     ratio = float(lines[2].split()[3].rstrip(","))
