@@ -43,15 +43,25 @@ class BondTable:
         # the table join it)
         self._order = np.argsort(self.ids, kind="stable")
         self._sorted = self.ids[self._order]
+        # the last query and its answer: a formation's neighbour set rarely changes between
+        # two steps, and comparing the ids is cheaper than looking them up
+        self._asked: np.ndarray | None = None
+        self._answer: tuple[np.ndarray, np.ndarray] = (np.zeros(0, bool), np.zeros(0))
 
     def lookup(self, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(known, stored)``: which of ``ids`` are in the table, and their stored distances
-        (m; meaningless where not known)."""
+        (m; meaningless where not known). The arrays are shared with the next identical
+        query: do not modify them."""
+        last = self._asked
+        if last is not None and len(last) == len(ids) and (last == ids).all():
+            return self._answer
         if not len(self._sorted):
-            return np.zeros(len(ids), bool), np.zeros(len(ids))
-        at = np.minimum(np.searchsorted(self._sorted, ids), len(self._sorted) - 1)
-        row = self._order[at]
-        return self._sorted[at] == ids, self.dist[row]
+            answer = np.zeros(len(ids), bool), np.zeros(len(ids))
+        else:
+            at = np.minimum(np.searchsorted(self._sorted, ids), len(self._sorted) - 1)
+            answer = self._sorted[at] == ids, self.dist[self._order[at]]
+        self._asked, self._answer = ids.copy(), answer
+        return answer
 
     def joined(self, ids: np.ndarray, dist: np.ndarray) -> "BondTable":
         """The table with the neighbours ``ids`` (not in it yet) added at distances ``dist``."""

@@ -4,7 +4,7 @@ import pytest
 
 from agents.cp import CP_STIGMERGY, CPReader, put_cp, read_cp
 from agents.potential import phi, worker_command
-from agents.worker import Worker
+from agents.worker import BondTable, Worker
 from runtime import VM, LocalSwarm, Medium, Script
 
 LAW = dict(k=2.0, alpha=0.1, beta=0.9, rfov=0.8, density=0.7, safety=0.3, rigid_gain=5.0,
@@ -103,6 +103,22 @@ def _gap(swarm):
 
 
 LOOSE = {"density": 0.7, "fov": 0.7, "rfov": 0.8, "mode": "loose"}
+
+
+def test_the_bond_table_answers_a_changed_query_afresh():
+    """The table reuses its last answer only for the same ids: not for other ids, and not for
+    the same array changed in place since (the table keeps a copy of the query)."""
+    table = BondTable(np.array([7, 3, 11]), np.array([0.5, 0.6, 0.7]))
+    q = np.array([3, 4, 11, 12])
+    known, stored = table.lookup(q)
+    assert known.tolist() == [True, False, True, False] and stored[[0, 2]].tolist() == [0.6, 0.7]
+    again = table.lookup(np.array([3, 4, 11, 12]))
+    assert again[0].tolist() == known.tolist() and again[1][[0, 2]].tolist() == [0.6, 0.7]
+    q[1] = 7  # the caller's array, reused with new contents
+    known, stored = table.lookup(q)
+    assert known.tolist() == [True, True, True, False] and stored[:3].tolist() == [0.6, 0.5, 0.7]
+    assert table.lookup(np.array([11]))[0].tolist() == [True]
+    assert BondTable().lookup(np.array([1, 2]))[0].tolist() == [False, False]
 
 
 def test_worker_stands_still_until_it_has_every_cp():
