@@ -7,6 +7,8 @@ localization, only range and bearing to neighbours.
 """
 from __future__ import annotations
 
+from typing import NamedTuple, Sequence
+
 import numpy as np
 
 #: The worker laws: ``"reference"`` (the magnitudes of the paper's own code, the default) and
@@ -25,8 +27,25 @@ def _unit(xy: np.ndarray, d: np.ndarray) -> np.ndarray:
     return xy / np.where(d > 1e-9, d, 1.0)[:, None]
 
 
-def _mean(v: np.ndarray) -> np.ndarray:
-    return v.sum(axis=0) / len(v) if len(v) else np.zeros(2)
+class WorkerInput(NamedTuple):
+    """One worker's step for :func:`worker_commands`: its neighbours' relative positions ``xy``
+    (n, 2; m, own frame), the masks ``bonded`` and ``guides`` over them (n,), the rest
+    distances ``rest`` (m: one for every bond, or one per bonded row in row order) and the law's
+    parameters (units as in :func:`worker_command`)."""
+    xy: np.ndarray
+    bonded: np.ndarray
+    rest: np.ndarray | float
+    guides: np.ndarray
+    mode: str
+    law: str
+    k: float
+    alpha: float
+    beta: float
+    rfov: float
+    density: float
+    safety: float
+    rigid_gain: float
+    guide_speed: float
 
 
 def worker_command(xy: np.ndarray, bonded: np.ndarray, rest: np.ndarray | float,
@@ -48,26 +67,97 @@ def worker_command(xy: np.ndarray, bonded: np.ndarray, rest: np.ndarray | float,
       distance read as a speed (d m → d m/s) in ``shape``;
     - ``law = "paper"``: the means of the paper's text: u = G·mean_j w_j, or
       G·(α·mean_j w_j + β·mean_g(−x̂_g)) with a guide within ``rfov``.
+
+    One worker's case of :func:`worker_commands`, which computes many at once.
     """
-    # the distances once for every neighbour; each term takes its rows
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    return worker_commands([WorkerInput(
+        xy, _as_mask(bonded, len(xy)), rest, _as_mask(guides, len(xy)), mode, law, k, alpha,
+        beta, rfov, density, safety, rigid_gain, guide_speed)])[0]
+
+
+def _as_mask(sel: np.ndarray, n: int) -> np.ndarray:
+    sel = np.asarray(sel)
+    if sel.dtype == bool:
+        return sel
+    mask = np.zeros(n, bool)
+    mask[sel] = True
+    return mask
+
+
+def worker_commands(steps: Sequence[WorkerInput]) -> np.ndarray:
+    """:func:`worker_command` for several workers at once: (len(steps), 2) m/s.
+
+    Every row is the arithmetic :func:`worker_command` does for that worker alone, operation
+    for operation on the same rows, and each sum adds its terms in row order (numpy's
+    ``sum(axis=0)`` of an (n, 2) array is sequential), so a worker's command does not depend on
+    which others share the call. The cost is a few numpy calls for all the rows, not a few per
+    worker.
+    """
+    n = len(steps)
+    lens = np.fromiter((len(s.xy) for s in steps), np.int64, n)
+    seg = np.repeat(np.arange(n), lens)
+    one = n == 1
+    xy = steps[0].xy if one else np.concatenate([s.xy for s in steps])
+    per = lambda name, kind=float: np.fromiter((getattr(s, name) for s in steps), kind, n)
+    k, density = per("k"), per("density")
+    mode = [s.mode for s in steps]
+    reference = np.array([s.law == "reference" for s in steps])
+    # the distances once for every neighbour; each term takes its rows
     d = np.hypot(xy[:, 0], xy[:, 1])
-    close = d < safety
-    if close.any():
-        dc = d[close]
-        return (phi(dc - density, k)[:, None] * _unit(xy[close], dc)).sum(axis=0)
-    gain = rigid_gain if mode == "rigid" else 1.0
-    bd = d[bonded]
-    w = phi(bd - rest, k)[:, None] * _unit(xy[bonded], bd)
-    gd = d[guides]
-    near = gd < rfov
-    if not near.any():
-        return gain * (w.sum(axis=0) if law == "reference" else _mean(w))
-    gd = gd[near]
-    gu = _unit(xy[guides][near], gd)
-    if law == "reference":
-        length = gd if mode == "shape" else np.full(len(gd), guide_speed)
-        flee = -(length[:, None] * gu).sum(axis=0)
-    else:
-        flee = -_mean(gu)
-    return gain * (alpha * _mean(w) + beta * flee)
+
+    def term(rows: np.ndarray, x_of, length_of=None) -> tuple[np.ndarray, np.ndarray]:
+        """Per worker, Σ over its ``rows`` of f(x)·x̂ (f = phi of ``x_of(rows, seg)``, or
+        ``length_of(rows, seg)``, or 1), and how many rows."""
+        sr, dr = seg[rows], d[rows]
+        u = _unit(xy[rows], dr)
+        if x_of is not None:
+            u = phi(x_of(rows, sr, dr), k[sr])[:, None] * u
+        elif length_of is not None:
+            u = length_of(sr, dr)[:, None] * u
+        return _segment_sums(u, sr, n)
+
+    close = np.flatnonzero(d < per("safety")[seg])
+    safe, n_close = term(close, lambda r, sr, dr: dr - density[sr])
+    bonded = np.flatnonzero(steps[0].bonded if one else np.concatenate([s.bonded for s in steps]))
+    rest = _rests(steps, seg[bonded], density)
+    w, n_bond = term(bonded, lambda r, sr, dr: dr - rest)
+    guides = steps[0].guides if one else np.concatenate([s.guides for s in steps])
+    near = np.flatnonzero(guides & (d < per("rfov")[seg]))
+    shape = np.array([m == "shape" for m in mode])
+    speed = per("guide_speed")
+    pull, n_near = term(near, None, lambda sr, dr: np.where(shape[sr], dr, speed[sr]))
+    away, _ = term(near, None)
+    gain = np.where([m == "rigid" for m in mode], per("rigid_gain"), 1.0)[:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean_w = np.where(n_bond[:, None] > 0, w / n_bond[:, None], 0.0)
+        flee = np.where(reference[:, None], -pull, -(away / n_near[:, None]))
+    alone = gain * np.where(reference[:, None], w, mean_w)
+    guided = gain * (per("alpha")[:, None] * mean_w + per("beta")[:, None] * flee)
+    out = np.where(n_near[:, None] > 0, guided, alone)
+    return np.where(n_close[:, None] > 0, safe, out)
+
+
+def _rests(steps: Sequence[WorkerInput], seg_bonded: np.ndarray, density: np.ndarray) -> np.ndarray:
+    """The rest distance (m) of every bonded row: the worker's one rest, or its own per row."""
+    if all(isinstance(s.rest, float) for s in steps):
+        return np.fromiter((s.rest for s in steps), float, len(steps))[seg_bonded]
+    return np.concatenate([np.broadcast_to(np.asarray(s.rest, float), int(s.bonded.sum()))
+                           for s in steps]) if steps else np.zeros(0)
+
+
+def _segment_sums(values: np.ndarray, seg: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per segment (``seg`` of each row, ascending; ``n`` segments) the sum of its rows of
+    ``values`` (m, 2), added in row order as ``values.sum(axis=0)`` does, and their count."""
+    counts = np.bincount(seg, minlength=n)
+    if n == 1:
+        return values.sum(axis=0)[None, :], counts
+    if not len(seg):
+        return np.zeros((n, 2)), counts
+    start = np.cumsum(counts) - counts
+    padded = np.zeros((n, int(counts.max()), 2))
+    padded[seg, np.arange(len(seg)) - start[seg]] = values
+    acc = padded[:, 0].copy()
+    for j in range(1, padded.shape[1]):  # column by column: each row's terms in order
+        acc += padded[:, j]
+    return acc, counts

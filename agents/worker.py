@@ -3,7 +3,8 @@
 A worker senses only its neighbours (range and bearing, swarm gossip) and the control
 parameters (CP) the guides put in the virtual stigmergy. It stands still until it holds every
 CP. Each step it bonds with some of its worker neighbours, depending on the mode, and follows
-:func:`agents.potential.worker_command`. Guides are the neighbours heard on the guides'
+:func:`agents.potential.worker_command` (computed by the host for all its workers at once,
+``worker_commands``). Guides are the neighbours heard on the guides'
 beacon (agents.roles).
 
 - ``loose``: bonds with every worker neighbour closer than fov + margin, rest = density;
@@ -28,7 +29,7 @@ import numpy as np
 from agents import WORKERS
 from agents.cp import CP_STIGMERGY, CPReader
 from agents.missions import section_defaults
-from agents.potential import worker_command
+from agents.potential import WorkerInput, worker_commands
 from agents.roles import GuideTracker
 from runtime import Robot, Script
 
@@ -117,8 +118,7 @@ class Worker(Script):
             else:  # rigid: every stored neighbour heard, at its stored distance
                 bond = known & ~is_guide
                 rest = stored[bond]
-        v = worker_command(xy, bond, rest, is_guide, mode=mode, law=p["law"],
-                           k=p["k"], alpha=p["alpha"], beta=p["beta"], rfov=float(cp["rfov"]),
-                           density=density, safety=p["safety"], rigid_gain=p["rigid_gain"],
-                           guide_speed=p["guide_speed"])
-        robot.goto(float(v[0]), float(v[1]))
+        # the law's arithmetic for all of a host's workers at once (one call, not one each)
+        robot.goto_by(worker_commands, WorkerInput(
+            xy, bond, rest, is_guide, mode, p["law"], p["k"], p["alpha"], p["beta"],
+            float(cp["rfov"]), density, p["safety"], p["rigid_gain"], p["guide_speed"]))

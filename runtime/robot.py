@@ -10,7 +10,8 @@ on a robot without localization), ``neighbors`` (``runtime.neighbors.Neighbors``
 Read-write: ``status`` (dict of scalars the world records when it changes).
 
 Actions: ``goto(vx, vy)`` (m/s, robot frame; last call in a step wins, no call stands still),
-``log(kind, **fields)``, ``finish(reason)``, and the primitives ``stigmergy(sid, merge=...)``,
+``goto_by(law, item)`` (the command ``law([item])[0]``, which a host computes for all its robots
+using the same ``law`` in one call), ``log(kind, **fields)``, ``finish(reason)``, and the primitives ``stigmergy(sid, merge=...)``,
 ``swarm(sid)``, ``barrier(name, members=..., timeout=...)``.
 
 The VM's side: ``runtime/vm.py`` drives the robot through the ``vm_*`` methods only (start a
@@ -20,7 +21,7 @@ calls them.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, Iterable
+from typing import TYPE_CHECKING, Any, Callable, Iterable, NamedTuple, Sequence
 
 import numpy as np
 
@@ -33,6 +34,45 @@ if TYPE_CHECKING:
     from runtime.merge import MergeFn
     from runtime.stigmergy import Stigmergy, StigmergyHub
     from runtime.swarm import Swarm, SwarmState
+
+
+#: a command law: the (n, 2) velocities (m/s, robot frame) of n robots' inputs
+Law = Callable[[Sequence[Any]], np.ndarray]
+
+
+class Deferred(NamedTuple):
+    """A step's command still to compute: ``law([item])[0]`` (:meth:`Robot.goto_by`)."""
+    law: Law
+    item: Any
+
+
+def resolve(pending: Sequence[Deferred]) -> list[tuple[tuple[float, float] | None, str | None]]:
+    """The commands of ``pending`` (m/s), computed per law in one call for all that share it:
+    per entry ``(cmd, None)``, or ``(None, error)`` when its law raised or gave a velocity that
+    is not finite. A law that raises for the batch is asked again item by item, so one robot's
+    bad input fails that robot only."""
+    out: list[tuple[tuple[float, float] | None, str | None]] = [(None, None)] * len(pending)
+    groups: dict[int, list[int]] = {}
+    for i, d in enumerate(pending):
+        groups.setdefault(id(d.law), []).append(i)
+    for rows in groups.values():
+        law = pending[rows[0]].law
+        try:
+            v = law([pending[i].item for i in rows])
+            got = [(i, v[j]) for j, i in enumerate(rows)]
+        except Exception:
+            got = []
+            for i in rows:
+                try:
+                    got.append((i, law([pending[i].item])[0]))
+                except Exception as exc:  # noqa: BLE001 (the robot's error, reported)
+                    out[i] = (None, f"goto_by: {type(exc).__name__}: {exc}")
+        for i, row in got:
+            vx, vy = row.tolist() if isinstance(row, np.ndarray) else (row[0], row[1])
+            vx, vy = float(vx), float(vy)
+            out[i] = ((vx, vy), None) if math.isfinite(vx) and math.isfinite(vy) else \
+                (None, f"goto_by: velocity must be finite, got ({vx}, {vy})")
+    return out
 
 
 class Robot:
@@ -67,6 +107,14 @@ class Robot:
         if not (math.isfinite(vx) and math.isfinite(vy)):
             raise ValueError(f"goto: velocity must be finite, got ({vx}, {vy})")
         self._cmd = (vx, vy)
+
+    def goto_by(self, law: Law, item: Any) -> None:
+        """Command the velocity ``law([item])[0]`` (m/s, robot frame), as ``goto`` would.
+        ``law`` computes the commands of many robots' items at once and must give each the
+        command it gives it alone: a host evaluates it once for all its robots that used it
+        this step, after every script's step. A law that fails or gives a velocity that is not
+        finite is this robot's error (it stands still), as a failing ``goto``."""
+        self._cmd = Deferred(law, item)
 
     def log(self, kind: str, **fields: Any) -> None:
         """Record an event ``kind`` with msgpack-able ``fields`` in the run's event log."""

@@ -30,7 +30,7 @@ import numpy as np
 
 from runtime.neighbors import Neighbors
 from runtime.packet import MalformedPacket, Outbox, decode_shared
-from runtime.robot import Robot
+from runtime.robot import Deferred, Robot, resolve
 from runtime.script import Pose, Script
 from runtime.stigmergy import StigmergyHub
 from runtime.swarm import SwarmState
@@ -105,7 +105,8 @@ class TickIn:
 class TickOut:
     """What a VM answers each step."""
 
-    cmd: tuple[float, float]                     # (vx, vy) m/s, robot frame
+    cmd: tuple[float, float] | Deferred          # (vx, vy) m/s, robot frame; Deferred
+                                                 # only with ``VM.defer`` (the host resolves)
     packet: bytes | None                         # at most one per step
     status: dict | None                          # only when changed
     events: list                                 # [(kind, fields)]
@@ -151,6 +152,9 @@ class VM:
         self._pending_error: str | None = None
         self._last_error: tuple | None = None
         self._started = False
+        # a host stepping several VMs sets this: a ``goto_by`` command is left in TickOut.cmd
+        # for it to compute with the others' (runtime.robot.resolve); else computed here
+        self.defer = False
 
     # -- lifecycle --
 
@@ -286,6 +290,12 @@ class VM:
         cmd, events, done = r.vm_output()
         if not ok:
             cmd = _ZERO
+        elif type(cmd) is Deferred and not self.defer:
+            cmd, error = resolve([cmd])[0]
+            if error is not None:
+                self.stats["errors"] += 1
+                self._pending_error = self._pending_error or f"robot {self.id}: {error}"
+                cmd = _ZERO
         status = None
         if r.status != self._last_status:
             status = {k: (v.item() if isinstance(v, np.generic) else v)

@@ -25,6 +25,7 @@ import numpy as np
 
 from runtime.medium import Medium
 from runtime.neighbors import relative_xy
+from runtime.robot import Deferred, resolve
 from runtime.platform.wire import ActBatch, StateBatch, TickBatch
 
 
@@ -104,6 +105,8 @@ class HostCore:
                     localization=bool(r.get("localization", False)),
                 )
             )
+        for vm in self.vms:
+            vm.defer = True  # goto_by commands computed per law for all the robots (step)
         self._rids = self.ids.tolist()
         self.medium = medium if medium is not None else Medium(seed=int(seed))
         self._localized = np.array([bool(r.get("localization")) for r in self.robots], dtype=bool)
@@ -224,6 +227,14 @@ class HostCore:
                 done.append([self._rids[k], str(out.done)])
             if out.error is not None:
                 errors.append([self._rids[k], str(out.error)])
+        # the goto_by commands, each law once for all the robots that used it
+        pending = [k for k, c in enumerate(cmds) if type(c) is Deferred]
+        if pending:
+            for k, (c, error) in zip(pending, resolve([cmds[k] for k in pending])):
+                cmds[k] = _ZERO if c is None else c
+                if error is not None:
+                    self.vms[k].stats["errors"] += 1
+                    errors.append([self._rids[k], f"robot {self._rids[k]}: {error}"])
         # one conversion for the host (float64 -> float32, as row by row)
         cmd = np.array(cmds, dtype=np.float32).reshape(n, 2)
         return ActBatch(tick.t, self.name, self.ids, cmd, pkt, status, events, done, errors)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from agents.cp import CP_STIGMERGY, CPReader, put_cp, read_cp
-from agents.potential import phi, worker_command
+from agents.potential import WorkerInput, phi, worker_command, worker_commands
 from agents.worker import BondTable, Worker
 from runtime import VM, LocalSwarm, Medium, Script
 
@@ -103,6 +103,35 @@ def _gap(swarm):
 
 
 LOOSE = {"density": 0.7, "fov": 0.7, "rfov": 0.8, "mode": "loose"}
+
+
+def _random_step(rng, n):
+    """A worker's step with ``n`` neighbours: random positions (some inside the safety
+    distance, some guides within rfov), bonds, mode, law and rests (one, or per bond)."""
+    xy = rng.uniform(-1.2, 1.2, (n, 2)) * rng.choice([1.0, 3.0], (n, 1))
+    guides = rng.random(n) < 0.15
+    bonded = ~guides & (rng.random(n) < 0.6)
+    mode = str(rng.choice(["loose", "shape", "rigid"]))
+    rest = rng.uniform(0.5, 0.9, int(bonded.sum())) if mode == "rigid" else 0.7
+    return WorkerInput(xy, bonded, rest, guides, mode, str(rng.choice(["reference", "paper"])),
+                       2.0, 0.1, 0.9, 0.8, 0.7, float(rng.choice([0.0, 0.3])), 5.0, 0.01)
+
+
+def test_a_workers_command_does_not_depend_on_who_shares_the_call():
+    """worker_commands over many workers gives each the bits worker_command gives it alone
+    (with no neighbour, no bond, no guide near, neighbours too close, every mode and law)."""
+    rng = np.random.default_rng(3)
+    for trial in range(40):
+        steps = [_random_step(rng, int(rng.choice([0, 1, 2, 7, 30, 160]))) for _ in range(25)]
+        together = worker_commands(steps)
+        for s, got in zip(steps, together):
+            alone = worker_command(s.xy, s.bonded, s.rest, s.guides, mode=s.mode, law=s.law,
+                                   k=s.k, alpha=s.alpha, beta=s.beta, rfov=s.rfov,
+                                   density=s.density, safety=s.safety,
+                                   rigid_gain=s.rigid_gain, guide_speed=s.guide_speed)
+            assert got.tolist() == alone.tolist(), (trial, s)
+    # the cases all occurred: a safety command, a guided one, one with no bond
+    assert any(s.safety and (np.hypot(*s.xy.T) < s.safety).any() for s in steps)
 
 
 def test_the_bond_table_answers_a_changed_query_afresh():

@@ -82,3 +82,76 @@ def test_view_routes_this_hosts_robots_from_the_state(tmp_path):
                                                               np.zeros(0, np.int32), [], dead=[3, 9]))
     with pytest.raises(ValueError, match="tick.ids"):
         core.view(wire.StateBatch(2, 0.2, ids[:2], xy[:2], theta[:2], np.zeros(0, np.int32), []))
+
+
+LAW_SCRIPT = '''
+import numpy as np
+from runtime import Script
+
+CALLS = []
+
+def halve(items):
+    """Half of each robot's item; an item of None is a bad input, inf a bad result."""
+    CALLS.append(len(items))
+    if any(i is None for i in items):
+        raise ValueError("no input")
+    return np.array([[0.5 * i, -i] for i in items])
+
+class ByLaw(Script):
+    def step(self, robot):
+        robot.goto_by(halve, robot.params.get("item"))
+'''
+
+
+def _law_host(tmp_path, items):
+    f = tmp_path / "bylaw.py"
+    f.write_text(LAW_SCRIPT)
+    robots = [{"id": i, "script": str(f), "role": "worker", "params": {"item": it}}
+              for i, it in enumerate(items)]
+    core = HostCore("h0", robots, seed=1)
+    core.start()
+    n = len(items)
+    empty = (np.zeros(0, np.int32), np.zeros(0, np.float32), np.zeros(0, np.float32))
+    tick = wire.TickBatch(t=1, time=0.1, ids=np.arange(n, dtype=np.int32),
+                          pose=np.full((n, 3), np.nan, np.float32), nbr=[empty] * n,
+                          inbox=[[]] * n)
+    act = core.step(tick)
+    calls = type(core.vms[0].script).step.__globals__["CALLS"]
+    core.stop()
+    return act, calls
+
+
+def test_a_hosts_goto_by_commands_are_computed_in_one_call_per_law(tmp_path):
+    act, calls = _law_host(tmp_path, [0.02, 0.04, 0.06])
+    np.testing.assert_allclose(act.cmd, [[0.01, -0.02], [0.02, -0.04], [0.03, -0.06]], rtol=1e-6)
+    assert act.errors == [] and calls == [3]
+
+
+def test_a_bad_goto_by_input_or_result_fails_that_robot_only(tmp_path):
+    """The law raises for the batch (robot 1's input is bad): asked again item by item, robots
+    0 and 3 get their commands, robot 1 stands still with its error; robot 2's result is not
+    finite: it stands still with its error too."""
+    act, calls = _law_host(tmp_path, [0.02, None, float("inf"), 0.06])
+    np.testing.assert_allclose(act.cmd, [[0.01, -0.02], [0, 0], [0, 0], [0.03, -0.06]], rtol=1e-6)
+    errors = dict((rid, msg) for rid, msg in act.errors)
+    assert sorted(errors) == [1, 2]
+    assert "ValueError: no input" in errors[1] and "must be finite" in errors[2], errors
+    assert calls == [4, 1, 1, 1, 1]  # the batch, then each robot alone
+
+
+def test_a_vm_alone_computes_its_goto_by_command_itself():
+    """Outside a host (a LocalSwarm, a test) the VM computes the law for its robot alone."""
+    from runtime import VM
+    from runtime.vm import TickIn
+
+    ns = {}
+    exec(LAW_SCRIPT, ns)
+    vm = VM(5, ns["ByLaw"](), role="worker", seed=1, params={"item": 0.08}, localization=False)
+    vm.start()
+    e = np.zeros(0)
+    out = vm.tick(TickIn(0, 0.0, None, e.astype(np.int32), e, e, [], []))
+    assert out.cmd == pytest.approx((0.04, -0.08)) and out.error is None and ns["CALLS"] == [1]
+    bad = VM(6, ns["ByLaw"](), role="worker", seed=1, params={"item": None}, localization=False)
+    bad.start()
+    out = bad.tick(TickIn(0, 0.0, None, e.astype(np.int32), e, e, [], []))
+    assert out.cmd == (0.0, 0.0) and "ValueError: no input" in out.error
