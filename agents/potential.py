@@ -140,10 +140,12 @@ def worker_commands(steps: Sequence[WorkerInput]) -> np.ndarray:
 
 def _rests(steps: Sequence[WorkerInput], seg_bonded: np.ndarray, density: np.ndarray) -> np.ndarray:
     """The rest distance (m) of every bonded row: the worker's one rest, or its own per row."""
-    if all(isinstance(s.rest, float) for s in steps):
-        return np.fromiter((s.rest for s in steps), float, len(steps))[seg_bonded]
-    return np.concatenate([np.broadcast_to(np.asarray(s.rest, float), int(s.bonded.sum()))
-                           for s in steps]) if steps else np.zeros(0)
+    rests = [s.rest for s in steps]
+    if all(isinstance(r, float) for r in rests):
+        return np.fromiter(rests, float, len(steps))[seg_bonded]
+    return np.concatenate([r if isinstance(r, np.ndarray) else
+                           np.full(int(np.count_nonzero(s.bonded)), r, float)
+                           for r, s in zip(rests, steps)])
 
 
 def _segment_sums(values: np.ndarray, seg: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
