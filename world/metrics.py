@@ -360,10 +360,12 @@ def movement_speed(rec: Recording) -> float | None:
 
 
 def goal_times(rec: Recording) -> dict[tuple[int, int], float]:
-    """``{(stage, goal): t}``: when the last guide that got there arrived at each goal (s).
+    """``{(stage, goal): t}``: when the last guide arrived at each goal every guide still in
+    the run reached (s); a goal some guide never reached (a run stopped before it) is absent.
 
     From the guides' status fields ``phase = "arrived"``, ``stage`` and ``goal`` (status events
-    carry only the fields that changed, so each guide's current values are tracked)."""
+    carry only the fields that changed, so each guide's current values are tracked); a guide
+    lost before the others arrived is not waited for."""
     guides = {int(i) for i, r in rec.roles.items() if r == "guide"}
     current: dict[int, dict[str, Any]] = {}
     first: dict[tuple[int, int], dict[int, float]] = {}
@@ -376,7 +378,13 @@ def goal_times(rec: Recording) -> dict[tuple[int, int], float]:
         if st.get("phase") == "arrived" and isinstance(st.get("stage"), int) \
                 and isinstance(st.get("goal"), int):
             first.setdefault((st["stage"], st["goal"]), {}).setdefault(robot, float(ev["time"]))
-    return {key: max(per.values()) for key, per in sorted(first.items())}
+    lost = lost_times(rec)
+    out = {}
+    for key, per in sorted(first.items()):
+        t = max(per.values())
+        if all(g in per or lost.get(g, math.inf) <= t for g in guides):
+            out[key] = t
+    return out
 
 
 def arrival(rec: Recording) -> dict[str, Any]:

@@ -233,3 +233,24 @@ def test_a_later_goals_way_starts_at_the_previous_goal(tmp_path):
     assert [gl["along"] for gl in arr["goals"]] == [pytest.approx(0.0, abs=1e-9),
                                                     pytest.approx(-1.0, abs=1e-6)]
     assert arr["along"] == pytest.approx(-1.0, abs=1e-6)
+
+
+def test_a_goal_not_every_guide_reached_has_no_arrival(tmp_path):
+    """One of two guides arrived when the run stopped: no arrival error for that goal; a
+    guide lost before the other arrived is not waited for."""
+    w, g = 4, 2
+    base = np.vstack([np.zeros((w, 2)), [[-2.0, 1.0], [-2.0, -1.0]]])
+    params = {"arrival_tolerance": 0.5, "stage": [{"shape": "clover", "targets": [[5.0, 0.0]]}]}
+    half = [e for e in _arrived(g, w, [(30.0, 0, 0)]) if e["robot"] == w]
+    run = write_recording(tmp_path / "r", workers=w, guides=g, steps=400, completed=False,
+                          reason="interrupted", timeline=[(0.0, "shaping"), (20.0, "movement")],
+                          xy=lambda t: base + np.array([5.0 if t > 25 else 0.0, 0.0]),
+                          extra_events=half, params=params)
+    rec = metrics.load_recording(run)
+    assert metrics.goal_times(rec) == {} and metrics.arrival(rec)["error"] is None
+    lost = half + [{"step": 200, "time": 20.0, "robot": w + 1, "kind": "lost"}]
+    run2 = write_recording(tmp_path / "r2", workers=w, guides=g, steps=400, completed=False,
+                           reason="interrupted", timeline=[(0.0, "shaping"), (20.0, "movement")],
+                           xy=lambda t: base + np.array([5.0 if t > 25 else 0.0, 0.0]),
+                           extra_events=lost, params=params)
+    assert metrics.goal_times(metrics.load_recording(run2)) == {(0, 0): 30.0}
