@@ -99,35 +99,29 @@ def worker_commands(steps: Sequence[WorkerInput]) -> np.ndarray:
     seg = np.repeat(np.arange(n), lens)
     one = n == 1
     xy = steps[0].xy if one else np.concatenate([s.xy for s in steps])
-    per = lambda name, kind=float: np.fromiter((getattr(s, name) for s in steps), kind, n)
+    per = lambda name: np.fromiter((getattr(s, name) for s in steps), float, n)
     k, density = per("k"), per("density")
     mode = [s.mode for s in steps]
     reference = np.array([s.law == "reference" for s in steps])
     # the distances once for every neighbour; each term takes its rows
     d = np.hypot(xy[:, 0], xy[:, 1])
 
-    def term(rows: np.ndarray, x_of, length_of=None) -> tuple[np.ndarray, np.ndarray]:
-        """Per worker, Σ over its ``rows`` of f(x)·x̂ (f = phi of ``x_of(rows, seg)``, or
-        ``length_of(rows, seg)``, or 1), and how many rows."""
+    def rows_of(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The rows' worker, distance and unit vector."""
         sr, dr = seg[rows], d[rows]
-        u = _unit(xy[rows], dr)
-        if x_of is not None:
-            u = phi(x_of(rows, sr, dr), k[sr])[:, None] * u
-        elif length_of is not None:
-            u = length_of(sr, dr)[:, None] * u
-        return _segment_sums(u, sr, n)
+        return sr, dr, _unit(xy[rows], dr)
 
-    close = np.flatnonzero(d < per("safety")[seg])
-    safe, n_close = term(close, lambda r, sr, dr: dr - density[sr])
+    sr, dr, u = rows_of(np.flatnonzero(d < per("safety")[seg]))
+    safe, n_close = _segment_sums(phi(dr - density[sr], k[sr])[:, None] * u, sr, n)
     bonded = np.flatnonzero(steps[0].bonded if one else np.concatenate([s.bonded for s in steps]))
-    rest = _rests(steps, seg[bonded], density)
-    w, n_bond = term(bonded, lambda r, sr, dr: dr - rest)
+    sr, dr, u = rows_of(bonded)
+    w, n_bond = _segment_sums(phi(dr - _rests(steps, sr), k[sr])[:, None] * u, sr, n)
     guides = steps[0].guides if one else np.concatenate([s.guides for s in steps])
-    near = np.flatnonzero(guides & (d < per("rfov")[seg]))
+    sr, dr, u = rows_of(np.flatnonzero(guides & (d < per("rfov")[seg])))
     shape = np.array([m == "shape" for m in mode])
-    speed = per("guide_speed")
-    pull, n_near = term(near, None, lambda sr, dr: np.where(shape[sr], dr, speed[sr]))
-    away, _ = term(near, None)
+    length = np.where(shape[sr], dr, per("guide_speed")[sr])
+    pull, n_near = _segment_sums(length[:, None] * u, sr, n)   # reference
+    away, _ = _segment_sums(u, sr, n)                          # paper
     gain = np.where([m == "rigid" for m in mode], per("rigid_gain"), 1.0)[:, None]
     with np.errstate(invalid="ignore", divide="ignore"):
         mean_w = np.where(n_bond[:, None] > 0, w / n_bond[:, None], 0.0)
@@ -138,7 +132,7 @@ def worker_commands(steps: Sequence[WorkerInput]) -> np.ndarray:
     return np.where(n_close[:, None] > 0, safe, out)
 
 
-def _rests(steps: Sequence[WorkerInput], seg_bonded: np.ndarray, density: np.ndarray) -> np.ndarray:
+def _rests(steps: Sequence[WorkerInput], seg_bonded: np.ndarray) -> np.ndarray:
     """The rest distance (m) of every bonded row: the worker's one rest, or its own per row."""
     rests = [s.rest for s in steps]
     if all(isinstance(r, float) for r in rests):

@@ -278,10 +278,10 @@ def formation_lines(summary: dict, out_dir: str) -> list[str]:
     lines = []
     arr = summary.get("arrival") or {}
     if arr.get("error") is not None:
-        along = arr.get("along")
-        way = "" if along is None else \
-            f", {abs(along):.2f} m {'short of it' if along < 0 else 'past it'}"
-        lines.append(f"arrival: the workers' centroid ended {arr['error']:.2f} m from its goal{way} "
+        from world.metrics import arrival_way
+
+        lines.append(f"arrival: the workers' centroid ended {arr['error']:.2f} m from its goal"
+                     f"{arrival_way(arr.get('along'))} "
                      f"(largest over {len(arr.get('goals', []))} goal(s); tolerance "
                      f"{arr.get('tolerance')} m)")
     if summary.get("formation_speed") is not None:

@@ -10,9 +10,10 @@ on a robot without localization), ``neighbors`` (``runtime.neighbors.Neighbors``
 Read-write: ``status`` (dict of scalars the world records when it changes).
 
 Actions: ``goto(vx, vy)`` (m/s, robot frame; last call in a step wins, no call stands still),
-``goto_by(law, item)`` (the command ``law([item])[0]``, which a host computes for all its robots
-using the same ``law`` in one call), ``log(kind, **fields)``, ``finish(reason)``, and the primitives ``stigmergy(sid, merge=...)``,
-``swarm(sid)``, ``barrier(name, members=..., timeout=...)``.
+``goto_by(law, item)`` (the command ``law([item])[0]``, which a host computes for all its
+robots using the same ``law`` in one call), ``log(kind, **fields)``, ``finish(reason)``, and
+the primitives ``stigmergy(sid, merge=...)``, ``swarm(sid)``, ``barrier(name, members=...,
+timeout=...)``.
 
 The VM's side: ``runtime/vm.py`` drives the robot through the ``vm_*`` methods only (start a
 step, report lost robots, poll the barriers, collect the step's output); a script never

@@ -430,16 +430,21 @@ def arrival(rec: Recording) -> dict[str, Any]:
             "tolerance": float(tol) if isinstance(tol, (int, float)) else None}
 
 
+def arrival_way(along: float | None) -> str:
+    """``", X m short of it"`` or ``", X m past it"`` for a signed ``along`` (m), else ``""``."""
+    if along is None:
+        return ""
+    return f", {abs(along):.2f} m {'short of it' if along < 0 else 'past it'}"
+
+
 def arrival_reason(arr: dict[str, Any]) -> str:
     """Why a run whose workers' centroid ended beyond the tolerance from a goal did not
     complete (``arr`` from :func:`arrival`): short of the goal, or past it."""
     along = arr.get("along")
-    where = ("formation short of a goal" if along is not None and along < 0 else
-             "formation past a goal" if along is not None else "formation off a goal")
-    way = f", {abs(along):.2f} m {'short of it' if along < 0 else 'beyond it'} along the way" \
-        if along is not None else ""
-    return (f"{where}: the workers' centroid ended {arr['error']:.2f} m from it{way} "
-            f"(arrival_tolerance {arr['tolerance']:g} m)")
+    where = ("formation off a goal" if along is None else
+             "formation short of a goal" if along < 0 else "formation past a goal")
+    return (f"{where}: the workers' centroid ended {arr['error']:.2f} m from it"
+            f"{arrival_way(along)} along the way (arrival_tolerance {arr['tolerance']:g} m)")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -470,7 +475,8 @@ def summarize(out_dir: str | Path) -> dict[str, Any]:
     """The metric fields of summary.json for a recording directory: ``states``,
     ``distortion``, ``arrival`` and ``formation_speed``; and ``completed: false`` with the
     reason when the guides finished but the workers' centroid ended farther than the
-    mission's ``arrival_tolerance`` from a goal (short of it or past it, :func:`arrival_reason`)."""
+    mission's ``arrival_tolerance`` from a goal (short of it or past it,
+    :func:`arrival_reason`)."""
     rec = load_recording(out_dir)
     out: dict[str, Any] = {"states": state_seconds(rec), "distortion": distortion_of(rec),
                            "arrival": arrival(rec), "formation_speed": movement_speed(rec)}
@@ -487,8 +493,9 @@ def run_metrics(out_dir: str | Path) -> dict[str, Any]:
 
     Columns: ``completed`` (bool), ``reason``, ``workers``, ``guides``, ``sim_seconds`` (s),
     ``wall_seconds`` (s), ``time_<state>`` (s) per guide state, ``distortion`` (Υ, m),
-    ``speed`` (m/s, the formation's), ``arrival_error`` and ``arrival_along`` (m, :func:`arrival`;
-    the latter < 0 short of the goal, > 0 past it), and the counts ``n_fault``, ``n_error``, ``n_lost``, ``n_deadline_missed``.
+    ``speed`` (m/s, the formation's), ``arrival_error`` and ``arrival_along`` (m,
+    :func:`arrival`; the latter < 0 short of the goal, > 0 past it), and the counts
+    ``n_fault``, ``n_error``, ``n_lost``, ``n_deadline_missed``.
     """
     rec = load_recording(out_dir)
     completed, reason = completion(rec)

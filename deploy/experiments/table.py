@@ -31,8 +31,8 @@ from .runner import RUN_FILE
 
 METRIC_COLUMNS = ("sim_seconds", "wall_seconds", "time_task_allocation", "time_shaping_setup",
                   "time_shaping", "time_movement", "distortion", "distortion_pair", "speed",
-                  "arrival_error", "arrival_along", "lobes_shaped", "lobes_goal", "left_behind", "n_fault", "n_error",
-                  "n_lost", "n_deadline_missed")
+                  "arrival_error", "arrival_along", "lobes_shaped", "lobes_goal", "left_behind",
+                  "n_fault", "n_error", "n_lost", "n_deadline_missed")
 
 
 def collect_runs(out: Path) -> pd.DataFrame:
