@@ -55,6 +55,9 @@ TOP = {
     # how far (m) the workers' centroid may be from a goal when the guides reach it for the
     # mission to count as completed
     "arrival_tolerance": ("num", 0.5, _POS),
+    # simulated seconds between checkpoints (world.checkpoint: a long in-process run resumes
+    # after an interruption); 0 = none
+    "checkpoint_every": ("num", 0.0, _NONNEG),
 }
 SECTIONS: dict[str, dict[str, tuple]] = {
     "placement": {
@@ -102,7 +105,7 @@ SECTIONS: dict[str, dict[str, tuple]] = {
 }
 STAGE = {"shape": ("str", "clover", SHAPES), "distance": ("num", None, _POS)}
 STAGE_LISTS = ("targets", "points")
-OVERRIDES = ("shape", "workers", "guides", "seed", "robot", "loss", "max_time")
+OVERRIDES = ("shape", "workers", "guides", "seed", "robot", "loss", "max_time", "checkpoint_every")
 
 
 def section_defaults(section: str) -> dict[str, Any]:
@@ -225,7 +228,8 @@ class Mission:
         for j, (x, y, th) in enumerate(gpose):
             robots.append(_robot(n + j, "guide", GUIDE_SCRIPT, True, x, y, th, guide_params))
         world = {"model": m["robot"], "radius": m["radius"], "vmax": m["vmax"],
-                 "range": m["range"], "loss": m["loss"], "range_noise": m["range_noise"]}
+                 "range": m["range"], "loss": m["loss"], "range_noise": m["range_noise"],
+                 "checkpoint_every": m["checkpoint_every"]}
         return {"seed": int(seed), "max_time": m["max_time"], "world": world, "robots": robots,
                 "finish_roles": ["guide"], "mission": copy.deepcopy(m)}
 
@@ -260,7 +264,7 @@ def load_mission(path_or_name: str | None = None, **overrides: Any) -> Mission:
     """Read, override and validate a mission (file path, shipped name, or None = the demo).
 
     Overrides (None values are ignored): shape (applies to every stage), workers, guides,
-    seed, robot ("khepera" | "holonomic"), loss, max_time.
+    seed, robot ("khepera" | "holonomic"), loss, max_time, checkpoint_every.
     """
     bad = sorted(set(overrides) - set(OVERRIDES))
     if bad:

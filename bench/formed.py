@@ -8,7 +8,10 @@ over the whole run so far. A progress line every ``--every`` wall seconds says h
 guides are in each state, and Ctrl-C (SIGINT, also in a background job, or SIGTERM) stops
 it at the next step with the same summary, so a run stopped early tells how far it got.
 ``--json FILE`` writes the figures with the machine and versions (``world.environment``), as
-the other bench records. Units: s; steps of 0.1 s; ms of wall time per robot-step.
+the other bench records. A run longer than a sitting: ``--out DIR --checkpoint-every S``
+records into DIR and checkpoints every S simulated seconds (``world.checkpoint``); the same
+command again goes on from DIR's last checkpoint, and the wall time adds the sessions'.
+Units: s; steps of 0.1 s; ms of wall time per robot-step.
 """
 from __future__ import annotations
 
@@ -24,16 +27,22 @@ MOVEMENT = "movement"
 
 
 def run(workers: int, guides: int, max_time: float, every: float = 60.0,
-        out: Any = None, stop: Any = None) -> dict[str, Any]:
+        out: Any = None, stop: Any = None, out_dir: str | None = None,
+        checkpoint_every: float = 0.0) -> dict[str, Any]:
     """Run to the formed shape (or ``max_time`` simulated s, or until ``stop()`` is true);
-    the figures (module docs). Progress lines go to ``out`` (default: stdout at the call)."""
+    the figures (module docs). Progress lines go to ``out`` (default: stdout at the call).
+    ``out_dir``: record there, and go on from its checkpoint if it holds one of this run."""
     from bench.scenarios import Scenario
     from bench.suite import mission_config
-    from world.inprocess import run_inprocess
+    from world.inprocess import resumable, run_inprocess
 
     out = sys.stdout if out is None else out
     cfg = mission_config(Scenario("formed", "inprocess", workers, guides), 0, 0)
     cfg["max_time"] = float(max_time)
+    cfg["world"] = {**cfg.get("world", {}), "checkpoint_every": float(checkpoint_every)}
+    resume = out_dir is not None and resumable(cfg, out_dir)
+    if resume:
+        print(f"  resuming from {out_dir}'s checkpoint", file=out, flush=True)
     n = workers + guides
     seen: dict[str, Any] = {"formed": False}
     t0 = time.perf_counter()
@@ -50,13 +59,14 @@ def run(workers: int, guides: int, max_time: float, every: float = 60.0,
                   f"{info['rsps']:.0f} robot-steps/s, guides: {states}", file=out, flush=True)
 
     # progress every step: the formed shape is seen on the step it happens
-    summary = run_inprocess(cfg, progress=progress, progress_every=0.0,
+    summary = run_inprocess(cfg, out_dir, progress=progress, progress_every=0.0, resume=resume,
                             should_stop=lambda: seen["formed"] or (stop is not None and stop()))
     wall = float(summary["wall_seconds"])
     steps = int(summary["steps"])
     return {"robots": n, "formed": seen["formed"], "reason": summary["reason"], "wall_seconds": wall,
             "sim_seconds": float(summary["sim_seconds"]), "steps": steps,
-            "states": summary.get("states"),
+            "states": summary.get("states"), "checkpoint_every": float(checkpoint_every),
+            "resumed": int(summary.get("resumed", 0)),
             "ms_per_robot_step": 1e3 * wall / max(1, steps * n)}
 
 
@@ -67,11 +77,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--every", type=float, default=60.0,
                     help="wall seconds between progress lines (> 0, default 60)")
     ap.add_argument("--json", metavar="FILE", help="write the figures and the machine here")
+    ap.add_argument("--out", metavar="DIR", help="record the run here (default: not kept); "
+                    "a checkpoint of this run in DIR is gone on from")
+    ap.add_argument("--checkpoint-every", type=float, default=0.0, metavar="S",
+                    help="simulated seconds between checkpoints into --out (default 0: none)")
     args = ap.parse_args(argv)
     at_least(ap, args, SWARM)
     for flag, v in (("--max-time", args.max_time), ("--every", args.every)):
         if not v > 0:
             ap.error(f"{flag}: {v:g}; accepted: a number > 0")
+    if args.checkpoint_every < 0 or (args.checkpoint_every > 0 and not args.out):
+        ap.error(f"--checkpoint-every: {args.checkpoint_every:g}; accepted: 0, or a number > 0 "
+                 "with --out DIR")
     print(f"clover {args.workers}+{args.guides} in-process, seed 1, to the formed shape "
           f"(every guide in {MOVEMENT}):", flush=True)
     stopped: list[int] = []
@@ -79,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     before = {sig: signal.signal(sig, lambda signum, _frame: stopped.append(signum))
               for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        r = run(args.workers, args.guides, args.max_time, args.every, stop=lambda: bool(stopped))
+        r = run(args.workers, args.guides, args.max_time, args.every, stop=lambda: bool(stopped),
+                out_dir=args.out, checkpoint_every=args.checkpoint_every)
     finally:
         for sig, handler in before.items():
             signal.signal(sig, handler)

@@ -59,6 +59,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--zenoh-config", help="zenoh JSON5 config file for the world and the hosts")
     p.add_argument("--inprocess", action="store_true",
                    help="run every robot inside this process, without zenoh (same results)")
+    p.add_argument("--checkpoint-every", metavar="SECONDS",
+                   help="simulated seconds between checkpoints (> 0): with --inprocess the "
+                   "run's state is saved in --out as checkpoint.pkl and --resume goes on from "
+                   "it; the trajectory is the same whether the run is interrupted or not")
+    p.add_argument("--resume", metavar="DIR",
+                   help="go on with the in-process run recorded in DIR from its last "
+                   "checkpoint (its config is the checkpoint's; no mission or other options)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--view", action="store_true",
                    help="serve the live web viewer of the run on localhost (URL printed at start)")
@@ -134,6 +141,7 @@ def build_config(args: argparse.Namespace) -> tuple[dict, int]:
     pack = int_arg("pack", args.pack, 1)
     loss = _float("loss", args.loss, 0.0, 1.0)
     max_time = _float("max-time", args.max_time, 0.0, open_lo=True)
+    every = _float("checkpoint-every", getattr(args, "checkpoint_every", None), 0.0, open_lo=True)
     from world.config import CLOCKS
 
     clock = _choice("clock", getattr(args, "clock", None), CLOCKS)
@@ -148,11 +156,13 @@ def build_config(args: argparse.Namespace) -> tuple[dict, int]:
             raise UsageError("--workers/--guides: no robots; accepted: at least one robot")
         cfg = _placed_config(w, g, seed, scripts)
         cfg["max_time"] = 60.0 if max_time is None else max_time
-        cfg["world"] = {k: v for k, v in (("model", robot), ("loss", loss)) if v is not None}
+        cfg["world"] = {k: v for k, v in (("model", robot), ("loss", loss),
+                                          ("checkpoint_every", every)) if v is not None}
     else:
         try:
             mission = load_mission(args.mission, shape=shape, workers=workers, guides=guides,
-                                   robot=robot, loss=loss, max_time=max_time)
+                                   robot=robot, loss=loss, max_time=max_time,
+                                   checkpoint_every=every)
             cfg = mission.run_config(seed)
         except MissionError as exc:
             raise UsageError(str(exc)) from None
@@ -262,7 +272,7 @@ def _existing_parent(path: str) -> str:
 def print_summary(summary: dict, out_dir: str) -> None:
     keys = ("completed", "reason", "degraded", "lost", "clock", "sim_seconds", "steps",
             "wall_seconds", "robots", "robot_steps_per_second", "missed_deadline_pct",
-            "deadline_misses", "rejected", "trajectory_sha256", "states", "distortion")
+            "deadline_misses", "rejected", "resumed", "trajectory_sha256", "states", "distortion")
     print("summary:")
     for k in keys:
         if k in summary:
@@ -306,7 +316,50 @@ def formation_lines(summary: dict, out_dir: str) -> list[str]:
     return lines
 
 
+def _resume(args: argparse.Namespace) -> int:
+    """``--resume DIR``: the in-process run in DIR from its checkpoint, to its end."""
+    given = [f"--{k.replace('_', '-')}" for k in ("shape", "workers", "guides", "seed", "robot",
+                                                  "loss", "max_time", "pack", "clock", "out",
+                                                  "checkpoint_every", "router", "routers",
+                                                  "zenoh_config")
+             if getattr(args, k, None)] + (["MISSION"] if args.mission else []) + \
+        (["--script"] if args.script else []) + (["--view"] if args.view else [])
+    if given:
+        raise UsageError(f"--resume: {given[0]} given; accepted: --resume DIR [--inprocess] "
+                         "[--quiet] (the run's config is its checkpoint's)")
+    from world import checkpoint
+    from world.inprocess import run_inprocess
+
+    out_dir = args.resume
+    try:
+        head = checkpoint.header(out_dir)
+    except checkpoint.CheckpointError as exc:
+        raise UsageError(f"--resume: {exc}") from None
+    tty = sys.stdout.isatty()
+
+    def show(info: dict) -> None:
+        if not args.quiet:
+            print(progress_line(info), end="\r" if tty else "\n", flush=True)
+
+    cfg = head["config"]
+    print(f"run {cfg['run']}: {len(cfg['robots'])} robots in this process, resumed at "
+          f"{head['step'] * cfg['dt']:.1f} s (step {head['step']}), out {out_dir}", flush=True)
+    try:
+        summary = run_inprocess(cfg, out_dir, progress=show, resume=True)
+    except checkpoint.CheckpointError as exc:
+        raise UsageError(f"--resume: {exc}") from None
+    except KeyboardInterrupt:
+        with open(os.path.join(out_dir, "summary.json")) as f:
+            summary = json.load(f)
+    if tty and not args.quiet:
+        print()
+    print_summary(summary, out_dir)
+    return exit_code(summary)
+
+
 def main(args: argparse.Namespace) -> int:
+    if getattr(args, "resume", None):
+        return _resume(args)
     cfg, pack = build_config(args)
     check_outputs(args)
     from world.config import resolve

@@ -300,7 +300,7 @@ class StigmergyHub:
         self.robot_id = robot_id
         self.outbox = outbox
         # called inside ``except`` when a script callback (merge rule, onconflictlost) raised
-        self.on_error = on_error or (lambda: None)
+        self.on_error = on_error or _nothing
         self.digest_period = digest_period
         self.digest_max = digest_max
         self.query_backoff = query_backoff
@@ -659,3 +659,7 @@ class StigmergyHub:
 
     def snapshot(self) -> dict:
         return {str(sid): s.snapshot() for sid, s in self.stigs.items()}
+
+
+def _nothing() -> None:
+    """The default ``on_error`` (a function, not a lambda: a hub pickles)."""

@@ -118,6 +118,10 @@ class SwarmState:
             s = self._swarms[sid] = Swarm(self, sid)
         return s
 
+    def joined(self) -> set[int]:
+        """The swarms this robot is a member of (a method, not a closure: a VM pickles)."""
+        return self.mine
+
     def set_member(self, sid: int, member: bool) -> None:
         if member == (sid in self.mine):
             return

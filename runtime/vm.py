@@ -143,7 +143,7 @@ class VM:
                                 digest_period_max=c.digest_period_max,
                                 digest_redundancy=c.digest_redundancy,
                                 echo_delay=c.echo_delay, relay_fanout=c.relay_fanout)
-        self.neighbors = Neighbors(self.outbox, self.swarms.table, lambda: self.swarms.mine)
+        self.neighbors = Neighbors(self.outbox, self.swarms.table, self.swarms.joined)
         self.robot = Robot(robot_id, role, params, c.dt, seed, self.neighbors, self.hub,
                            self.swarms)
         self.stats = {"ticks": 0, "packets_in": 0, "malformed": 0, "errors": 0, "overruns": 0}

@@ -19,9 +19,11 @@ DT = 0.1  # s, one control step
 WORLD_DEFAULTS: dict[str, Any] = {
     "model": "khepera", "radius": 0.0704, "vmax": 0.10, "range": 4.0, "loss": 0.0,
     "range_noise": 0.0, "record_every": 10, "deadline": 2.5, "misses_lost": 5, "lease": 10.0,
+    "checkpoint_every": 0.0,
 }
 # world.deadline (s): how long the world waits for a host's act each step; a host late is
 # reported (deadline_missed) and, after world.misses_lost misses in a row, declared lost.
+# world.checkpoint_every (s, simulated): world.checkpoint; 0 = none.
 # world.lease (s): zenoh's liveliness lease: a process silent that long (paused, hung, cut
 # off) loses its tokens and is lost. deadline < lease, so a stall is first reported late; with
 # misses_lost * deadline >= lease a pause shorter than the lease is late, not lost.
@@ -122,6 +124,10 @@ def resolve(partial: dict, *, pack: int | None = None, run: str | None = None) -
     world["loss"] = _num("world.loss", world["loss"], 0.0, 1.0)
     world["range_noise"] = _num("world.range_noise", world["range_noise"], 0.0)
     world["record_every"] = _int("world.record_every", world["record_every"], 1)
+    world["checkpoint_every"] = _num("world.checkpoint_every", world["checkpoint_every"], 0.0)
+    if 0 < world["checkpoint_every"] < cfg["dt"]:
+        raise ConfigError(f"world.checkpoint_every: {world['checkpoint_every']} s; accepted: 0 "
+                          f"(no checkpoints) or at least one step (dt = {cfg['dt']} s)")
     cfg["world"] = world
     robots = cfg.get("robots")
     if not isinstance(robots, list) or not robots:

@@ -32,6 +32,8 @@ class WorldCore:
         self.dt = float(config["dt"])
         self.max_steps = int(math.ceil(float(config["max_time"]) / self.dt - 1e-9))
         self.record_every = int(w["record_every"])
+        every = float(w.get("checkpoint_every", 0.0))
+        self.checkpoint_steps = max(1, round(every / self.dt)) if every > 0 else 0
         robots = sorted(config["robots"], key=lambda r: int(r["id"]))
         self.robots = robots
         self.ids = np.array([int(r["id"]) for r in robots], dtype=np.int32)
@@ -79,6 +81,10 @@ class WorldCore:
         return StateBatch(self.t, self.time, self.ids, self.physics.xy, self.physics.theta,
                           np.array(send, dtype=np.int32), [pk[k] for k in send],
                           sorted(self.dead), stop)
+
+    def checkpoint_due(self) -> bool:
+        """Whether the step just taken is a checkpoint step (world.checkpoint)."""
+        return self.checkpoint_steps > 0 and self.t % self.checkpoint_steps == 0
 
     def live_hosts(self) -> list[str]:
         """Hosts with at least one robot not lost, in config order."""

@@ -13,6 +13,8 @@ The recording (``robots.csv``) still names the config's hosts.
 """
 from __future__ import annotations
 
+import contextlib
+import os
 import shutil
 import tempfile
 import time as _time
@@ -23,6 +25,7 @@ from runtime.platform import wire
 from runtime.platform.idlegc import IdleGC, collect_due
 from runtime.platform.hostcore import HostCore
 from runtime.medium import Medium
+from world import checkpoint
 from world.config import resolve
 from world.core import WorldCore
 from world.recording import Recorder
@@ -30,11 +33,15 @@ from world.recording import Recorder
 Progress = Callable[[dict], None]
 
 
+def _layout(cfg: dict, split_hosts: bool) -> dict:
+    return cfg if split_hosts else {**cfg, "hosts": [
+        {"name": "inprocess", "robots": [r["id"] for r in cfg["robots"]]}]}
+
+
 def inprocess_hosts(cfg: dict, split_hosts: bool = False) -> tuple[dict, dict[str, HostCore]]:
     """The layout the world core is given (one host named ``inprocess`` unless ``split_hosts``)
     and its host cores by name, not yet started. ``cfg`` is a resolved run config."""
-    layout = cfg if split_hosts else {**cfg, "hosts": [
-        {"name": "inprocess", "robots": [r["id"] for r in cfg["robots"]]}]}
+    layout = _layout(cfg, split_hosts)
     hosts = {}
     for h in layout["hosts"]:
         ids = set(h["robots"])
@@ -56,21 +63,30 @@ def lockstep(core: WorldCore, hosts: dict[str, HostCore]) -> None:
 
 @contextmanager
 def inprocess_swarm(cfg: dict, out_dir: str | None = None, *, split_hosts: bool = False,
+                    restore: tuple[dict, WorldCore, dict[str, HostCore]] | None = None,
                     ) -> Iterator[tuple[WorldCore, dict[str, HostCore], Recorder]]:
     """The world core, its host cores (started: every script's ``init`` has run) and the
     recorder of resolved ``cfg``; step it with :func:`lockstep`. In the block the automatic
     garbage collector is off and the set-up frozen (``runtime.platform.idlegc.IdleGC``; each
     lockstep collects what is due). ``out_dir`` None records into a temporary directory
-    removed at the end. On exit the hosts are stopped and the recorder closed (a caller that
-    wants ``summary.json`` calls ``recorder.finish`` inside the block)."""
+    removed at the end. On exit the hosts in the yielded dict are stopped and the recorder
+    closed (a caller that wants ``summary.json`` calls ``recorder.finish`` inside the block).
+    ``restore``: a checkpoint's ``(header, core, hosts)`` (``world.checkpoint.load``) to go
+    on from, recorded into ``out_dir`` from the checkpoint's step."""
     tmp = tempfile.mkdtemp(prefix="smartswarm-") if out_dir is None else None
     try:
-        recorder = Recorder(out_dir if tmp is None else tmp, cfg)
-        layout, hosts = inprocess_hosts(cfg, split_hosts)
-        core = WorldCore(layout, recorder)
+        if restore is None:
+            recorder = Recorder(out_dir if tmp is None else tmp, cfg)
+            layout, hosts = inprocess_hosts(cfg, split_hosts)
+            core = WorldCore(layout, recorder)
+        else:
+            head, core, hosts = restore
+            recorder = Recorder.resume(out_dir, head["recording"])
+            core.recorder = recorder
         try:
-            for h in hosts.values():
-                h.start()
+            if restore is None:
+                for h in hosts.values():
+                    h.start()
             with IdleGC(unfreeze=True):
                 yield core, hosts, recorder
         finally:
@@ -82,6 +98,16 @@ def inprocess_swarm(cfg: dict, out_dir: str | None = None, *, split_hosts: bool 
             shutil.rmtree(tmp, ignore_errors=True)
 
 
+def resumable(config: dict, out_dir: str, *, split_hosts: bool = False) -> bool:
+    """Whether ``out_dir`` holds a checkpoint of the run ``config`` describes (then
+    ``run_inprocess(config, out_dir, resume=True)`` goes on from it)."""
+    try:
+        head = checkpoint.header(out_dir)
+    except checkpoint.CheckpointError:
+        return False
+    return checkpoint.same_run(head["config"], _layout(resolve(config), split_hosts))
+
+
 def run_inprocess(
     config: dict,
     out_dir: str | None = None,
@@ -90,14 +116,36 @@ def run_inprocess(
     progress_every: float = 0.5,
     should_stop: Callable[[], bool] | None = None,
     split_hosts: bool = False,
+    resume: bool = False,
 ) -> dict:
     """Run ``config`` (a full or partial run config) to the end; returns the summary dict.
 
     ``out_dir`` None records into a temporary directory that is removed afterwards.
     ``progress(info)`` is called about every ``progress_every`` wall seconds.
+    With ``world.checkpoint_every`` > 0 the run checkpoints into ``out_dir``
+    (``world.checkpoint``); ``resume=True`` goes on from ``out_dir``'s checkpoint, which must be
+    of this same run (:func:`resumable`; else CheckpointError). The summary's ``wall_seconds``
+    adds the earlier sessions' and ``resumed`` says how many times the run was resumed.
     """
     cfg = resolve(config)
-    with inprocess_swarm(cfg, out_dir, split_hosts=split_hosts) as (core, hosts, recorder):
+    restore, wall0, resumed = None, 0.0, 0
+    if resume:
+        if out_dir is None:
+            raise checkpoint.CheckpointError("resume: no out dir to resume from")
+        head = checkpoint.header(out_dir)
+        if not checkpoint.same_run(head["config"], _layout(cfg, split_hosts)):
+            raise checkpoint.CheckpointError(
+                f"{os.path.join(out_dir, checkpoint.FILE)}: the checkpoint of another run; "
+                "accepted: the config the run was started with")
+        restore = checkpoint.load(out_dir)
+        wall0, resumed = float(head["wall"]), int(head["resumed"]) + 1
+        cfg = {**cfg, "run": head["config"]["run"]}
+        with contextlib.suppress(FileNotFoundError):  # an interrupted session's
+            os.remove(os.path.join(out_dir, "summary.json"))
+    elif out_dir is not None:
+        with contextlib.suppress(FileNotFoundError):  # a fresh run holds no one else's
+            os.remove(os.path.join(out_dir, checkpoint.FILE))
+    with inprocess_swarm(cfg, out_dir, split_hosts=split_hosts, restore=restore) as (core, hosts, recorder):
         t0 = _time.perf_counter()
         last = t0
         completed, reason = False, "interrupted"
@@ -110,11 +158,19 @@ def run_inprocess(
                 if should_stop is not None and should_stop():
                     break
                 lockstep(core, hosts)
+                if core.checkpoint_due():
+                    core, new = checkpoint.save(out_dir, core, hosts, resumed=resumed,
+                                                wall=wall0 + _time.perf_counter() - t0)
+                    hosts.clear()  # the dict the context manager stops on exit
+                    hosts.update(new)
                 now = _time.perf_counter()
                 if progress is not None and now - last >= progress_every:
                     last = now
-                    progress(core.progress(now - t0))
+                    progress(core.progress(wall0 + now - t0))
         finally:
             core.record()
-            summary = recorder.finish(core.summary(completed, reason, _time.perf_counter() - t0))
+            summary = core.summary(completed, reason, wall0 + _time.perf_counter() - t0)
+            if resumed:
+                summary["resumed"] = resumed
+            summary = recorder.finish(summary)
     return summary

@@ -71,6 +71,29 @@ class Recorder:
         self._events = open(os.path.join(out_dir, "events.jsonl"), "w")
         self.last_step: int | None = None
 
+    def position(self) -> dict:
+        """How far the recording has got (for a checkpoint): the streams' lengths in bytes
+        and the last step recorded."""
+        self._traj.flush()
+        self._events.flush()
+        return {"trajectory": self._traj.tell(), "events": self._events.tell(),
+                "last_step": self.last_step}
+
+    @classmethod
+    def resume(cls, out_dir: str, position: dict) -> "Recorder":
+        """The recorder of a run resumed from a checkpoint: the streams cut back to
+        ``position`` (what was recorded after the checkpoint is recorded again) and appended
+        to; ``robots.csv`` and ``config.json`` are the run's own."""
+        rec = cls.__new__(cls)
+        rec.out_dir = out_dir
+        for name, key in (("trajectory.csv", "trajectory"), ("events.jsonl", "events")):
+            with open(os.path.join(out_dir, name), "r+b") as f:
+                f.truncate(int(position[key]))
+        rec._traj = open(os.path.join(out_dir, "trajectory.csv"), "a", newline="")
+        rec._events = open(os.path.join(out_dir, "events.jsonl"), "a")
+        rec.last_step = position["last_step"]
+        return rec
+
     def trajectory(self, step: int, time: float, ids: np.ndarray, xy: np.ndarray, theta: np.ndarray) -> None:
         """Append one row per robot for ``step`` (skipped if that step is already written)."""
         if self.last_step == step:

@@ -31,6 +31,7 @@ import numpy as np
 
 from runtime.platform import auth, keys, signals, wire
 from runtime.platform.idlegc import IdleGC
+from world.checkpoint import roundtrip_physics
 from world.core import WorldCore
 from world.recording import Recorder
 from world.viewout import ViewOut
@@ -227,6 +228,8 @@ class WorldProcess:
         for host in got:
             self.misses[host] = 0
         core.apply(got)
+        if core.checkpoint_due():  # the hosts are other processes: only the physics here
+            roundtrip_physics(core)
         for host, n in self.misses.items():
             if n >= self.misses_lost and host in core.live_hosts():
                 core.mark_lost(host, f"missed {n} deadlines")

@@ -9,7 +9,8 @@ Layout of a sweep's out dir::
 
 A run is *finished* when its directory holds ``summary.json`` and a ``run.json`` whose fields
 equal the sweep's; finished runs are not rerun. An unfinished directory (a crash, an
-interrupted sweep) is emptied and run again.
+interrupted sweep) is emptied and run again, or, when it holds a checkpoint of the same run
+(missions with ``checkpoint_every``; ``world.checkpoint``), goes on from it.
 """
 from __future__ import annotations
 
@@ -28,6 +29,7 @@ from typing import Any, Callable, TextIO
 from .sweepspec import RunSpec, Sweep
 
 RUN_FILE = "run.json"
+CHECKPOINT = "checkpoint.pkl"  # world.checkpoint.FILE (the sweep parent does not import world)
 FAILED_FILE = "failed.txt"
 
 
@@ -52,9 +54,10 @@ def run_mission(params: dict[str, Any], out_dir: Path) -> dict[str, Any]:
     codec, so the recording is that of ``smartswarm run`` with the same seed. Returns the
     run's summary.
     """
-    from world.inprocess import run_inprocess
+    from world.inprocess import resumable, run_inprocess
 
-    return run_inprocess(_mission_config(params), str(out_dir))
+    cfg = _mission_config(params)
+    return run_inprocess(cfg, str(out_dir), resume=resumable(cfg, str(out_dir)))
 
 
 def run_mission_zenoh(params: dict[str, Any], out_dir: Path) -> dict[str, Any]:
@@ -74,10 +77,13 @@ def is_finished(run_dir: Path, spec: RunSpec) -> bool:
 
 
 def _run_one(runner: str, spec: RunSpec, run_dir: Path) -> dict[str, Any]:
-    """Worker-process body: run one configuration; never raises (failures are reported)."""
-    if run_dir.exists():
+    """Worker-process body: run one configuration; never raises (failures are reported).
+    An unfinished directory is emptied, but for a checkpoint the runner may go on from."""
+    if (run_dir / CHECKPOINT).exists():  # the recording so far goes with it
+        (run_dir / FAILED_FILE).unlink(missing_ok=True)
+    elif run_dir.exists():
         shutil.rmtree(run_dir)
-    run_dir.mkdir(parents=True)
+    run_dir.mkdir(parents=True, exist_ok=True)
     started = time.monotonic()
     try:
         summary = resolve(runner)(dict(spec.params), run_dir) or {}

@@ -224,3 +224,43 @@ def test_a_run_finished_meanwhile_by_another_sweep_is_kept(tmp_path):
     assert len(calls.read_text().split()) == 1
     assert "finished meanwhile by another sweep, kept" in log.getvalue()
     assert len(write_tables(tmp_path / "out")) == 2
+
+
+def test_a_run_killed_with_its_sweep_goes_on_from_its_checkpoint(tmp_path):
+    """SIGKILL to a whole sweep mid-run (a machine or session gone): the next sweep resumes the
+    run from its last checkpoint, and the run is the one an uninterrupted sweep records."""
+    from world import checkpoint
+    from world.inprocess import run_inprocess
+    from agents.missions import load_mission
+
+    path = tmp_path / "c.toml"
+    path.write_text('seeds = [1]\n[fixed]\nmission = "clover-50"\nmax_time = 40.0\n'
+                    'checkpoint_every = 10.0\n')
+    sweep = sweepspec.load_sweep(path)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "sweep", str(path), "--out", str(out)],
+                            stderr=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            start_new_session=True)
+    ckpt = out / "runs" / sweep.runs[0].name / checkpoint.FILE
+    deadline = time.monotonic() + 240.0
+    step = 0
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if ckpt.exists():
+                step = checkpoint.header(str(ckpt.parent))["step"]
+                if step >= 200:
+                    break
+            time.sleep(0.1)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=60)
+    assert step >= 200, "no checkpoint past 20 s before the sweep ended"
+    assert not (ckpt.parent / "summary.json").exists()
+
+    counts = run_sweep(sweepspec.load_sweep(path), out, jobs=1, stream=io.StringIO())
+    assert counts["ran"] == 1 and counts["failed"] == 0
+    summary = json.loads((ckpt.parent / "summary.json").read_text())
+    assert summary["resumed"] == 1 and summary["steps"] == 400
+    cfg = load_mission("clover-50", max_time=40.0, checkpoint_every=10.0).run_config(1)
+    straight = run_inprocess(cfg, str(tmp_path / "straight"))
+    assert summary["trajectory_sha256"] == straight["trajectory_sha256"]

@@ -1,0 +1,134 @@
+"""Checkpoints (world/checkpoint.py): a run interrupted and resumed in a new process is the run
+that went straight through, and the distributed world's physics-only round trip gives the
+same trajectory as the in-process run's whole-state one."""
+import json
+import os
+import pickle
+import subprocess
+import sys
+
+import pytest
+
+from world import checkpoint
+from world.checkpoint import CheckpointError, roundtrip_physics
+from world.config import ConfigError, resolve
+from world.inprocess import inprocess_swarm, lockstep, resumable, run_inprocess
+from world.recording import trajectory_sha256
+
+# 40 aggregating robots in 3 m x 3 m: a dense pushing cluster, in contact at every checkpoint
+EVERY = 5.0
+
+
+@pytest.fixture
+def cfg(make_config):
+    return make_config(n=40, max_time=40.0, checkpoint_every=EVERY)
+
+
+def _events(path):
+    # overrun events time a step on the wall clock: they are not part of the run's outcome
+    return [e for e in map(json.loads, open(path)) if e["kind"] != "overrun"]
+
+
+def _stop_after(steps):
+    n = [0]
+
+    def stop():
+        n[0] += 1
+        return n[0] > steps
+    return stop
+
+
+def test_a_run_interrupted_and_resumed_in_a_new_process_is_the_run_straight_through(cfg, tmp_path):
+    straight = run_inprocess(cfg, str(tmp_path / "a"))
+    cut = run_inprocess(cfg, str(tmp_path / "b"), should_stop=_stop_after(230))
+    assert cut["reason"] == "interrupted" and cut["steps"] == 230
+    assert pickle.load(open(tmp_path / "b" / checkpoint.FILE, "rb"))["step"] == 200
+    r = subprocess.run([sys.executable, "-m", "deploy.cli", "run", "--resume", str(tmp_path / "b"),
+                        "--quiet"], capture_output=True, text=True, timeout=300)
+    assert "resumed at 20.0 s (step 200)" in r.stdout, r.stdout + r.stderr
+    resumed = json.load(open(tmp_path / "b" / "summary.json"))
+    assert resumed["resumed"] == 1 and "resumed" not in straight
+    assert resumed["steps"] == straight["steps"] == 400
+    assert resumed["trajectory_sha256"] == straight["trajectory_sha256"]
+    assert (tmp_path / "a" / "trajectory.csv").read_bytes() == (tmp_path / "b" / "trajectory.csv").read_bytes()
+    assert _events(tmp_path / "a" / "events.jsonl") == _events(tmp_path / "b" / "events.jsonl")
+    assert resumed["wall_seconds"] > cut["wall_seconds"] * 0.5  # both sessions counted
+    # The round trip is not the identity here (contacts at every checkpoint), so a resume
+    # that skipped it, or ran from another step, would differ.
+    plain = run_inprocess({**cfg, "world": {**cfg["world"], "checkpoint_every": 0.0}},
+                          str(tmp_path / "plain"))
+    assert plain["trajectory_sha256"] != straight["trajectory_sha256"]
+
+
+def test_the_distributed_worlds_physics_round_trip_gives_the_inprocess_trajectory(cfg, tmp_path):
+    whole = run_inprocess(cfg, str(tmp_path / "a"))
+    # world/world.py's loop: the hosts are other processes, only the physics goes round
+    with inprocess_swarm(resolve(cfg), str(tmp_path / "b")) as (core, hosts, recorder):
+        while core.finished() is None:
+            lockstep(core, hosts)
+            if core.checkpoint_due():
+                roundtrip_physics(core)
+        core.record()
+    assert not os.path.exists(tmp_path / "b" / checkpoint.FILE)
+    assert trajectory_sha256(str(tmp_path / "b")) == whole["trajectory_sha256"]
+
+
+def test_resume_only_the_same_run_and_a_sweep_knows_which(cfg, make_config, tmp_path):
+    out = str(tmp_path / "r")
+    run_inprocess(cfg, out, should_stop=_stop_after(120))
+    assert resumable(cfg, out)
+    other = make_config(n=40, max_time=40.0, checkpoint_every=EVERY, seed=2)
+    assert not resumable(other, out)
+    with pytest.raises(CheckpointError, match="another run"):
+        run_inprocess(other, out, resume=True)
+    # a fresh run in the dir removes the old checkpoint (it writes its own)
+    run_inprocess({**other, "max_time": 2.0}, out)
+    assert not os.path.exists(os.path.join(out, checkpoint.FILE))
+    assert not resumable(cfg, str(tmp_path / "nothing"))
+
+
+def test_a_checkpoint_of_other_library_versions_is_refused(cfg, tmp_path):
+    out = tmp_path / "v"
+    run_inprocess(cfg, str(out), should_stop=_stop_after(60))
+    path = out / checkpoint.FILE
+    with open(path, "rb") as f:
+        head = pickle.load(f)
+        rest = f.read()
+    head["versions"] = {**head["versions"], "pymunk": "0.0.1"}
+    with open(path, "wb") as f:
+        pickle.dump(head, f)
+        f.write(rest)
+    with pytest.raises(CheckpointError, match=r"pymunk 0\.0\.1 \(here"):
+        run_inprocess(cfg, str(out), resume=True)
+
+
+def test_a_script_state_that_does_not_pickle_is_named(tmp_path):
+    script = tmp_path / "closure.py"
+    script.write_text(
+        "from runtime import Robot, Script\n"
+        "class Closure(Script):\n"
+        "    def init(self, robot: Robot) -> None:\n"
+        "        robot.neighbors.listen('x', lambda *a: None)\n")
+    cfg = {"max_time": 2.0, "world": {"checkpoint_every": 1.0},
+           "robots": [{"id": 0, "script": str(script), "x": 0.0, "y": 0.0}]}
+    with pytest.raises(CheckpointError, match=r"step 10: .*lambda.*accepted: scripts holding picklable"):
+        run_inprocess(cfg, str(tmp_path / "out"))
+
+
+@pytest.mark.parametrize("every, accepted", [(-1.0, ">= 0"), (0.05, "at least one step"),
+                                             ("often", "number")])
+def test_checkpoint_every_is_validated(make_config, every, accepted):
+    with pytest.raises(ConfigError, match=rf"world\.checkpoint_every.*{accepted}"):
+        resolve(make_config(checkpoint_every=every))
+
+
+def test_resume_usage_errors(tmp_path):
+    def run(*args):
+        return subprocess.run([sys.executable, "-m", "deploy.cli", "run", *args],
+                              capture_output=True, text=True, timeout=120)
+    r = run("--resume", str(tmp_path))
+    assert r.returncode == 2 and "no checkpoint" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    r = run("--resume", str(tmp_path), "--seed", "3")
+    assert r.returncode == 2 and "--resume: --seed given" in r.stderr
+    r = run("--checkpoint-every", "0", "--inprocess")
+    assert r.returncode == 2 and "--checkpoint-every" in r.stderr
