@@ -38,6 +38,16 @@ class Entry:
         self.hash = 0             # set when stored (see _version_hash)
         self.sent = -(1 << 62)    # step this robot last queued it for sending
 
+    # Pickled without the decoded value: the "not decoded" marker is this module's own
+    # object, which an unpickled copy would not be (world.checkpoint pickles whole runs).
+    def __getstate__(self) -> tuple:
+        return tuple(getattr(self, s) for s in self.__slots__ if s != "_value")
+
+    def __setstate__(self, state: tuple) -> None:
+        for s, v in zip((s for s in self.__slots__ if s != "_value"), state):
+            setattr(self, s, v)
+        self._value = _MISSING
+
     @property
     def value(self) -> Any:
         """The stored value (a fresh copy for lists and dicts); ``None`` for a tombstone."""

@@ -184,7 +184,10 @@ class VM:
         while tb is not None and tb.tb_next is not None:
             tb = tb.tb_next
         # A script failing every step is reported once: skip formatting repeats (it is slow).
-        sig = (type(exc), str(exc), tb.tb_frame.f_code if tb else None, tb.tb_lineno if tb else 0)
+        # (plain values only: a VM pickles, for world.checkpoint)
+        code = tb.tb_frame.f_code if tb else None
+        sig = (f"{type(exc).__module__}.{type(exc).__qualname__}", str(exc),
+               (code.co_filename, code.co_name) if code else None, tb.tb_lineno if tb else 0)
         if sig == self._last_error or self._pending_error is not None:
             return
         self._last_error = sig

@@ -64,6 +64,26 @@ def test_range_determinism_and_packing(tmp_path):
     assert processes_mentioning(str(tmp_path)) == []
 
 
+def test_a_checkpointed_run_over_zenoh_is_the_inprocess_run(tmp_path):
+    """world.checkpoint_every: the world process round-trips its physics where the in-process
+    run checkpoints it whole; 40 aggregating robots push each other at every checkpoint, so
+    without the round trip the trajectories would part."""
+    rng = np.random.default_rng(5)
+    robots = [{"id": i, "role": "worker", "script": "agents.examples.aggregate:Aggregate",
+               "x": float(x), "y": float(y), "theta": float(rng.uniform(-3, 3))}
+              for i, (x, y) in enumerate(rng.uniform(-1.5, 1.5, (40, 2)))]
+    cfg = {"seed": 5, "max_time": 30.0, "robots": robots,
+           "world": {"record_every": 1, "checkpoint_every": 5.0}}
+    zen = run(cfg, str(tmp_path / "zenoh"), pack=10)
+    local = run_inprocess(cfg, str(tmp_path / "local"))
+    plain = run_inprocess({**cfg, "world": {"record_every": 1}}, str(tmp_path / "plain"))
+    assert zen["completed"] and zen["deadline_misses"] == 0
+    assert zen["trajectory_sha256"] == local["trajectory_sha256"] != plain["trajectory_sha256"]
+    assert (tmp_path / "local" / "checkpoint.pkl").exists()
+    assert not (tmp_path / "zenoh" / "checkpoint.pkl").exists()
+    assert processes_mentioning(str(tmp_path)) == []
+
+
 def test_sigkill_one_robot_then_sigint_supervisor(tmp_path):
     out = tmp_path / "run"
     sup = subprocess.Popen(

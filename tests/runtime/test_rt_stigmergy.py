@@ -242,3 +242,20 @@ def test_onconflict_sets_a_custom_rule():
 def test_system_stigmergy_ids_are_reserved():
     with pytest.raises(ValueError, match="reserved"):
         lone_vm().robot.stigmergy("!bar:x")
+
+
+def test_an_entry_not_yet_read_keeps_its_value_through_a_pickle():
+    # world.checkpoint pickles whole runs: a version received but never read must come back
+    # with its value, not with the "not decoded" marker of another process
+    import pickle
+
+    from runtime.merge import Entry
+
+    fresh = Entry("k", 3, 7, 0, None, pack({"a": [1, 2]}))
+    read = Entry("n", 4, 7, 0, None, pack(5))
+    assert read.value == 5  # a scalar is cached once read
+    tomb = Entry("t", 5, 7, 0, 12.5, pack(None))
+    back = pickle.loads(pickle.dumps([fresh, read, tomb]))
+    assert [e.value for e in back] == [{"a": [1, 2]}, 5, None]
+    assert [(e.key, e.stamp, e.writer, e.dtime, e.raw) for e in back] == \
+        [(e.key, e.stamp, e.writer, e.dtime, e.raw) for e in (fresh, read, tomb)]

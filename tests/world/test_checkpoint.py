@@ -15,13 +15,22 @@ from world.config import ConfigError, resolve
 from world.inprocess import inprocess_swarm, lockstep, resumable, run_inprocess
 from world.recording import trajectory_sha256
 
-# 40 aggregating robots in 3 m x 3 m: a dense pushing cluster, in contact at every checkpoint
+# 40 robots in 3 m x 3 m (tests/world/meet.py): a dense pushing cluster, in contact at every
+# checkpoint, whose moves depend on its stigmergy, barrier and broadcasts
 EVERY = 5.0
+MEET = os.path.join(os.path.dirname(__file__), "meet.py")
+
+
+def _meet(make_config, **kw):
+    cfg = make_config(n=40, max_time=40.0, checkpoint_every=EVERY, **kw)
+    for r in cfg["robots"]:
+        r.update(script=MEET, params={"n": 40})
+    return cfg
 
 
 @pytest.fixture
 def cfg(make_config):
-    return make_config(n=40, max_time=40.0, checkpoint_every=EVERY)
+    return _meet(make_config)
 
 
 def _events(path):
@@ -77,7 +86,7 @@ def test_resume_only_the_same_run_and_a_sweep_knows_which(cfg, make_config, tmp_
     out = str(tmp_path / "r")
     run_inprocess(cfg, out, should_stop=_stop_after(120))
     assert resumable(cfg, out)
-    other = make_config(n=40, max_time=40.0, checkpoint_every=EVERY, seed=2)
+    other = _meet(make_config, seed=2)
     assert not resumable(other, out)
     with pytest.raises(CheckpointError, match="another run"):
         run_inprocess(other, out, resume=True)
@@ -132,3 +141,19 @@ def test_resume_usage_errors(tmp_path):
     assert r.returncode == 2 and "--resume: --seed given" in r.stderr
     r = run("--checkpoint-every", "0", "--inprocess")
     assert r.returncode == 2 and "--checkpoint-every" in r.stderr
+
+
+def test_a_run_whose_script_raised_still_checkpoints(tmp_path):
+    # the VM keeps what it needs to report an error once, not the exception's frames
+    script = tmp_path / "fails.py"
+    script.write_text(
+        "from runtime import Robot, Script\n"
+        "class Fails(Script):\n"
+        "    def step(self, robot: Robot) -> None:\n"
+        "        if robot.step_count == 3:\n"
+        "            raise ValueError('once')\n")
+    cfg = {"max_time": 2.0, "world": {"checkpoint_every": 1.0},
+           "robots": [{"id": 0, "script": str(script), "x": 0.0, "y": 0.0}]}
+    s = run_inprocess(cfg, str(tmp_path / "out"))
+    assert s["errors"] == 1 and s["steps"] == 20
+    assert checkpoint.header(str(tmp_path / "out"))["step"] == 20
