@@ -7,7 +7,8 @@ Owns simulated time: a :class:`world.core.WorldCore` (physics, radio medium, rec
 over zenoh (through ``runtime.platform.transport``). It waits until every host's liveliness token is up,
 then per step publishes one ``tick`` (the state every host routes its robots from) and waits
 for every ``act/<host>`` up to
-``world.deadline`` seconds. A host that misses the deadline is reported (``deadline_missed``)
+``world.deadline`` seconds (longer for hosts whose recent answers took longer:
+``WorldProcess.step_deadline``). A host that misses the deadline is reported (``deadline_missed``)
 and its robots get a zero command; a host whose token disappears (zenoh's liveliness lease,
 ``world.lease``), or that misses ``world.misses_lost`` deadlines in a row, is declared lost.
 Progress goes out about twice a second on ``progress``; ``control`` ``{"cmd": "stop"}``, SIGINT or SIGTERM end the run early. At the end
@@ -19,6 +20,7 @@ message in and out is sealed with the run's secret (``runtime.platform.auth``).
 from __future__ import annotations
 
 import argparse
+import collections
 import json
 import os
 import sys
@@ -89,6 +91,8 @@ class WorldProcess:
     """The lockstep loop over a transport (see the module doc)."""
 
     ACT_QUEUE = 1024  # acts waiting in the channel at most
+    ANSWER_FACTOR = 2.0  # step deadline: at least this times the slowest recent answer
+    ANSWER_WINDOW = 20  # steps of answers remembered
 
     def __init__(self, cfg: dict, out_dir: str, transport: object, stopping: threading.Event) -> None:
         self.cfg = cfg
@@ -97,6 +101,8 @@ class WorldProcess:
         self.stopping = stopping
         self.deadline = float(cfg["world"]["deadline"])
         self.misses_lost = int(cfg["world"].get("misses_lost", 5))
+        self.tick_sent: dict[int, float] = {}  # step -> when its tick went out (recent steps)
+        self.answer: dict[str, collections.deque] = {}  # host -> its recent answer times (s)
         self.sealer = auth.Sealer(auth.key_from_env())
         self.rejects = auth.Rejects("world")
         self.host_rejects: dict[str, dict] = {}  # per host, what it dropped (from its acts)
@@ -195,13 +201,25 @@ class WorldProcess:
                 self._alive(ev)
         return False
 
+    def step_deadline(self) -> float:
+        """Seconds to wait for this step's acts: ``world.deadline``, or more for a swarm whose
+        hosts take longer: ANSWER_FACTOR x the slowest recent answer of a live host (late
+        answers count). A host that slows down (a packed host of thousands of robots in the
+        allocation's stigmergy flood) is then late once, not lost; a host that stops
+        answering gets no longer a deadline than its last answers earned."""
+        slowest = max((max(q) for h, q in self.answer.items() if q and h in self.core.live_hosts()),
+                      default=0.0)
+        return max(self.deadline, self.ANSWER_FACTOR * slowest)
+
     def step(self) -> None:
         core = self.core
+        sent = self.tick_sent[core.t] = _time.monotonic()
+        self.tick_sent.pop(core.t - self.ANSWER_WINDOW, None)
         self.put_tick(core.state())
         self.idle.collect()  # while the hosts step
         waiting = set(core.live_hosts())
         got: dict[str, wire.ActBatch | None] = {}
-        end = _time.monotonic() + self.deadline
+        end = sent + self.step_deadline()
         self.waiting = True
         self.timer.arm(end)
         self._events()  # anything that came before the wait could be woken for
@@ -213,7 +231,9 @@ class WorldProcess:
                     self._events()
                     waiting &= set(core.live_hosts())
                     continue
-                self._take(data, waiting, got)
+                if self._take(data, waiting, got) and (later := sent + self.step_deadline()) > end:
+                    end = later  # a late answer to an earlier step said how slow it is
+                    self.timer.arm(end)
             # A world paused past the deadline finds the acts sent meanwhile queued: they
             # were in time.
             while waiting and not self.stopping.is_set() and (data := self.acts.try_recv()):
@@ -234,12 +254,22 @@ class WorldProcess:
             if n >= self.misses_lost and host in core.live_hosts():
                 core.mark_lost(host, f"missed {n} deadlines")
 
-    def _take(self, data: bytes, waiting: set[str], got: dict) -> None:
+    def _take(self, data: bytes, waiting: set[str], got: dict) -> bool:
+        """Take an act for this step; True if it was a late answer to an earlier one."""
         act = self.accept(data)
-        if act is None or act.t != self.core.t or act.host not in waiting:
-            return  # dropped, or a late answer to an earlier step
+        if act is None:
+            return False
+        sent = self.tick_sent.get(act.t)
+        if sent is not None:
+            q = self.answer.get(act.host)
+            if q is None:
+                q = self.answer[act.host] = collections.deque(maxlen=self.ANSWER_WINDOW)
+            q.append(_time.monotonic() - sent)
+        if act.t != self.core.t or act.host not in waiting:
+            return act.t < self.core.t  # a late answer to an earlier step (or a repeat)
         got[act.host] = act
         waiting.discard(act.host)
+        return False
 
     def loop(self, startup_timeout: float) -> dict:
         """Wait for the hosts, run the clock (:meth:`run_clock`), end the run; the summary.

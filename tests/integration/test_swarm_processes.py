@@ -126,18 +126,34 @@ def test_host_failing_at_startup_stops_the_run(tmp_path):
     assert processes_mentioning(str(tmp_path)) == []
 
 
-def test_missed_deadlines_are_reported_then_the_host_is_lost(tmp_path):
+def _late_host(tmp_path, script: str, role: str) -> tuple[dict, list[dict]]:
+    """3 robots for 3 s, a deadline of 0.4 s and lost after 3 misses, robot 2 with ``role``
+    (tests/integration/``script``); the summary and the events."""
     cfg = probe_config(n=3, max_time=3.0)
     cfg["world"].update(deadline=0.4, misses_lost=3)
     for r in cfg["robots"]:
-        r["script"] = os.path.join(os.path.dirname(PROBE), "sleeper.py")
-    cfg["robots"][2]["role"] = "sleeper"
+        r["script"] = os.path.join(os.path.dirname(PROBE), script)
+    cfg["robots"][2]["role"] = role
     summary = run(cfg, str(tmp_path))
-    events = [json.loads(line) for line in open(tmp_path / "events.jsonl")]
+    return summary, [json.loads(line) for line in open(tmp_path / "events.jsonl")]
+
+
+def test_missed_deadlines_are_reported_then_the_host_is_lost(tmp_path):
+    summary, events = _late_host(tmp_path, "sleeper.py", "sleeper")
     missed = [e["step"] for e in events if e["kind"] == "deadline_missed"]
     assert missed == [5, 6, 7]  # three in a row, then the host counts as lost
     assert [e["robot"] for e in events if e["kind"] == "lost"] == [2]
     assert summary["completed"] and summary["steps"] == 30 and summary["lost"] == [2]
+    wait_for(lambda: processes_mentioning(str(tmp_path)) == [], 10, "every child to exit")
+
+
+def test_a_host_that_slows_down_is_late_twice_then_waited_for(tmp_path):
+    """Steps of 1 s against a 0.4 s deadline: the first two are missed; the late answers tell
+    the world how slow the host has become, the deadline grows to twice that, and the host is
+    not declared lost (three misses in a row would)."""
+    summary, events = _late_host(tmp_path, "slowdown.py", "slow")
+    assert [e["step"] for e in events if e["kind"] == "deadline_missed"] == [5, 6]
+    assert summary["completed"] and summary["lost"] == [] and summary["steps"] == 30
     wait_for(lambda: processes_mentioning(str(tmp_path)) == [], 10, "every child to exit")
 
 

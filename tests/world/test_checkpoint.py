@@ -111,15 +111,20 @@ def test_a_checkpoint_of_other_library_versions_is_refused(cfg, tmp_path):
         run_inprocess(cfg, str(out), resume=True)
 
 
+def _one_robot(tmp_path, hook: str, body: str) -> dict:
+    """A 2 s run of one robot whose script's ``hook`` (init or step) is ``body``, with
+    checkpoints every second."""
+    script = tmp_path / f"{hook}_script.py"
+    script.write_text("from runtime import Robot, Script\n"
+                      "class One(Script):\n"
+                      f"    def {hook}(self, robot: Robot) -> None:\n"
+                      + "".join(f"        {line}\n" for line in body.splitlines()))
+    return {"max_time": 2.0, "world": {"checkpoint_every": 1.0},
+            "robots": [{"id": 0, "script": str(script), "x": 0.0, "y": 0.0}]}
+
+
 def test_a_script_state_that_does_not_pickle_is_named(tmp_path):
-    script = tmp_path / "closure.py"
-    script.write_text(
-        "from runtime import Robot, Script\n"
-        "class Closure(Script):\n"
-        "    def init(self, robot: Robot) -> None:\n"
-        "        robot.neighbors.listen('x', lambda *a: None)\n")
-    cfg = {"max_time": 2.0, "world": {"checkpoint_every": 1.0},
-           "robots": [{"id": 0, "script": str(script), "x": 0.0, "y": 0.0}]}
+    cfg = _one_robot(tmp_path, "init", "robot.neighbors.listen('x', lambda *a: None)")
     with pytest.raises(CheckpointError, match=r"step 10: .*lambda.*accepted: scripts holding picklable"):
         run_inprocess(cfg, str(tmp_path / "out"))
 
@@ -145,15 +150,7 @@ def test_resume_usage_errors(tmp_path):
 
 def test_a_run_whose_script_raised_still_checkpoints(tmp_path):
     # the VM keeps what it needs to report an error once, not the exception's frames
-    script = tmp_path / "fails.py"
-    script.write_text(
-        "from runtime import Robot, Script\n"
-        "class Fails(Script):\n"
-        "    def step(self, robot: Robot) -> None:\n"
-        "        if robot.step_count == 3:\n"
-        "            raise ValueError('once')\n")
-    cfg = {"max_time": 2.0, "world": {"checkpoint_every": 1.0},
-           "robots": [{"id": 0, "script": str(script), "x": 0.0, "y": 0.0}]}
+    cfg = _one_robot(tmp_path, "step", "if robot.step_count == 3:\n    raise ValueError('once')")
     s = run_inprocess(cfg, str(tmp_path / "out"))
     assert s["errors"] == 1 and s["steps"] == 20
     assert checkpoint.header(str(tmp_path / "out"))["step"] == 20

@@ -1,0 +1,11 @@
+"""Test script: a robot whose steps 5 to 12 take 1 s each (a host slowed down, still
+answering), else standing still."""
+import time
+
+from runtime import Robot, Script
+
+
+class Slowdown(Script):
+    def step(self, robot: Robot) -> None:
+        if 5 <= robot.step_count <= 12 and robot.role == "slow":
+            time.sleep(1.0)
