@@ -67,7 +67,9 @@ def run(workers: int, guides: int, max_time: float, every: float = 60.0,
             "sim_seconds": float(summary["sim_seconds"]), "steps": steps,
             "states": summary.get("states"), "checkpoint_every": float(checkpoint_every),
             "resumed": int(summary.get("resumed", 0)),
-            "ms_per_robot_step": 1e3 * wall / max(1, steps * n)}
+            "ms_per_robot_step": 1e3 * wall / max(1, steps * n),
+            "cpu_seconds": float(summary["cpu_seconds"]),
+            "cpu_ms_per_robot_step": 1e3 * float(summary["cpu_seconds"]) / max(1, steps * n)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -104,7 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     what = ("formed" if r["formed"] else "NOT formed: interrupted" if stopped
             else f"NOT formed within {args.max_time:g} simulated s")
     print(f"{what}: wall {r['wall_seconds']:.0f} s, simulated {r['sim_seconds']:.1f} s "
-          f"({r['steps']} steps), {r['ms_per_robot_step']:.3f} ms per robot-step over the run; "
+          f"({r['steps']} steps), {r['ms_per_robot_step']:.3f} ms per robot-step over the run "
+          f"(CPU {r['cpu_seconds']:.0f} s, {r['cpu_ms_per_robot_step']:.3f} ms); "
           f"seconds per guide state: {r['states']}")
     if args.json:
         from world.environment import environment

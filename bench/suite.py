@@ -9,7 +9,7 @@ counted (start-up is reported on its own, ``startup_seconds``).
   embedded zenoh router). The rate comes from the world's progress messages (step count and
   arrival time, about 2 Hz). Where the time goes is read from ``/proc`` (:mod:`bench.measure`):
   CPU seconds of the world's and the hosts' main threads and of zenoh's threads in every
-  process, over the measured window, per step.
+  process, over the measured window, per step. ``deadline_misses``: the run's late host-steps.
 - ``inprocess``: the world core and the host cores driven through the wire codec exactly as
   ``world.inprocess.run_inprocess`` does, in a child process (``python -m bench.child``) so its
   memory is measured alone; the driver times the world core (physics, medium, the rest), the
@@ -157,6 +157,7 @@ def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log,
     n_proc = -(-sc.robots // pack) + 1
     summary, world_log, peak = _supervised(cfg, pack, n_proc, progress, routers)
     rec["hosts"] = n_proc - 1
+    rec["deadline_misses"] = summary.get("deadline_misses")  # lockstep: steps a host was late
     rec["wall_seconds"] = round(time.perf_counter() - t_start, 3)
     if started:
         rec["startup_seconds"] = round(started[0] - t_start, 3)

@@ -271,7 +271,7 @@ def _existing_parent(path: str) -> str:
 
 def print_summary(summary: dict, out_dir: str) -> None:
     keys = ("completed", "reason", "degraded", "lost", "clock", "sim_seconds", "steps",
-            "wall_seconds", "robots", "robot_steps_per_second", "missed_deadline_pct",
+            "wall_seconds", "cpu_seconds", "robots", "robot_steps_per_second", "missed_deadline_pct",
             "deadline_misses", "rejected", "resumed", "trajectory_sha256", "states", "distortion")
     print("summary:")
     for k in keys:

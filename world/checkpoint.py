@@ -54,7 +54,8 @@ def roundtrip_physics(core: Any) -> None:
     core.physics = pickle.loads(pickle.dumps(core.physics, protocol=pickle.HIGHEST_PROTOCOL))
 
 
-def save(out_dir: str | None, core: Any, hosts: dict, *, wall: float, resumed: int) -> tuple[Any, dict]:
+def save(out_dir: str | None, core: Any, hosts: dict, *, wall: float, resumed: int,
+         cpu: float = 0.0) -> tuple[Any, dict]:
     """Checkpoint an in-process run at the core's current step: returns the world core and
     hosts to go on with (the unpickled copies; ``core.recorder`` carried over). With
     ``out_dir`` None nothing is written, but the run still goes through the round trip."""
@@ -70,6 +71,7 @@ def save(out_dir: str | None, core: Any, hosts: dict, *, wall: float, resumed: i
         core.recorder = recorder
     if out_dir is not None:
         header = {"format": FORMAT, "step": core.t, "config": core.config, "wall": float(wall),
+                  "cpu": float(cpu),
                   "resumed": int(resumed), "versions": versions(),
                   "recording": None if recorder is None else recorder.position()}
         path = os.path.join(out_dir, FILE)
@@ -89,8 +91,8 @@ def save(out_dir: str | None, core: Any, hosts: dict, *, wall: float, resumed: i
 
 
 def header(out_dir: str) -> dict:
-    """The header of ``out_dir``'s checkpoint (config, step, wall seconds, recording length,
-    versions) without loading the run's state; raises CheckpointError."""
+    """The header of ``out_dir``'s checkpoint (config, step, wall and CPU seconds so far,
+    recording length, versions) without loading the run's state; raises CheckpointError."""
     path = os.path.join(out_dir, FILE)
     try:
         with open(path, "rb") as f:

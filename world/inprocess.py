@@ -125,10 +125,11 @@ def run_inprocess(
     With ``world.checkpoint_every`` > 0 the run checkpoints into ``out_dir``
     (``world.checkpoint``); ``resume=True`` goes on from ``out_dir``'s checkpoint, which must be
     of this same run (:func:`resumable`; else CheckpointError). The summary's ``wall_seconds``
-    adds the earlier sessions' and ``resumed`` says how many times the run was resumed.
+    adds the earlier sessions' (so does ``cpu_seconds``, this process's CPU time) and
+    ``resumed`` says how many times the run was resumed.
     """
     cfg = resolve(config)
-    restore, wall0, resumed = None, 0.0, 0
+    restore, wall0, cpu0, resumed = None, 0.0, 0.0, 0
     if resume:
         if out_dir is None:
             raise checkpoint.CheckpointError("resume: no out dir to resume from")
@@ -139,6 +140,7 @@ def run_inprocess(
                 "accepted: the config the run was started with")
         restore = checkpoint.load(out_dir)
         wall0, resumed = float(head["wall"]), int(head["resumed"]) + 1
+        cpu0 = float(head.get("cpu", 0.0))
         cfg = {**cfg, "run": head["config"]["run"]}
         with contextlib.suppress(FileNotFoundError):  # an interrupted session's
             os.remove(os.path.join(out_dir, "summary.json"))
@@ -146,7 +148,7 @@ def run_inprocess(
         with contextlib.suppress(FileNotFoundError):  # a fresh run holds no one else's
             os.remove(os.path.join(out_dir, checkpoint.FILE))
     with inprocess_swarm(cfg, out_dir, split_hosts=split_hosts, restore=restore) as (core, hosts, recorder):
-        t0 = _time.perf_counter()
+        t0, c0 = _time.perf_counter(), _time.process_time()
         last = t0
         completed, reason = False, "interrupted"
         try:
@@ -160,7 +162,8 @@ def run_inprocess(
                 lockstep(core, hosts)
                 if core.checkpoint_due():
                     core, new = checkpoint.save(out_dir, core, hosts, resumed=resumed,
-                                                wall=wall0 + _time.perf_counter() - t0)
+                                                wall=wall0 + _time.perf_counter() - t0,
+                                                cpu=cpu0 + _time.process_time() - c0)
                     hosts.clear()  # the dict the context manager stops on exit
                     hosts.update(new)
                 now = _time.perf_counter()
@@ -170,6 +173,9 @@ def run_inprocess(
         finally:
             core.record()
             summary = core.summary(completed, reason, wall0 + _time.perf_counter() - t0)
+            # this process's CPU time (all of it is the run's): comparable across sessions
+            # of a resumed run and beside other work, where wall time is not
+            summary["cpu_seconds"] = round(cpu0 + _time.process_time() - c0, 3)
             if resumed:
                 summary["resumed"] = resumed
             summary = recorder.finish(summary)

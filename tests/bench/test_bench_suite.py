@@ -250,3 +250,29 @@ def test_formed_bench_record_carries_the_machine(tmp_path):
     rec = json.loads(path.read_text())
     assert rec["scenario"] == "formed-6+4" and rec["formed"] is False and rec["steps"] == 50
     assert rec["environment"]["cores"] >= 1 and rec["environment"]["python"]
+
+
+def test_formed_bench_goes_on_from_its_checkpoint(tmp_path):
+    """``--out DIR --checkpoint-every S``: a formed-shape run stopped early goes on from its
+    last checkpoint when run again, and forms at the step the run straight through does."""
+    import io
+
+    from bench import formed
+
+    n = [0]
+
+    def stop():
+        n[0] += 1
+        return n[0] > 150  # past the checkpoint at step 100
+
+    out = str(tmp_path / "f")
+    first = formed.run(6, 4, 2000.0, every=1e9, out=io.StringIO(), stop=stop, out_dir=out,
+                       checkpoint_every=10.0)
+    assert not first["formed"] and first["steps"] == 150
+    log = io.StringIO()
+    again = formed.run(6, 4, 2000.0, every=1e9, out=log, out_dir=out, checkpoint_every=10.0)
+    assert "resuming" in log.getvalue() and again["formed"] and again["resumed"] == 1
+    straight = formed.run(6, 4, 2000.0, every=1e9, out=io.StringIO(),
+                          out_dir=str(tmp_path / "s"), checkpoint_every=10.0)
+    assert again["steps"] == straight["steps"] and straight["resumed"] == 0
+    assert again["cpu_seconds"] > 0 and again["cpu_ms_per_robot_step"] > 0
