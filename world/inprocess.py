@@ -179,4 +179,8 @@ def run_inprocess(
             if resumed:
                 summary["resumed"] = resumed
             summary = recorder.finish(summary)
+            if reason != "interrupted" and out_dir is not None:
+                # an ended run is not gone on from: its checkpoint would only take room
+                with contextlib.suppress(FileNotFoundError):
+                    os.remove(os.path.join(out_dir, checkpoint.FILE))
     return summary

@@ -79,8 +79,7 @@ def test_a_checkpointed_run_over_zenoh_is_the_inprocess_run(tmp_path):
     plain = run_inprocess({**cfg, "world": {"record_every": 1}}, str(tmp_path / "plain"))
     assert zen["completed"] and zen["deadline_misses"] == 0
     assert zen["trajectory_sha256"] == local["trajectory_sha256"] != plain["trajectory_sha256"]
-    assert (tmp_path / "local" / "checkpoint.pkl").exists()
-    assert not (tmp_path / "zenoh" / "checkpoint.pkl").exists()
+    assert not (tmp_path / "zenoh" / "checkpoint.pkl").exists()  # the world saves none
     assert processes_mentioning(str(tmp_path)) == []
 
 

@@ -57,6 +57,9 @@ def test_a_run_interrupted_and_resumed_in_a_new_process_is_the_run_straight_thro
     assert "resumed at 20.0 s (step 200)" in r.stdout, r.stdout + r.stderr
     resumed = json.load(open(tmp_path / "b" / "summary.json"))
     assert resumed["resumed"] == 1 and "resumed" not in straight
+    # an ended run's checkpoint is removed; an interrupted one's was kept (it was resumed)
+    assert not (tmp_path / "a" / checkpoint.FILE).exists()
+    assert not (tmp_path / "b" / checkpoint.FILE).exists()
     assert resumed["steps"] == straight["steps"] == 400
     assert resumed["trajectory_sha256"] == straight["trajectory_sha256"]
     assert (tmp_path / "a" / "trajectory.csv").read_bytes() == (tmp_path / "b" / "trajectory.csv").read_bytes()
@@ -151,6 +154,6 @@ def test_resume_usage_errors(tmp_path):
 def test_a_run_whose_script_raised_still_checkpoints(tmp_path):
     # the VM keeps what it needs to report an error once, not the exception's frames
     cfg = _one_robot(tmp_path, "step", "if robot.step_count == 3:\n    raise ValueError('once')")
-    s = run_inprocess(cfg, str(tmp_path / "out"))
-    assert s["errors"] == 1 and s["steps"] == 20
-    assert checkpoint.header(str(tmp_path / "out"))["step"] == 20
+    s = run_inprocess(cfg, str(tmp_path / "out"), should_stop=_stop_after(15))
+    assert s["errors"] == 1 and s["steps"] == 15
+    assert checkpoint.header(str(tmp_path / "out"))["step"] == 10
