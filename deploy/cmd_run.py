@@ -344,6 +344,12 @@ def _resume(args: argparse.Namespace) -> int:
     cfg = head["config"]
     print(f"run {cfg['run']}: {len(cfg['robots'])} robots in this process, resumed at "
           f"{head['step'] * cfg['dt']:.1f} s (step {head['step']}), out {out_dir}", flush=True)
+    from world.environment import source
+
+    before, now = (head.get("sources") or [{}])[-1], source()
+    if before.get("sha256") != now["sha256"]:
+        print(f"note: the code differs from the checkpoint's (git {before.get('git')} -> "
+              f"{now['git']}); summary.json lists both under sources", flush=True)
     try:
         summary = run_inprocess(cfg, out_dir, progress=show, resume=True)
     except checkpoint.CheckpointError as exc:

@@ -55,10 +55,12 @@ def roundtrip_physics(core: Any) -> None:
 
 
 def save(out_dir: str | None, core: Any, hosts: dict, *, wall: float, resumed: int,
-         cpu: float = 0.0) -> tuple[Any, dict]:
+         cpu: float = 0.0, sources: list | None = None) -> tuple[Any, dict]:
     """Checkpoint an in-process run at the core's current step: returns the world core and
     hosts to go on with (the unpickled copies; ``core.recorder`` carried over). With
-    ``out_dir`` None nothing is written, but the run still goes through the round trip."""
+    ``out_dir`` None nothing is written, but the run still goes through the round trip.
+    ``sources``: the code fingerprints (``world.environment.source``) the run has run with,
+    one per change, first its own."""
     recorder = core.recorder
     core.recorder = None
     try:
@@ -71,7 +73,7 @@ def save(out_dir: str | None, core: Any, hosts: dict, *, wall: float, resumed: i
         core.recorder = recorder
     if out_dir is not None:
         header = {"format": FORMAT, "step": core.t, "config": core.config, "wall": float(wall),
-                  "cpu": float(cpu),
+                  "cpu": float(cpu), "sources": list(sources or []),
                   "resumed": int(resumed), "versions": versions(),
                   "recording": None if recorder is None else recorder.position()}
         path = os.path.join(out_dir, FILE)

@@ -25,7 +25,7 @@ from runtime.platform import wire
 from runtime.platform.idlegc import IdleGC, collect_due
 from runtime.platform.hostcore import HostCore
 from runtime.medium import Medium
-from world import checkpoint
+from world import checkpoint, environment
 from world.config import resolve
 from world.core import WorldCore
 from world.recording import Recorder
@@ -98,6 +98,11 @@ def inprocess_swarm(cfg: dict, out_dir: str | None = None, *, split_hosts: bool 
             shutil.rmtree(tmp, ignore_errors=True)
 
 
+def core_checkpoints(cfg: dict) -> bool:
+    """Whether resolved ``cfg`` checkpoints (``world.checkpoint_every`` > 0)."""
+    return float(cfg["world"].get("checkpoint_every", 0.0)) > 0
+
+
 def resumable(config: dict, out_dir: str, *, split_hosts: bool = False) -> bool:
     """Whether ``out_dir`` holds a checkpoint of the run ``config`` describes (then
     ``run_inprocess(config, out_dir, resume=True)`` goes on from it)."""
@@ -129,7 +134,7 @@ def run_inprocess(
     ``resumed`` says how many times the run was resumed.
     """
     cfg = resolve(config)
-    restore, wall0, cpu0, resumed = None, 0.0, 0.0, 0
+    restore, wall0, cpu0, resumed, sources = None, 0.0, 0.0, 0, []
     if resume:
         if out_dir is None:
             raise checkpoint.CheckpointError("resume: no out dir to resume from")
@@ -141,12 +146,18 @@ def run_inprocess(
         restore = checkpoint.load(out_dir)
         wall0, resumed = float(head["wall"]), int(head["resumed"]) + 1
         cpu0 = float(head.get("cpu", 0.0))
+        sources = list(head.get("sources") or [])
         cfg = {**cfg, "run": head["config"]["run"]}
         with contextlib.suppress(FileNotFoundError):  # an interrupted session's
             os.remove(os.path.join(out_dir, "summary.json"))
     elif out_dir is not None:
         with contextlib.suppress(FileNotFoundError):  # a fresh run holds no one else's
             os.remove(os.path.join(out_dir, checkpoint.FILE))
+    if core_checkpoints(cfg):
+        # the code the run goes on with, noted where it changes: a resumed run says so
+        here = environment.source()
+        if not sources or sources[-1].get("sha256") != here["sha256"]:
+            sources.append(here)
     with inprocess_swarm(cfg, out_dir, split_hosts=split_hosts, restore=restore) as (core, hosts, recorder):
         t0, c0 = _time.perf_counter(), _time.process_time()
         last = t0
@@ -163,7 +174,8 @@ def run_inprocess(
                 if core.checkpoint_due():
                     core, new = checkpoint.save(out_dir, core, hosts, resumed=resumed,
                                                 wall=wall0 + _time.perf_counter() - t0,
-                                                cpu=cpu0 + _time.process_time() - c0)
+                                                cpu=cpu0 + _time.process_time() - c0,
+                                                sources=sources)
                     hosts.clear()  # the dict the context manager stops on exit
                     hosts.update(new)
                 now = _time.perf_counter()
@@ -178,6 +190,8 @@ def run_inprocess(
             summary["cpu_seconds"] = round(cpu0 + _time.process_time() - c0, 3)
             if resumed:
                 summary["resumed"] = resumed
+            if len(sources) > 1:  # resumed with other code than it started with
+                summary["sources"] = sources
             summary = recorder.finish(summary)
             if reason != "interrupted" and out_dir is not None:
                 # an ended run is not gone on from: its checkpoint would only take room

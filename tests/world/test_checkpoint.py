@@ -99,19 +99,33 @@ def test_resume_only_the_same_run_and_a_sweep_knows_which(cfg, make_config, tmp_
     assert not resumable(cfg, str(tmp_path / "nothing"))
 
 
-def test_a_checkpoint_of_other_library_versions_is_refused(cfg, tmp_path):
-    out = tmp_path / "v"
-    run_inprocess(cfg, str(out), should_stop=_stop_after(60))
-    path = out / checkpoint.FILE
+def _edit_header(path, **fields):
     with open(path, "rb") as f:
         head = pickle.load(f)
         rest = f.read()
-    head["versions"] = {**head["versions"], "pymunk": "0.0.1"}
+    for k, v in fields.items():
+        head[k] = v(head) if callable(v) else v
     with open(path, "wb") as f:
         pickle.dump(head, f)
         f.write(rest)
+
+
+def test_a_checkpoint_of_other_library_versions_is_refused(cfg, tmp_path):
+    out = tmp_path / "v"
+    run_inprocess(cfg, str(out), should_stop=_stop_after(60))
+    _edit_header(out / checkpoint.FILE, versions=lambda h: {**h["versions"], "pymunk": "0.0.1"})
     with pytest.raises(CheckpointError, match=r"pymunk 0\.0\.1 \(here"):
         run_inprocess(cfg, str(out), resume=True)
+
+
+def test_a_run_resumed_with_other_code_says_so(cfg, tmp_path):
+    out = tmp_path / "c"
+    run_inprocess({**cfg, "max_time": 12.0}, str(out), should_stop=_stop_after(60))
+    first = checkpoint.header(str(out))["sources"]
+    assert len(first) == 1 and first[0]["files"] > 0
+    _edit_header(out / checkpoint.FILE, sources=[{**first[0], "sha256": "0" * 64, "git": "earlier"}])
+    s = run_inprocess({**cfg, "max_time": 12.0}, str(out), resume=True)
+    assert [x["git"] for x in s["sources"]] == ["earlier", first[0]["git"]]
 
 
 def _one_robot(tmp_path, hook: str, body: str) -> dict:
