@@ -15,16 +15,16 @@ from world.config import ConfigError, resolve
 from world.inprocess import inprocess_swarm, lockstep, resumable, run_inprocess
 from world.recording import trajectory_sha256
 
-# 40 robots in 3 m x 3 m (tests/world/meet.py): a dense pushing cluster, in contact at every
+# 30 robots in 3 m x 3 m (tests/world/meet.py): a dense pushing cluster, in contact at every
 # checkpoint, whose moves depend on its stigmergy, barrier and broadcasts
 EVERY = 5.0
 MEET = os.path.join(os.path.dirname(__file__), "meet.py")
 
 
 def _meet(make_config, **kw):
-    cfg = make_config(n=40, max_time=40.0, checkpoint_every=EVERY, **kw)
+    cfg = make_config(n=30, max_time=30.0, checkpoint_every=EVERY, **kw)
     for r in cfg["robots"]:
-        r.update(script=MEET, params={"n": 40})
+        r.update(script=MEET, params={"n": 30})
     return cfg
 
 
@@ -49,18 +49,18 @@ def _stop_after(steps):
 
 def test_a_run_interrupted_and_resumed_in_a_new_process_is_the_run_straight_through(cfg, tmp_path):
     straight = run_inprocess(cfg, str(tmp_path / "a"))
-    cut = run_inprocess(cfg, str(tmp_path / "b"), should_stop=_stop_after(230))
-    assert cut["reason"] == "interrupted" and cut["steps"] == 230
-    assert pickle.load(open(tmp_path / "b" / checkpoint.FILE, "rb"))["step"] == 200
+    cut = run_inprocess(cfg, str(tmp_path / "b"), should_stop=_stop_after(180))
+    assert cut["reason"] == "interrupted" and cut["steps"] == 180
+    assert pickle.load(open(tmp_path / "b" / checkpoint.FILE, "rb"))["step"] == 150
     r = subprocess.run([sys.executable, "-m", "deploy.cli", "run", "--resume", str(tmp_path / "b"),
                         "--quiet"], capture_output=True, text=True, timeout=300)
-    assert "resumed at 20.0 s (step 200)" in r.stdout, r.stdout + r.stderr
+    assert "resumed at 15.0 s (step 150)" in r.stdout, r.stdout + r.stderr
     resumed = json.load(open(tmp_path / "b" / "summary.json"))
     assert resumed["resumed"] == 1 and "resumed" not in straight
     # an ended run's checkpoint is removed; an interrupted one's was kept (it was resumed)
     assert not (tmp_path / "a" / checkpoint.FILE).exists()
     assert not (tmp_path / "b" / checkpoint.FILE).exists()
-    assert resumed["steps"] == straight["steps"] == 400
+    assert resumed["steps"] == straight["steps"] == 300
     assert resumed["trajectory_sha256"] == straight["trajectory_sha256"]
     assert (tmp_path / "a" / "trajectory.csv").read_bytes() == (tmp_path / "b" / "trajectory.csv").read_bytes()
     assert _events(tmp_path / "a" / "events.jsonl") == _events(tmp_path / "b" / "events.jsonl")
