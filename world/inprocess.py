@@ -14,6 +14,7 @@ The recording (``robots.csv``) still names the config's hosts.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import tempfile
@@ -98,6 +99,17 @@ def inprocess_swarm(cfg: dict, out_dir: str | None = None, *, split_hosts: bool 
             shutil.rmtree(tmp, ignore_errors=True)
 
 
+def _started_with(out_dir: str) -> list[dict]:
+    """The code a run started with, from its ``config.json`` (a checkpoint that does not name
+    it); empty if the file does not say."""
+    try:
+        with open(os.path.join(out_dir, "config.json")) as f:
+            src = json.load(f)["environment"]["source"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    return [src] if isinstance(src, dict) and "sha256" in src else []
+
+
 def core_checkpoints(cfg: dict) -> bool:
     """Whether resolved ``cfg`` checkpoints (``world.checkpoint_every`` > 0)."""
     return float(cfg["world"].get("checkpoint_every", 0.0)) > 0
@@ -146,7 +158,7 @@ def run_inprocess(
         restore = checkpoint.load(out_dir)
         wall0, resumed = float(head["wall"]), int(head["resumed"]) + 1
         cpu0 = float(head.get("cpu", 0.0))
-        sources = list(head.get("sources") or [])
+        sources = list(head.get("sources") or _started_with(out_dir))
         cfg = {**cfg, "run": head["config"]["run"]}
         with contextlib.suppress(FileNotFoundError):  # an interrupted session's
             os.remove(os.path.join(out_dir, "summary.json"))

@@ -126,6 +126,14 @@ def test_a_run_resumed_with_other_code_says_so(cfg, tmp_path):
     _edit_header(out / checkpoint.FILE, sources=[{**first[0], "sha256": "0" * 64, "git": "earlier"}])
     s = run_inprocess({**cfg, "max_time": 12.0}, str(out), resume=True)
     assert [x["git"] for x in s["sources"]] == ["earlier", first[0]["git"]]
+    # a checkpoint that does not name the code (older ones): the run's config.json does
+    run_inprocess({**cfg, "max_time": 12.0}, str(out), should_stop=_stop_after(60))
+    _edit_header(out / checkpoint.FILE, sources=[])
+    conf = json.loads((out / "config.json").read_text())
+    conf["environment"]["source"] = {**first[0], "sha256": "1" * 64, "git": "first"}
+    (out / "config.json").write_text(json.dumps(conf))
+    s = run_inprocess({**cfg, "max_time": 12.0}, str(out), resume=True)
+    assert [x["git"] for x in s["sources"]] == ["first", first[0]["git"]]
 
 
 def _one_robot(tmp_path, hook: str, body: str) -> dict:
