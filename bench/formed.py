@@ -40,6 +40,11 @@ def run(workers: int, guides: int, max_time: float, every: float = 60.0,
     cfg = mission_config(Scenario("formed", "inprocess", workers, guides), 0, 0)
     cfg["max_time"] = float(max_time)
     cfg["world"] = {**cfg.get("world", {}), "checkpoint_every": float(checkpoint_every)}
+    for r in cfg["robots"]:
+        # thousands of workers take the guides longer than the default barrier timeout (900 s)
+        # to surround: the formed shape is every guide's, so no guide may be forgotten
+        if "timeouts" in r.get("params", {}):
+            r["params"]["timeouts"]["barrier"] = float(max_time)
     resume = out_dir is not None and resumable(cfg, out_dir)
     if resume:
         print(f"  resuming from {out_dir}'s checkpoint", file=out, flush=True)
