@@ -92,16 +92,10 @@ def save(out_dir: str | None, core: Any, hosts: dict, *, wall: float, resumed: i
     return new, state["hosts"]
 
 
-def header(out_dir: str) -> dict:
-    """The header of ``out_dir``'s checkpoint (config, step, wall and CPU seconds so far,
-    recording length, versions) without loading the run's state; raises CheckpointError."""
-    path = os.path.join(out_dir, FILE)
+def _read_header(f: Any, path: str) -> dict:
+    """The header at the start of the open checkpoint ``f``; raises CheckpointError."""
     try:
-        with open(path, "rb") as f:
-            head = pickle.load(f)
-    except FileNotFoundError:
-        raise CheckpointError(f"{path}: no checkpoint; accepted: the out dir of a run with "
-                              "world.checkpoint_every > 0") from None
+        head = pickle.load(f)
     except (pickle.UnpicklingError, EOFError, ValueError) as exc:
         raise CheckpointError(f"{path}: not a checkpoint ({exc})") from None
     if not isinstance(head, dict) or head.get("format") != FORMAT:
@@ -110,14 +104,29 @@ def header(out_dir: str) -> dict:
     return head
 
 
+def _open(out_dir: str) -> tuple[Any, str]:
+    path = os.path.join(out_dir, FILE)
+    try:
+        return open(path, "rb"), path
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: no checkpoint; accepted: the out dir of a run with "
+                              "world.checkpoint_every > 0") from None
+
+
+def header(out_dir: str) -> dict:
+    """The header of ``out_dir``'s checkpoint (config, step, wall and CPU seconds so far,
+    recording length, versions) without loading the run's state; raises CheckpointError."""
+    f, path = _open(out_dir)
+    with f:
+        return _read_header(f, path)
+
+
 def load(out_dir: str) -> tuple[dict, Any, dict]:
     """``(header, core, hosts)`` of ``out_dir``'s checkpoint (``core.recorder`` is None: the
     caller reopens the recording at ``header["recording"]``); raises CheckpointError."""
-    path = os.path.join(out_dir, FILE)
-    with open(path, "rb") as f:
-        head = pickle.load(f)
-        if not isinstance(head, dict) or head.get("format") != FORMAT:
-            raise CheckpointError(f"{path}: not a checkpoint of format {FORMAT}")
+    f, path = _open(out_dir)
+    with f:
+        head = _read_header(f, path)
         now = versions()
         if head.get("versions") != now:
             diff = ", ".join(f"{k} {head.get('versions', {}).get(k)} (here {v})"

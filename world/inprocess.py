@@ -110,11 +110,6 @@ def _started_with(out_dir: str) -> list[dict]:
     return [src] if isinstance(src, dict) and "sha256" in src else []
 
 
-def core_checkpoints(cfg: dict) -> bool:
-    """Whether resolved ``cfg`` checkpoints (``world.checkpoint_every`` > 0)."""
-    return float(cfg["world"].get("checkpoint_every", 0.0)) > 0
-
-
 def resumable(config: dict, out_dir: str, *, split_hosts: bool = False) -> bool:
     """Whether ``out_dir`` holds a checkpoint of the run ``config`` describes (then
     ``run_inprocess(config, out_dir, resume=True)`` goes on from it)."""
@@ -165,7 +160,7 @@ def run_inprocess(
     elif out_dir is not None:
         with contextlib.suppress(FileNotFoundError):  # a fresh run holds no one else's
             os.remove(os.path.join(out_dir, checkpoint.FILE))
-    if core_checkpoints(cfg):
+    if cfg["world"]["checkpoint_every"] > 0:
         # the code the run goes on with, noted where it changes: a resumed run says so
         here = environment.source()
         if not sources or sources[-1].get("sha256") != here["sha256"]:

@@ -118,22 +118,23 @@ class Physics:
             shape.friction = 0.0
             shape.elasticity = 0.0
             self.space.add(body, shape)
-        self._check_order()
-        self._pose_layout = pb.get_body_layout(_POSE)
-        self._vel_layout = pb.get_body_layout(_VEL)
+        self._native()
         self._vel = np.zeros((self.n, self._vel_layout.float_stride), dtype=np.float64)
-        self._buf = pb.Buffer()
         self.xy = np.zeros((self.n, 2))
         self.theta = np.zeros(self.n)
         self._read()
 
-    def _check_order(self) -> None:
+    def _native(self) -> None:
+        """The batch API's layouts and buffer (native memory: made again after a pickle)."""
         # the batch API reads bodies in the space's native order; rows are robots in order
         ids = [b.id for b in self.space.bodies]
         buf = pb.Buffer()
         pb.get_space_bodies(self.space, pb.BodyFields.BODY_ID, buf)
         if list(memoryview(buf.int_buf()).cast("P")) != ids:
             raise RuntimeError("pymunk body iteration order differs from insertion order")
+        self._pose_layout = pb.get_body_layout(_POSE)
+        self._vel_layout = pb.get_body_layout(_VEL)
+        self._buf = pb.Buffer()
 
     # A pickled Physics is the space pymunk pickles (bodies in order, shapes, arbiters) plus
     # the arrays here; the batch buffer is native memory and is made again.
@@ -142,10 +143,7 @@ class Physics:
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
-        self._check_order()
-        self._pose_layout = pb.get_body_layout(_POSE)
-        self._vel_layout = pb.get_body_layout(_VEL)
-        self._buf = pb.Buffer()
+        self._native()
 
     def _read(self) -> None:
         self._buf.clear()

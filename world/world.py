@@ -207,8 +207,8 @@ class WorldProcess:
         answers count). A host that slows down (a packed host of thousands of robots in the
         allocation's stigmergy flood) is then late once, not lost; a host that stops
         answering gets no longer a deadline than its last answers earned."""
-        slowest = max((max(q) for h, q in self.answer.items() if q and h in self.core.live_hosts()),
-                      default=0.0)
+        live = set(self.core.live_hosts())  # once, not a fresh list per host
+        slowest = max((max(q) for h, q in self.answer.items() if q and h in live), default=0.0)
         return max(self.deadline, self.ANSWER_FACTOR * slowest)
 
     def step(self) -> None:
