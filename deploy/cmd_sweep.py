@@ -28,7 +28,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "VALUE is a TOML value: 600.0, true, \"text\" or a bare word)")
     p.add_argument("--only", action="append", default=[], metavar="FIELD=V1,V2",
                    help="run only the runs whose FIELD is one of the values (repeatable)")
-    p.add_argument("--dry-run", action="store_true", help="list the runs and exit")
+    p.add_argument("--dry-run", action="store_true",
+                   help="list the runs, each with where it stands in --out (finished, at a "
+                   "checkpoint, to run), and exit")
     p.set_defaults(func=main)
 
 
@@ -98,9 +100,15 @@ def main(args: argparse.Namespace) -> int:
     sweep = select(sweep, args.only)
     out = Path(args.out)
     if args.dry_run:
+        kinds: dict[str, int] = {}
         for spec in sweep.runs:
-            print(spec.name)
-        print(f"{len(sweep.runs)} runs", file=sys.stderr)
+            kind, text = runner.run_state(out / "runs" / spec.name, spec)
+            kinds[kind] = kinds.get(kind, 0) + 1
+            print(f"{spec.name}\t{text}")
+        sys.stdout.flush()  # the list before the count when both go to one terminal
+        print(f"{len(sweep.runs)} runs: {kinds.get('finished', 0)} finished, "
+              f"{kinds.get('checkpoint', 0)} with a checkpoint, {kinds.get('rerun', 0)} to run again, "
+              f"{kinds.get('todo', 0)} to run (in {out})", file=sys.stderr)
         return 0
     try:
         counts = runner.run_sweep(sweep, out, args.jobs, sweep_text=path.read_text(encoding="utf-8"))

@@ -76,6 +76,37 @@ def is_finished(run_dir: Path, spec: RunSpec) -> bool:
     return (run_dir / "summary.json").exists() and recorded.get("params") == spec.params
 
 
+def run_state(run_dir: Path, spec: RunSpec) -> tuple[str, str]:
+    """Where run ``spec`` stands in ``run_dir``, as ``(kind, text)``: kind ``finished``,
+    ``checkpoint`` (the sweep goes on from it), ``rerun`` (started or failed, no checkpoint: run
+    again from the start) or ``todo``; text the line a user reads (simulated seconds)."""
+    if is_finished(run_dir, spec):
+        try:
+            summary = json.loads((run_dir / "summary.json").read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            return "finished", f"finished (summary.json unreadable: {exc})"
+        how = "completed" if summary.get("completed") else \
+            f"not completed: {summary.get('reason') or 'no reason given'}"
+        sim = summary.get("sim_seconds")
+        return "finished", f"finished, {how}" + (f", {float(sim):.1f} s simulated" if sim is not None else "")
+    if (run_dir / CHECKPOINT).exists():
+        from world import checkpoint  # only here: the sweep's parent otherwise needs no world
+
+        try:
+            head = checkpoint.header(str(run_dir))
+            cfg = head["config"]
+            at = int(head["step"]) * float(cfg["dt"])
+            return "checkpoint", (f"checkpoint at {at:.1f} of {float(cfg['max_time']):.0f} s simulated "
+                                  "(running, or goes on from it)")
+        except (checkpoint.CheckpointError, KeyError, TypeError, ValueError) as exc:
+            return "rerun", f"checkpoint unreadable ({exc}): runs again from the start"
+    if (run_dir / FAILED_FILE).exists():
+        return "rerun", "failed: runs again (" + (run_dir / FAILED_FILE).read_text().strip().splitlines()[-1] + ")"
+    if run_dir.exists():
+        return "rerun", "started, no checkpoint (running, or runs again from the start)"
+    return "todo", "to run"
+
+
 def _run_one(runner: str, spec: RunSpec, run_dir: Path) -> dict[str, Any]:
     """Worker-process body: run one configuration; never raises (failures are reported).
     An unfinished directory is emptied, but for a checkpoint the runner may go on from."""

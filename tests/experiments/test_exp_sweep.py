@@ -116,7 +116,7 @@ def test_sweep_runs_in_parallel_resumes_and_tabulates(tmp_path):
     assert four["distortion_mean"].iloc[0] == pytest.approx(0.2 * 0.7 * (8 + 4 * math.sqrt(2)) / 4)
 
 
-def test_failed_run_is_reported_and_rerun(tmp_path):
+def test_failed_run_is_reported_and_rerun(tmp_path, capsys):
     path = _synthetic_sweep(tmp_path / "f.toml", """
         [[grid]]
         fail = [true, false]
@@ -133,6 +133,14 @@ def test_failed_run_is_reported_and_rerun(tmp_path):
     assert len(pd.read_csv(out / "runs.csv")) == 1
     assert cli_main(["report", str(out)]) == 0
     assert "RuntimeError: synthetic failure" in (out / "report.md").read_text()
+    capsys.readouterr()
+    assert cli_main(["sweep", str(path), "--out", str(out), "--dry-run"]) == 0
+    listed = capsys.readouterr()
+    states = sorted(line.split("\t")[1] for line in listed.out.splitlines())
+    assert states[0].startswith("failed: runs again (RuntimeError: synthetic failure)")
+    assert states[1].startswith("finished, ")
+    assert states[2] == "started, no checkpoint (running, or runs again from the start)"  # the crash
+    assert "3 runs: 1 finished, 0 with a checkpoint, 2 to run again, 0 to run" in listed.err
 
 
 def test_cli_rejects_bad_jobs(tmp_path, capsys):
@@ -151,8 +159,10 @@ def test_only_selects_runs_and_names_bad_fields(tmp_path, capsys):
     """))
     assert cli_main(["sweep", str(path), "--out", str(tmp_path / "o"), "--dry-run",
                      "--only", "mission=a,c", "--only", "seed=2"]) == 0
-    names = capsys.readouterr().out.split()
+    lines = capsys.readouterr().out.splitlines()
+    names = [line.split("\t")[0] for line in lines]
     assert len(names) == 2 and all("seed-2" in n for n in names)
+    assert all(line.endswith("\tto run") for line in lines)  # nothing in the out dir yet
     assert cli_main(["sweep", str(path), "--out", str(tmp_path / "o"), "--only", "shape=x"]) == 2
     assert "fields of these runs: mission, seed" in capsys.readouterr().err
 
@@ -226,7 +236,7 @@ def test_a_run_finished_meanwhile_by_another_sweep_is_kept(tmp_path):
     assert len(write_tables(tmp_path / "out")) == 2
 
 
-def test_a_run_killed_with_its_sweep_goes_on_from_its_checkpoint(tmp_path):
+def test_a_run_killed_with_its_sweep_goes_on_from_its_checkpoint(tmp_path, capsys):
     """SIGKILL to a whole sweep mid-run (a machine or session gone): the next sweep resumes the
     run from its last checkpoint, and the run is the one an uninterrupted sweep records."""
     from world import checkpoint
@@ -256,6 +266,12 @@ def test_a_run_killed_with_its_sweep_goes_on_from_its_checkpoint(tmp_path):
         proc.wait(timeout=60)
     assert step >= 200, "no checkpoint past 20 s before the sweep ended"
     assert not (ckpt.parent / "summary.json").exists()
+    capsys.readouterr()
+    assert cli_main(["sweep", str(path), "--out", str(out), "--dry-run"]) == 0
+    listed = capsys.readouterr()
+    assert listed.out == (f"{sweep.runs[0].name}\tcheckpoint at {step * 0.1:.1f} of 40 s simulated "
+                          "(running, or goes on from it)\n")
+    assert "1 runs: 0 finished, 1 with a checkpoint, 0 to run again, 0 to run" in listed.err
 
     counts = run_sweep(sweepspec.load_sweep(path), out, jobs=1, stream=io.StringIO())
     assert counts["ran"] == 1 and counts["failed"] == 0
@@ -264,3 +280,5 @@ def test_a_run_killed_with_its_sweep_goes_on_from_its_checkpoint(tmp_path):
     cfg = load_mission("clover-50", max_time=40.0, checkpoint_every=10.0).run_config(1)
     straight = run_inprocess(cfg, str(tmp_path / "straight"))
     assert summary["trajectory_sha256"] == straight["trajectory_sha256"]
+    assert cli_main(["sweep", str(path), "--out", str(out), "--dry-run"]) == 0
+    assert capsys.readouterr().out.split("\t")[1].startswith("finished, ")
