@@ -9,6 +9,7 @@ import argparse
 import os
 import sys
 import tomllib
+from collections import Counter
 from pathlib import Path
 
 from deploy.cli import UsageError
@@ -100,15 +101,15 @@ def main(args: argparse.Namespace) -> int:
     sweep = select(sweep, args.only)
     out = Path(args.out)
     if args.dry_run:
-        kinds: dict[str, int] = {}
+        kinds: Counter[str] = Counter()
         for spec in sweep.runs:
             kind, text = runner.run_state(out / "runs" / spec.name, spec)
-            kinds[kind] = kinds.get(kind, 0) + 1
+            kinds[kind] += 1
             print(f"{spec.name}\t{text}")
         sys.stdout.flush()  # the list before the count when both go to one terminal
-        print(f"{len(sweep.runs)} runs: {kinds.get('finished', 0)} finished, "
-              f"{kinds.get('checkpoint', 0)} with a checkpoint, {kinds.get('rerun', 0)} to run again, "
-              f"{kinds.get('todo', 0)} to run (in {out})", file=sys.stderr)
+        print(f"{len(sweep.runs)} runs: {kinds['finished']} finished, {kinds['checkpoint']} with a "
+              f"checkpoint, {kinds['rerun']} to run again, {kinds['todo']} to run (in {out})",
+              file=sys.stderr)
         return 0
     try:
         counts = runner.run_sweep(sweep, out, args.jobs, sweep_text=path.read_text(encoding="utf-8"))

@@ -101,7 +101,8 @@ def run_state(run_dir: Path, spec: RunSpec) -> tuple[str, str]:
         except (checkpoint.CheckpointError, KeyError, TypeError, ValueError) as exc:
             return "rerun", f"checkpoint unreadable ({exc}): runs again from the start"
     if (run_dir / FAILED_FILE).exists():
-        return "rerun", "failed: runs again (" + (run_dir / FAILED_FILE).read_text().strip().splitlines()[-1] + ")"
+        lines = (run_dir / FAILED_FILE).read_text().strip().splitlines()
+        return "rerun", f"failed: runs again ({lines[-1] if lines else 'no traceback'})"
     if run_dir.exists():
         return "rerun", "started, no checkpoint (running, or runs again from the start)"
     return "todo", "to run"
