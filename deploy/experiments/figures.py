@@ -39,7 +39,7 @@ def mission_goals(rec: Recording) -> np.ndarray:
 def trajectories(recordings: dict[str, Recording], path: Path) -> Path:
     """One panel per label (shape): worker paths in grey, guide paths in colour."""
     n = max(1, len(recordings))
-    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 4.2), squeeze=False)
+    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 4.2), squeeze=False, layout="constrained")
     for ax, (label, rec) in zip(axes[0], recordings.items()):
         workers, guides = set(rec.ids_with_role("worker")), set(rec.ids_with_role("guide"))
         for col, rid in enumerate(rec.ids):
@@ -147,7 +147,9 @@ def snapshots(recordings: dict[str, Recording], times: dict[str, float], path: P
     n = max(1, len(recordings))
     cols = min(n, 4)
     rows = (n + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.6 * rows), squeeze=False)
+    # constrained: a two-line title does not run into the panel above it
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.6 * rows), squeeze=False,
+                             layout="constrained")
     for ax in axes.flat[n:]:
         ax.set_visible(False)
     for ax, (label, rec) in zip(axes.flat, recordings.items()):
