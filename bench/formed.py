@@ -10,12 +10,15 @@ it at the next step with the same summary, so a run stopped early tells how far 
 ``--json FILE`` writes the figures with the machine and versions (``world.environment``), as
 the other bench records. A run longer than a sitting: ``--out DIR --checkpoint-every S``
 records into DIR and checkpoints every S simulated seconds (``world.checkpoint``); the same
-command again goes on from DIR's last checkpoint, and the wall time adds the sessions'.
+command again goes on from DIR's last checkpoint, and the wall time adds the sessions'. Once
+formed, DIR keeps the figures (``formed.json``) and the same command again reports them instead
+of forming the shape a second time.
 Units: s; steps of 0.1 s; ms of wall time per robot-step.
 """
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 import time
@@ -24,6 +27,7 @@ from typing import Any
 from bench import SWARM, at_least, swarm_parser
 
 MOVEMENT = "movement"
+FORMED_FILE = "formed.json"  # in --out DIR: the figures of a run that formed its shape
 
 
 def run(workers: int, guides: int, max_time: float, every: float = 60.0,
@@ -37,6 +41,10 @@ def run(workers: int, guides: int, max_time: float, every: float = 60.0,
     from world.inprocess import resumable, run_inprocess
 
     out = sys.stdout if out is None else out
+    done = _formed_before(out_dir, workers, guides)
+    if done is not None:
+        print(f"  formed before in {out_dir} ({FORMED_FILE}): not run again", file=out, flush=True)
+        return done
     cfg = mission_config(Scenario("formed", "inprocess", workers, guides), 0, 0)
     cfg["max_time"] = float(max_time)
     cfg["world"] = {**cfg.get("world", {}), "checkpoint_every": float(checkpoint_every)}
@@ -68,13 +76,32 @@ def run(workers: int, guides: int, max_time: float, every: float = 60.0,
                             should_stop=lambda: seen["formed"] or (stop is not None and stop()))
     wall = float(summary["wall_seconds"])
     steps = int(summary["steps"])
-    return {"robots": n, "formed": seen["formed"], "reason": summary["reason"], "wall_seconds": wall,
+    r = {"robots": n, "formed": seen["formed"], "reason": summary["reason"], "wall_seconds": wall,
             "sim_seconds": float(summary["sim_seconds"]), "steps": steps,
             "states": summary.get("states"), "checkpoint_every": float(checkpoint_every),
             "resumed": int(summary.get("resumed", 0)),
             "ms_per_robot_step": 1e3 * wall / max(1, steps * n),
             "cpu_seconds": float(summary["cpu_seconds"]),
             "cpu_ms_per_robot_step": 1e3 * float(summary["cpu_seconds"]) / max(1, steps * n)}
+    if out_dir is not None and r["formed"]:
+        with open(os.path.join(out_dir, FORMED_FILE), "w") as f:
+            json.dump({"workers": workers, "guides": guides, **r}, f, indent=1)
+    return r
+
+
+def _formed_before(out_dir: str | None, workers: int, guides: int) -> dict[str, Any] | None:
+    """The figures of this swarm's run that formed its shape in ``out_dir``, else None (the
+    checkpoint it keeps is from before the shape was formed: going on would form it again)."""
+    if out_dir is None:
+        return None
+    try:
+        with open(os.path.join(out_dir, FORMED_FILE)) as f:
+            rec = json.load(f)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(rec, dict) or (rec.get("workers"), rec.get("guides")) != (workers, guides):
+        return None
+    return {k: v for k, v in rec.items() if k not in ("workers", "guides")}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -276,3 +276,10 @@ def test_formed_bench_goes_on_from_its_checkpoint(tmp_path):
                           out_dir=str(tmp_path / "s"), checkpoint_every=10.0)
     assert again["steps"] == straight["steps"] and straight["resumed"] == 0
     assert again["cpu_seconds"] > 0 and again["cpu_ms_per_robot_step"] > 0
+    # once formed, the same command reports the figures instead of forming the shape again
+    log = io.StringIO()
+    third = formed.run(6, 4, 2000.0, every=1e9, out=log, out_dir=out, checkpoint_every=10.0)
+    assert "formed before" in log.getvalue() and third == again
+    other = formed.run(6, 3, 2000.0, every=1e9, out=io.StringIO(), stop=lambda: True,
+                       out_dir=out, checkpoint_every=10.0)
+    assert other["steps"] == 0  # another swarm's run: not this run's figures
