@@ -214,8 +214,45 @@ def test_flood_bench_counts_what_the_stigmergy_sends_and_hears(capsys):
     assert {"1 mod", "3 c0/"} <= set(r["merges"])
     assert any(k.startswith("!bar:s0.allocated ") for k in r["merges"])
     assert sum(r["phases"].values()) == 4
+    # every item queued has its cause (no "other"), and the causes cover what was sent
+    assert set(r["items_by_cause"]) <= set(flood.CAUSES) and "own put" in r["items_by_cause"]
+    assert sum(r["items_by_cause"].values()) >= sum(r["items_sent"].values())
     assert flood.main(["50", "4", "--warmup", "0", "--steps", "2"]) == 0
     assert capsys.readouterr().out.startswith("50+4, steps 0-2, per step: CPU")
+    with pytest.raises(SystemExit):
+        flood.main(["50"])
+    assert "WORKERS GUIDES: expected both, or --from DIR" in capsys.readouterr().err
+
+
+def test_flood_bench_from_a_checkpoint_leaves_the_run_alone(tmp_path, capsys):
+    """``python -m bench.flood --from DIR``: the traffic from a run's checkpoint on (its
+    swarm, its step), recorded elsewhere: the run's own files are not touched."""
+    import io
+
+    from bench import flood, formed
+
+    out = tmp_path / "run"
+    n = [0]
+
+    def stop():
+        n[0] += 1
+        return n[0] > 120  # past the checkpoint at step 100
+
+    formed.run(6, 4, 2000.0, every=1e9, out=io.StringIO(), stop=stop, out_dir=str(out),
+               checkpoint_every=10.0)
+    before = {f.name: f.read_bytes() for f in out.iterdir()}
+    r = flood.run_from(str(out), warmup=0, steps=3)
+    assert r["robots"] == 10 and r["step"] == 100 and r["cpu_s"] > 0
+    assert set(r["items_by_cause"]) <= set(flood.CAUSES)
+    assert {f.name: f.read_bytes() for f in out.iterdir()} == before
+    assert flood.main(["--from", str(out), "--warmup", "1", "--steps", "2"]) == 0
+    assert capsys.readouterr().out.startswith(f"{out}: 10 robots, steps 101-103, per step: CPU")
+    with pytest.raises(SystemExit):
+        flood.main(["--from", str(tmp_path / "none")])
+    assert "--from: " in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        flood.main(["6", "4", "--from", str(out)])
+    assert "accepted: --from DIR without WORKERS GUIDES" in capsys.readouterr().err
 
 
 def test_formed_bench_stops_on_the_step_the_shape_is_formed(capsys):
