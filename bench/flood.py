@@ -5,8 +5,9 @@
 ``--warmup`` steps unmeasured, then ``--steps`` steps measured: the CPU per
 step and per robot-step (``time.process_time``), the packets sent and received, the
 duplicate items received (versions a robot already held), the hub's digest and summary
-mismatches (each queues a repair), the items sent per stigmergy, and the merges per
-stigmergy and key prefix (which versions are still spreading). A phase where robots keep
+mismatches (each queues a repair), the items sent per stigmergy, and the versions offered
+to the merge per stigmergy and key prefix (new ones and ones older than the version held:
+which versions are still spreading, and how often they are heard again). A phase where robots keep
 hearing versions they hold, or re-send them on mismatches, is where a swarm's cost per
 robot-step grows with its size (bench/README.md, "Task allocation by consensus").
 The items sent are also split by the cause that queued them: a robot's own put, the relay
@@ -39,7 +40,8 @@ def run(workers: int, guides: int, warmup: int, steps: int) -> dict[str, Any]:
     """Per-step means over the measured steps of the bench's clover: ``cpu_s``,
     ``cpu_ms_per_robot_step``, ``packets_sent``, ``packets_in``, ``bytes_sent``, the hub
     counters, ``items_sent`` ({stigmergy: items}), ``items_by_cause`` ({cause: items queued},
-    :data:`CAUSES`), ``merges`` ({"stigmergy key-prefix": merges}) and ``phases`` (the
+    :data:`CAUSES`), ``merges`` ({"stigmergy key-prefix": versions offered to the merge, new
+    or older than the one held}) and ``phases`` (the
     guides' phases at the end)."""
     from bench.scenarios import Scenario
     from bench.suite import mission_config
@@ -217,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     for what, n in r["items_by_cause"].items():
         print(f"  items queued per step {n:7.1f}  {what}")
     for key, n in list(r["merges"].items())[:args.top]:
-        print(f"  merges per step     {n:9.1f}  stigmergy, key prefix: {key}")
+        print(f"  merge calls per step {n:8.1f}  stigmergy, key prefix: {key}")
     sys.stdout.flush()
     return 0
 
