@@ -234,11 +234,13 @@ class Stigmergy:
     def repair(self, their_clock: int, step: int, period: int,
                their_hash: int | None = None) -> None:
         """A neighbour's digest differs: send what it cannot have seen (stamps above its
-        clock). If that is nothing, the two replicas hold different versions under one clock
-        (writers that put at the same stamp): re-send every entry, at most once per
-        ``period`` steps, once a digest of hash ``their_hash`` is heard a second time while
-        this replica did not change, so the difference stays (while a flood passes, the
-        replicas change every step and the flood settles it); ``their_hash`` None: at once.
+        clock). If that is nothing, re-send every entry, at most once per ``period`` steps:
+        at once if ``their_hash`` is None (``StigmergyHub.on_digests`` passes None when the
+        neighbour holds another number of keys), else once a digest of hash ``their_hash``
+        is heard a second time while this replica did not change. Two replicas with the same
+        keys under one clock hold different versions (writers that put at the same stamp);
+        while a flood passes they change every step and the flood settles the difference,
+        and one that stays is repaired.
         Versions sent in this step or the last are on their way already (``StigmergyHub.send``):
         a digest heard while a flood passes does not send the replica again."""
         hub = self._hub
@@ -602,7 +604,8 @@ class StigmergyHub:
             if len(s.entries) == count and s.digest_hash == h:
                 continue
             self.stats["digest_mismatch"] += 1
-            s.repair(clock, self.step, self.digest_period, h)
+            # the same keys, other versions: a difference a passing flood settles (repair)
+            s.repair(clock, self.step, self.digest_period, h if len(s.entries) == count else None)
             self._send_digest(s)  # so the other side re-sends what we lack
 
     def _send_digest(self, s: Stigmergy) -> None:

@@ -149,3 +149,6 @@ def test_a_replica_differing_under_one_clock_is_resent_once_the_difference_stays
     # a neighbour behind (a lower clock) is answered at once with what it lacks, as before
     behind = encode(5, d=[[1, None, 1, 777, s.clock - 1]])
     assert sent(tick(vm, 40, inbox=[behind], nbrs=[5])) == ["b"]
+    # one holding another number of keys under our clock: the whole replica at once
+    fewer = encode(5, d=[[1, None, 1, 555, s.clock]])
+    assert sent(tick(vm, 50, inbox=[fewer], nbrs=[5])) == ["a", "b"]
