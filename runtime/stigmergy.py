@@ -45,8 +45,8 @@ Semantics:
 - Anti-entropy: robots exchange small digests (entry count, hash and Lamport clock per
   replica, and a summary over all replicas) on a Trickle timer, between ``VMConfig.digest_period`` and
   ``digest_period_max`` steps apart; on a mismatch both sides re-send the entries the other
-  cannot have seen (stamps above its clock), or, where two replicas differ under one clock,
-  the whole replica once the same difference is heard again (``Stigmergy.repair``), so late
+  cannot have seen (stamps above its clock), or else the whole replica (where both hold the
+  same keys at other versions, once the same difference is heard again: ``Stigmergy.repair``), so late
   joiners and robots that lost packets still learn every key (see ``StigmergyHub``).
 - ``get`` of an unknown key asks the neighbours, then again after ``VMConfig.query_backoff``
   steps and at doubling intervals; a query is answered by robots holding the key and never
