@@ -108,12 +108,12 @@ def measure(core: Any, hosts: dict, warmup: int, steps: int) -> dict[str, Any]:
         finally:
             cause.pop()
 
-    def counted_repair(self, their_clock, step, period):  # type: ignore[no-untyped-def]
+    def counted_repair(self, their_clock, *rest):  # type: ignore[no-untyped-def]
         # Stigmergy.repair's own test: entries newer than the neighbour's clock, else the whole
         newer = any(e.stamp > their_clock for e in self.entries.values())
         cause.append("repair: newer" if newer else "repair: whole replica")
         try:
-            return saved[(S, "repair")](self, their_clock, step, period)
+            return saved[(S, "repair")](self, their_clock, *rest)
         finally:
             cause.pop()
 

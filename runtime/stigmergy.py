@@ -44,9 +44,7 @@ Semantics:
   built before our copy reached them: ``StigmergyHub.send``).
 - Anti-entropy: robots exchange small digests (entry count, hash and Lamport clock per
   replica, and a summary over all replicas) on a Trickle timer, between ``VMConfig.digest_period`` and
-  ``digest_period_max`` steps apart; on a mismatch both sides re-send the entries the other
-  cannot have seen (stamps above its clock), or else the whole replica (where both hold the
-  same keys at other versions, once the same difference is heard again: ``Stigmergy.repair``), so late
+  ``digest_period_max`` steps apart; on a mismatch both sides re-send their entries, so late
   joiners and robots that lost packets still learn every key (see ``StigmergyHub``).
 - ``get`` of an unknown key asks the neighbours, then again after ``VMConfig.query_backoff``
   steps and at doubling intervals; a query is answered by robots holding the key and never
@@ -89,7 +87,6 @@ class Stigmergy:
         self.changes = 0           # counts stores and collections, so readers can cache
         self._lost: Callable[[Key, Entry], Any] | None = None
         self._last_repair = -(10**9)
-        self._diverged: tuple[int, set[int]] | None = None  # see repair
         self._part: int | None = None   # this replica's share of the summary hash
         # versions stored lately: key -> [stamp, writer, copies heard, resends left]
         self._echo: dict[Key, list[int]] = {}
@@ -228,19 +225,9 @@ class Stigmergy:
                 hub.on_error()
         return True
 
-    # a checkpoint written before the field existed unpickles without it
-    _diverged: tuple[int, set[int]] | None = None
-
-    def repair(self, their_clock: int, step: int, period: int,
-               their_hash: int | None = None) -> None:
+    def repair(self, their_clock: int, step: int, period: int) -> None:
         """A neighbour's digest differs: send what it cannot have seen (stamps above its
-        clock). If that is nothing, re-send every entry, at most once per ``period`` steps:
-        at once if ``their_hash`` is None (``StigmergyHub.on_digests`` passes None when the
-        neighbour holds another number of keys), else once a digest of hash ``their_hash``
-        is heard a second time while this replica did not change. Two replicas with the same
-        keys under one clock hold different versions (writers that put at the same stamp);
-        while a flood passes they change every step and the flood settles the difference,
-        and one that stays is repaired.
+        clock); if that is nothing, re-send every entry, at most once per ``period`` steps.
         Versions sent in this step or the last are on their way already (``StigmergyHub.send``):
         a digest heard while a flood passes does not send the replica again."""
         hub = self._hub
@@ -256,14 +243,6 @@ class Stigmergy:
                 newer = True
         if newer or step - self._last_repair < period:
             return
-        if their_hash is not None:
-            seen = self._diverged
-            if seen is None or seen[0] != self.changes:
-                self._diverged = (self.changes, {their_hash})
-                return
-            if their_hash not in seen[1]:
-                seen[1].add(their_hash)
-                return
         self._last_repair = step
         for k, e in self.entries.items():
             send(self, k, e)
@@ -309,8 +288,7 @@ class StigmergyHub:
     of non-empty replicas and a hash over their digests). When the timer fires the robot
     sends the summary and the digests of up to ``digest_max`` replicas (rotating). A
     neighbour whose summary differs restarts its timer and answers with its own digests; a
-    per-replica digest that differs makes both sides re-send what the other lacks of that
-    replica (``Stigmergy.repair``). A robot
+    per-replica digest that differs makes both sides re-send that replica's entries. A robot
     holding nothing takes part too (its summary is empty), so a late joiner is noticed even
     where its neighbours' timers are suppressed by their other neighbours.
     """
@@ -604,8 +582,7 @@ class StigmergyHub:
             if len(s.entries) == count and s.digest_hash == h:
                 continue
             self.stats["digest_mismatch"] += 1
-            # the same keys, other versions: a difference a passing flood settles (repair)
-            s.repair(clock, self.step, self.digest_period, h if len(s.entries) == count else None)
+            s.repair(clock, self.step, self.digest_period)
             self._send_digest(s)  # so the other side re-sends what we lack
 
     def _send_digest(self, s: Stigmergy) -> None:

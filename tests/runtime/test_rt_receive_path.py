@@ -120,35 +120,3 @@ def test_a_new_replica_floods_without_a_repair_storm():
     assert all(v.robot.stigmergy(2).get(f"b{k}") == k for v in sw.vms for k in range(5))
     assert all(len(v.hub.held) == 10 for v in sw.vms)
     assert sum(v.outbox.sent_bytes for v in sw.vms) - before < 6000
-
-
-def test_a_replica_differing_under_one_clock_is_resent_once_the_difference_stays():
-    # Writers that put at the same stamp leave replicas with one clock and different
-    # versions: the repair has nothing newer to send and re-sends the whole replica, but only
-    # once the same digest is heard again while this replica did not change (while a flood
-    # passes, replicas change every step and the flood settles the difference).
-    vm = lone_vm(config=VMConfig(echo_delay=0, digest_period=5))
-    tick(vm, 0, nbrs=[5])
-    cps = vm.robot.stigmergy(1)
-    cps.put("a", 1)
-    tick(vm, 1, nbrs=[5])
-    s = vm.hub.stigs[1]
-
-    def sent(out):
-        return sorted(it[2] for it in decode(out.packet).get("g", [])) if out.packet else []
-
-    theirs = encode(5, d=[[1, None, 1, s.digest_hash ^ 12345, s.clock]])  # one clock, other hash
-    assert sent(tick(vm, 10, inbox=[theirs], nbrs=[5])) == []        # first heard: wait
-    assert sent(tick(vm, 11, inbox=[theirs], nbrs=[5])) == ["a"]     # again, unchanged: resend
-    assert sent(tick(vm, 12, inbox=[theirs], nbrs=[5])) == []        # at most once per period
-    cps.put("b", 2)                                                   # this replica changed
-    tick(vm, 20, nbrs=[5])
-    theirs = encode(5, d=[[1, None, 2, s.digest_hash ^ 999, s.clock]])
-    assert sent(tick(vm, 30, inbox=[theirs], nbrs=[5])) == []        # a new difference: wait
-    assert sent(tick(vm, 31, inbox=[theirs], nbrs=[5])) == ["a", "b"]
-    # a neighbour behind (a lower clock) is answered at once with what it lacks, as before
-    behind = encode(5, d=[[1, None, 1, 777, s.clock - 1]])
-    assert sent(tick(vm, 40, inbox=[behind], nbrs=[5])) == ["b"]
-    # one holding another number of keys under our clock: the whole replica at once
-    fewer = encode(5, d=[[1, None, 1, 555, s.clock]])
-    assert sent(tick(vm, 50, inbox=[fewer], nbrs=[5])) == ["a", "b"]
