@@ -35,7 +35,9 @@ Semantics:
   and the robot id, in proportion to the neighbour count); the others relay it at the echo
   check only if fewer than ``digest_redundancy`` copies reached them by then. So a flood
   through a dense swarm costs each robot a few receptions per version, not one per
-  neighbour, and still reaches every robot (and the digests repair what it missed).
+  neighbour, and still reaches every robot (and the digests repair what it missed). The
+  same draw picks who answers a stale version and who re-sends a version when a
+  neighbour's digest differs: a digest is heard by the whole neighbourhood at once.
 - In a dense swarm every version is heard from every neighbour that relayed it: a packet
   holding only versions this robot already has costs one set comparison (the decoded
   packet carries its items' identities, see ``packet.Items``), a loser heard again is
@@ -229,23 +231,27 @@ class Stigmergy:
         """A neighbour's digest differs: send what it cannot have seen (stamps above its
         clock); if that is nothing, re-send every entry, at most once per ``period`` steps.
         Versions sent in this step or the last are on their way already (``StigmergyHub.send``):
-        a digest heard while a flood passes does not send the replica again."""
+        a digest heard while a flood passes does not send the replica again. Of a replica this
+        robot only relays, it sends only the entries it is chosen for (``StigmergyHub.chosen``),
+        as it relays and answers: the whole neighbourhood hears the same digest."""
         hub = self._hub
         send = hub.send
         newer = False
         # a replica this robot only relays: the robots chosen for a version (a new draw each
         # step, so every robot is chosen some time) answer for the neighbourhood
         chosen = None if self.opened else hub.chosen
-        for k, e in self.entries.items():
-            if e.stamp > their_clock:
-                if chosen is None or chosen(e, step):
-                    send(self, k, e)
-                newer = True
+        if self.clock > their_clock:   # else no entry is newer (clock >= every stamp held)
+            for k, e in self.entries.items():
+                if e.stamp > their_clock:
+                    if chosen is None or chosen(e, step):
+                        send(self, k, e)
+                    newer = True
         if newer or step - self._last_repair < period:
             return
         self._last_repair = step
         for k, e in self.entries.items():
-            send(self, k, e)
+            if chosen is None or chosen(e, step):
+                send(self, k, e)
 
     def collect(self, now: float, ttl: float) -> None:
         """Drop tombstones older than ``ttl`` seconds."""
