@@ -108,11 +108,17 @@ class _Children:
         os.makedirs(self.logs, exist_ok=True)
         self.procs: dict[str, subprocess.Popen] = {}
         self.key = key
+        # A pipe never written: a child given its read end (``--parent-fd``) sees its end of
+        # file when this process dies (world.supervised)
+        self.alive_r, self.alive_w = os.pipe()
 
-    def spawn(self, name: str, argv: list[str], host: bool = False) -> subprocess.Popen:
+    def spawn(self, name: str, argv: list[str], host: bool = False,
+              watch: bool = False) -> subprocess.Popen:
         """Start child ``name``; a robot ``host`` (or the launcher of hosts) gets zenoh's
         thread pools for a host (``HOST_RUNTIME``) unless this process's environment names
-        its own."""
+        its own; with ``watch`` it gets ``--parent-fd`` and the pipe's read end."""
+        if watch:
+            argv = [*argv, "--parent-fd", str(self.alive_r)]
         log = open(os.path.join(self.logs, f"{name}.log"), "wb")
         env = dict(os.environ, PYTHONUNBUFFERED="1", **{auth.ENV: self.key})
         if host:
@@ -121,6 +127,7 @@ class _Children:
             proc = subprocess.Popen(
                 argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
                 start_new_session=True, close_fds=True,
+                pass_fds=(self.alive_r,) if watch else (),
             )
         finally:
             log.close()  # the child holds its own descriptor
@@ -152,6 +159,13 @@ class _Children:
             # Anything left in a child's process group (it leads its own) goes too.
             if p.returncode is not None:
                 _signal_group(p, signal.SIGKILL)
+
+    def close(self) -> None:
+        for fd in (self.alive_r, self.alive_w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass   # closed already
 
 
 def _signal_group(p: subprocess.Popen, sig: int) -> None:
@@ -292,7 +306,8 @@ def run(
 
         extra = ["--zenoh-config", zenoh_config] if zenoh_config else []
         world = children.spawn("world", [py, "-m", "world", "--config", path,
-                                         "--startup-timeout", str(startup_timeout), *extra])
+                                         "--startup-timeout", str(startup_timeout), *extra],
+                               watch=True)
         if launch == "fork":
             children.spawn("launcher", [py, "-m", "deploy.launcher", "--config", path, "--hosts",
                                         ",".join(h["name"] for h in cfg["hosts"]), *extra], host=True)
@@ -335,6 +350,7 @@ def run(
     finally:
         try:
             children.stop(grace=0.0)
+            children.close()
         finally:
             for t in [*more, tx]:
                 if t is not None:

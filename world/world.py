@@ -36,6 +36,7 @@ from runtime.platform.idlegc import IdleGC
 from world.checkpoint import roundtrip_physics
 from world.core import WorldCore
 from world.recording import Recorder
+from world.supervised import Supervisor, check_fd
 from world.viewout import ViewOut
 
 PROGRESS_EVERY = 0.5  # s wall
@@ -84,7 +85,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--zenoh-config", default=None, help="a zenoh JSON5 config file to use instead")
     p.add_argument("--startup-timeout", type=float, default=120.0,
                    help="seconds to wait for every host to come up (default 120)")
+    p.add_argument("--parent-fd", type=int, default=None, metavar="FD",
+                   help="the read end of a pipe the supervisor holds open while it lives "
+                        "(given by the supervisor; its end means 'supervisor gone')")
     return p.parse_args(argv)
+
+
+GONE_WAIT = 1.0  # s: how long a world that lost every robot waits to learn the supervisor died
 
 
 class WorldProcess:
@@ -94,7 +101,8 @@ class WorldProcess:
     ANSWER_FACTOR = 2.0  # step deadline: at least this times the slowest recent answer
     ANSWER_WINDOW = 20  # steps of answers remembered
 
-    def __init__(self, cfg: dict, out_dir: str, transport: object, stopping: threading.Event) -> None:
+    def __init__(self, cfg: dict, out_dir: str, transport: object, stopping: threading.Event,
+                 supervisor: Supervisor | None = None) -> None:
         self.cfg = cfg
         self.run = cfg["run"]
         self.tx = transport
@@ -108,7 +116,7 @@ class WorldProcess:
         self.host_rejects: dict[str, dict] = {}  # per host, what it dropped (from its acts)
         self.core = self.make_core(cfg, Recorder(out_dir, cfg, config_written=True))
         self.stop_reason = "interrupted"
-        self.parent = os.getppid()  # the supervisor; a world whose parent changed is orphaned
+        self.supervisor = supervisor or Supervisor()
         # The hot path: a channel read in this thread. Anything that must interrupt the wait
         # for acts (deadline, lost host, stop) wakes it with an empty payload.
         self.acts = transport.channel(keys.acts(self.run), wake_key=keys.act(self.run, "_wake"),
@@ -292,8 +300,11 @@ class WorldProcess:
             completed, reason = False, f"world crashed: {type(exc).__name__}: {exc}"
             raise
         finally:
-            if os.getppid() != self.parent and not reason.startswith("world crashed"):
-                completed, reason = False, "supervisor gone"  # its router went with it
+            # every robot lost at once is what the supervisor's death looks like from here
+            # (its router goes with it): wait a moment for the proof
+            if not reason.startswith("world crashed") and \
+                    self.supervisor.gone(wait=GONE_WAIT if reason == "lost robots" else 0.0):
+                completed, reason = False, "supervisor gone"
             summary = self.end(completed, reason, t0, self.end_extra())
         return summary
 
@@ -354,12 +365,16 @@ def main(argv: list[str] | None = None) -> int:
     except auth.AuthError as exc:
         print(f"world: error: {exc}", file=sys.stderr)
         return 2
+    bad_fd = None if args.parent_fd is None else check_fd(args.parent_fd)
+    if bad_fd:
+        print(f"world: error: --parent-fd: {bad_fd}", file=sys.stderr)
+        return 2
     stopping = threading.Event()
     signals.block()  # the main thread blocks in zenoh: signals go to a watch thread
     from runtime.platform.transport import Transport
 
     out_dir = os.path.dirname(os.path.abspath(args.config))
-    parent = os.getppid()
+    supervisor = Supervisor(args.parent_fd)
     tx = Transport.client(args.connect or cfg["zenoh"]["connect"], args.zenoh_config,
                           lease=cfg["world"].get("lease"))
     world = None
@@ -368,16 +383,16 @@ def main(argv: list[str] | None = None) -> int:
         if cfg.get("clock", "lockstep") == "realtime":
             from world.realtime import RealtimeWorld
 
-            world = RealtimeWorld(cfg, out_dir, tx, stopping)
+            world = RealtimeWorld(cfg, out_dir, tx, stopping, supervisor)
         else:
-            world = WorldProcess(cfg, out_dir, tx, stopping)
+            world = WorldProcess(cfg, out_dir, tx, stopping, supervisor)
 
         def on_signal() -> None:
             stopping.set()
             world.nudge()
 
         def check_parent() -> None:
-            if os.getppid() != parent:  # the supervisor (and its router) is gone
+            if supervisor.gone():  # and its router with it
                 on_signal()
 
         watch = signals.SignalWatch(on_signal, tick=check_parent)

@@ -10,6 +10,7 @@ import pytest
 from runtime.platform import auth
 from world.core import WorldCore
 from world.recording import Recorder
+from world.supervised import Supervisor
 from world.viewout import ViewOut
 from world.world import WorldProcess
 
@@ -43,7 +44,7 @@ def _world(cls, cfg, out, parent=None):
     w.sealer, w.rejects, w.host_rejects = auth.Sealer(bytes(32)), auth.Rejects("world"), {}
     w.core = WorldCore(cfg, Recorder(str(out), cfg))
     w.stop_reason = "interrupted"
-    w.parent = os.getppid() if parent is None else parent
+    w.supervisor = Supervisor() if parent is None else parent
     w.hosts_alive, w.control = _Empty(), _Empty()
     w.up, w.misses = set(w.core.hosts), {}
     w.view = ViewOut(w.tx, w.run, w.sealer)
@@ -71,7 +72,69 @@ def test_a_crash_is_named_and_still_writes_the_summary(config, tmp_path):
 
 
 def test_a_world_whose_supervisor_is_gone_says_so(config, tmp_path):
-    summary = _world(_Finishing, config, tmp_path, parent=-1).loop(1.0)
+    reparented = Supervisor()
+    reparented.pid = -1                      # as if the parent had changed
+    summary = _world(_Finishing, config, tmp_path, parent=reparented).loop(1.0)
     assert summary["reason"] == "supervisor gone" and not summary["completed"]
     ok = _world(_Finishing, config, tmp_path / "ok").loop(1.0)
     assert ok["reason"] == "done" and ok["completed"] and ok["degraded"] is False
+
+
+def test_the_supervisors_pipe_ending_means_gone_before_any_reparenting(config, tmp_path):
+    r, w = os.pipe()
+    try:
+        sup = Supervisor(r)
+        assert not sup.gone()                # the write end is open: the supervisor lives
+        ok = _world(_Finishing, config, tmp_path / "ok", parent=sup).loop(1.0)
+        assert ok["reason"] == "done" and ok["completed"]
+        os.close(w)                          # what a dying supervisor's kernel does
+        w = None
+        assert sup.gone() and os.getppid() == sup.pid
+        summary = _world(_Finishing, config, tmp_path / "gone", parent=sup).loop(1.0)
+        assert summary["reason"] == "supervisor gone" and not summary["completed"]
+    finally:
+        os.close(r)
+        if w is not None:
+            os.close(w)
+
+
+class _AllLost(WorldProcess):
+    def run_clock(self, t0):
+        return False, "lost robots"
+
+
+def test_a_world_that_lost_every_robot_waits_for_the_supervisors_pipe(config, tmp_path,
+                                                                      monkeypatch):
+    import world.world as ww
+
+    monkeypatch.setattr(ww, "GONE_WAIT", 0.5)
+    r, w = os.pipe()
+    try:
+        # the supervisor alive: after the wait, the ending is the robots'
+        alive = _world(_AllLost, config, tmp_path / "alive", parent=Supervisor(r)).loop(1.0)
+        assert alive["reason"] == "lost robots"
+        # its descriptors released a moment after the robots vanished (the kernel's order)
+        timer = threading.Timer(0.1, os.close, (w,))
+        timer.start()
+        gone = _world(_AllLost, config, tmp_path / "gone", parent=Supervisor(r)).loop(1.0)
+        timer.join()
+        w = None
+        assert gone["reason"] == "supervisor gone" and not gone["completed"]
+    finally:
+        os.close(r)
+        if w is not None:
+            os.close(w)
+
+
+def test_a_bad_parent_fd_is_one_line(config, tmp_path, capsys, monkeypatch):
+    from world.world import main
+
+    monkeypatch.setenv(auth.ENV, auth.new_key())
+    path = tmp_path / "config.json"
+    path.write_text(json.dumps(config))
+    with open(tmp_path / "file", "w") as f:
+        for fd, what in ((987, "is not an open descriptor"), (f.fileno(), "is not a pipe")):
+            assert main(["--config", str(path), "--parent-fd", str(fd)]) == 2
+            err = capsys.readouterr().err.strip().splitlines()
+            assert len(err) == 1 and err[0].startswith("world: error: --parent-fd: ") \
+                and what in err[0]
