@@ -163,3 +163,14 @@ def test_faults_lists_cases_and_rejects_bad_ones(capsys, tmp_path):
     md = table([{"case": "kill-world", "reason": "world killed (signal 9)", "completed": False,
                  "distortion": 1.234, "wall_s": 3.0, "exit": 4}])
     assert "| kill-world | world killed (signal 9) | False | - | - | - | 1.23 | 3.00 | 4 |" in md
+
+
+def test_output_into_a_closed_pipe_ends_quietly():
+    r, w = os.pipe()
+    os.close(r)  # nobody reads: every write fails, as after `| head` has exited
+    try:
+        p = subprocess.run([sys.executable, "-m", "deploy", "bench", "--list"], stdout=w,
+                           stderr=subprocess.PIPE, text=True, timeout=60)
+    finally:
+        os.close(w)
+    assert p.returncode == 141 and p.stderr == ""
