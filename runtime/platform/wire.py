@@ -248,12 +248,23 @@ def _fast_state(msg: dict) -> StateBatch | None:
     n, k = n4 // 4, k4 // 4
     if not (_ascending(ids) and _ascending(send)) or (k and (send[0] < 0 or send[-1] >= n)):
         return None
-    return StateBatch(t, tm, ids, np.frombuffer(xy_b, _F64).reshape(n, 2),
-                      np.frombuffer(th_b, _F64), send, pkts, dead, stop)
+    xy, theta = np.frombuffer(xy_b, _F64).reshape(n, 2), np.frombuffer(th_b, _F64)
+    if not (math.isfinite(tm) and _within(xy) and _within(theta)):
+        return None
+    return StateBatch(t, tm, ids, xy, theta, send, pkts, dead, stop)
 
 
 def _ascending(a: np.ndarray) -> bool:
     return len(a) < 2 or bool((a[1:] > a[:-1]).all())
+
+
+POSE_LIMIT = 1e9  # m, rad: no robot's pose is beyond it (and the float32 maths would overflow)
+
+
+def _within(a: np.ndarray) -> bool:
+    """Every value finite and within ±POSE_LIMIT (a NaN makes min and max NaN, which
+    compares false)."""
+    return not a.size or bool(-POSE_LIMIT <= a.min() and a.max() <= POSE_LIMIT)
 
 
 def _checked_state(msg: dict) -> StateBatch:
@@ -262,12 +273,16 @@ def _checked_state(msg: dict) -> StateBatch:
     msg, t, ids = _fields(msg, w)
     n = len(ids)
     tm = msg.get("time")
-    if type(tm) is not float:
-        raise WireError(f"{w}.time: expected a float (s)")
+    if type(tm) is not float or not math.isfinite(tm):
+        raise WireError(f"{w}.time: expected a finite float (s)")
     if not _ascending(ids):
         raise WireError(f"{w}.ids: expected ascending robot ids")
     xy = _array(msg, "xy", _F64, (n, 2), w)
+    if not _within(xy):
+        raise WireError(f"{w}.xy: expected finite positions within ±{POSE_LIMIT:g} m")
     theta = _array(msg, "theta", _F64, (n,), w)
+    if not _within(theta):
+        raise WireError(f"{w}.theta: expected finite headings within ±{POSE_LIMIT:g} rad")
     send = _flat(msg, "send", _I32, w)
     k = len(send)
     if not _ascending(send) or (k and (int(send[0]) < 0 or int(send[-1]) >= n)):

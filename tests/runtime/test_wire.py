@@ -52,6 +52,11 @@ MALFORMED_TICKS = [
     (lambda m: m.pop("t"), r"tick\.t"),
     (lambda m: m.update(time=1), r"tick\.time"),
     (lambda m: m.update(dead=["x"]), r"tick\.dead"),
+    (lambda m: m.update(time=float("nan")), r"tick\.time"),
+    (lambda m: m.update(xy=np.array([[0, 0], [np.inf, 0], [0, 0]], np.float64).tobytes()),
+     r"tick\.xy"),
+    (lambda m: m.update(xy=np.full((3, 2), 1e300).tobytes()), r"tick\.xy"),
+    (lambda m: m.update(theta=np.array([0, np.nan, 0], np.float64).tobytes()), r"tick\.theta"),
 ]
 
 
