@@ -188,19 +188,40 @@ class Sampler(threading.Thread):
     """Samples the summed PSS of ``pids()`` every ``period`` s; ``peak_kib`` is the maximum.
 
     ``pids`` is called at each sample, so processes that start or end during the run are
-    followed. ``callback(now)`` (optional) runs after each sample, on this thread.
+    followed. ``hosts``: read at most this many robot hosts per sample (in turn, so every
+    host is read over the run) and count each unread host as the mean of those read; None
+    reads them all. Reading a process's PSS walks its page tables: on 2 cores, a sample of 90
+    robot processes took 0.2-0.3 s of CPU at once, a stall that a real-time run counts as
+    missed deadlines. One-robot hosts forked from one launcher are alike, so a few stand
+    for the rest (``estimated`` says a sample did).
     """
 
-    def __init__(self, pids, period: float = 0.5) -> None:
+    def __init__(self, pids, period: float = 0.5, hosts: int | None = None) -> None:
         super().__init__(name="pss-sampler", daemon=True)
         self.pids = pids
         self.period = period
+        self.hosts = hosts
         self.peak_kib = 0
         self.samples = 0
+        self.estimated = False
+        self._roles: dict[int, str] = {}
         self._halt = threading.Event()
 
     def sample(self) -> int:
-        total = sum(pss_kib(p) for p in self.pids())
+        pids = self.pids()
+        total = 0
+        if self.hosts is not None:
+            roles = {p: self._roles.get(p) or role_of(p) for p in pids}
+            # "other" may be a host caught between fork and exec: looked at again next time
+            self._roles.update((p, r) for p, r in roles.items() if r != "other")
+            hosts = [p for p in pids if roles[p] == "host"]
+            if len(hosts) > self.hosts:
+                start = (self.samples * self.hosts) % len(hosts)
+                read = (hosts + hosts)[start:start + self.hosts]
+                total = round(sum(pss_kib(p) for p in read) * len(hosts) / len(read))
+                pids = [p for p in pids if roles[p] != "host"]
+                self.estimated = True
+        total += sum(pss_kib(p) for p in pids)
         self.peak_kib = max(self.peak_kib, total)
         self.samples += 1
         return total

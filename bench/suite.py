@@ -41,6 +41,7 @@ from bench.scenarios import DT, REALTIME_STEPS, SEED, STEPS, WARMUP_STEPS, Scena
 
 MIB = 1024.0  # KiB per MiB
 CPU_EVERY = 2.0  # s between CPU snapshots of a run's processes
+REALTIME_PSS_HOSTS = 4  # robot hosts whose PSS a real-time run's sample reads (measure.Sampler)
 # The platform's targets on a 2-core machine: (description, check(record) -> bool).
 TARGETS: dict[str, tuple[str, Callable[[dict], bool]]] = {
     "clover-50-process": (">= 150 steps/s", lambda r: r["steps_per_second"] >= 150),
@@ -182,14 +183,16 @@ def run_processes(sc: Scenario, steps: int, warmup: int, pack: int, log: Log,
 
 
 def _supervised(cfg: dict, pack: int, n_proc: int, progress: Callable[[dict], None],
-                routers: int = 1, pss_every: float | None = None) -> tuple[dict, str, int]:
+                routers: int = 1, pss_every: float | None = None,
+                pss_hosts: int | None = None) -> tuple[dict, str, int]:
     """Run ``cfg`` under the supervisor in this process, PSS sampled (every ``pss_every`` s,
-    default :func:`_sample_period`): (summary, the world log's last line, peak PSS KiB)."""
+    default :func:`_sample_period`; ``pss_hosts``: hosts read per sample, as
+    :class:`measure.Sampler`): (summary, the world log's last line, peak PSS KiB)."""
     from deploy.supervisor import run
 
     me = os.getpid()
     sampler = measure.Sampler(lambda: measure.descendants(me),
-                              period=pss_every or _sample_period(n_proc))
+                              period=pss_every or _sample_period(n_proc), hosts=pss_hosts)
     sampler.start()
     try:
         with tempfile.TemporaryDirectory(prefix="smartswarm-bench-") as out:
@@ -244,10 +247,14 @@ def run_realtime(sc: Scenario, steps: int, pack: int, log: Log, routers: int = 1
             cpu["last"] = snap
 
     hosts = -(-sc.robots // pack)
-    # PSS every 5 s at least: reading smaps_rollup walks every robot process's page tables,
-    # CPU taken from the run being measured, and a real-time run's memory is flat.
+    # PSS every 5 s at least, of REALTIME_PSS_HOSTS hosts per sample standing for the others:
+    # reading smaps_rollup walks a process's page tables, CPU taken at once from the run being
+    # measured (every host at once: a stall of a few periods), and a real-time run's memory
+    # is flat.
     summary, world_log, peak = _supervised(cfg, pack, hosts + 2, progress, routers,  # + launcher, world
-                                           pss_every=max(5.0, _sample_period(hosts + 2)))
+                                           pss_every=max(5.0, _sample_period(hosts + 2)),
+                                           pss_hosts=REALTIME_PSS_HOSTS)
+    rec["pss_hosts_read_per_sample"] = min(hosts, REALTIME_PSS_HOSTS)
     rec["hosts"] = hosts
     rec["reason"] = summary.get("reason")
     rec["wall_seconds"] = round(time.perf_counter() - t_start, 3)

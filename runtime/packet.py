@@ -180,6 +180,7 @@ def encode(sender: int, **fields: list) -> bytes:
 # --- decoding ---------------------------------------------------------------------------
 
 _KEY_TYPES = (int, str)
+_NAMES = frozenset(("v", "s") + FIELDS)
 
 
 def _check(cond: bool, what: str) -> None:
@@ -196,27 +197,35 @@ def decode(data: bytes) -> dict[str, Any]:
         msg = unpack(data)
     except Exception as exc:  # msgpack raises several types for garbage
         raise MalformedPacket(f"not msgpack: {type(exc).__name__}") from None
-    _check(isinstance(msg, dict), "packet is not a map")
+    if type(msg) is not dict:
+        raise MalformedPacket("packet is not a map")
     v = msg.get("v")
-    _check(type(v) is int and v == PACKET_VERSION, f"packet version {v!r} != {PACKET_VERSION}")
+    if type(v) is not int or v != PACKET_VERSION:
+        raise MalformedPacket(f"packet version {v!r} != {PACKET_VERSION}")
     s = msg.get("s")
-    _check(type(s) is int and 0 <= s < 2**31, "sender id 's' missing or not an int32")
-    for name in msg:
-        _check(name in ("v", "s") or name in FIELDS, f"unknown field {name!r}")
+    if type(s) is not int or not 0 <= s < 2**31:
+        raise MalformedPacket("sender id 's' missing or not an int32")
+    # the checks below raise only on failure: the common packet (v, s, w, b) is on every
+    # robot's path for every neighbour, every step
+    if not _NAMES.issuperset(msg):
+        name = next(n for n in msg if n not in _NAMES)
+        raise MalformedPacket(f"unknown field {name!r}")
     z = msg.get("z")
     if z is not None:
         _check(isinstance(z, list) and len(z) == 2 and type(z[0]) is int and type(z[1]) is int,
                "'z' is not [count, hash]")
     w = msg.get("w")
     if w is not None:
-        _check(isinstance(w, list) and all(type(x) is int for x in w), "'w' is not a list of ints")
+        if type(w) is not list or not all(type(x) is int for x in w):
+            raise MalformedPacket("'w' is not a list of ints")
         msg["w"] = frozenset(w)  # decoded once, shared read-only by every receiver
     b = msg.get("b")
     if b is not None:
-        _check(isinstance(b, list), "'b' is not a list")
+        if type(b) is not list:
+            raise MalformedPacket("'b' is not a list")
         for it in b:
-            _check(isinstance(it, list) and len(it) == 2 and isinstance(it[0], _KEY_TYPES),
-                   "'b' item is not [topic, value]")
+            if type(it) is not list or len(it) != 2 or not isinstance(it[0], _KEY_TYPES):
+                raise MalformedPacket("'b' item is not [topic, value]")
     g = msg.get("g")
     if g is not None:
         _check(isinstance(g, list), "'g' is not a list")
@@ -265,22 +274,34 @@ class Items(list):
 
 
 # One broadcast packet reaches every neighbour: in a process that runs many VMs (a packed
-# host, LocalSwarm) the same bytes are decoded once and the read-only result shared.
-_CACHE: dict[bytes, Any] = {}
-_CACHE_MAX = 16384          # entries
-_CACHE_BYTES = 8 << 20      # bytes of packets held at most
+# host, LocalSwarm) the same bytes are decoded once and the read-only result shared. The
+# cache keeps two steps' packets: this step's and the last one's (a packet sent unchanged
+# step after step moves forward and stays). Kept longer, a one-robot host (every packet new,
+# heard once) filled it in a few hundred steps and then cleared 16,384 entries at once, and
+# the collector scanned them meanwhile: every host of a swarm stalled in the same period.
+_CACHE: dict[bytes, Any] = {}   # this step's packets
+_LAST: dict[bytes, Any] = {}    # the previous step's
+_CACHE_MAX = 16384          # entries in one step's cache
+_CACHE_BYTES = 8 << 20      # bytes of packets one step's cache holds at most
 _cached_bytes = 0
+_cache_step: int | None = None
 
 
-def decode_shared(data: bytes) -> dict[str, Any]:
-    """``decode`` with a per-process cache; the result must be treated as read-only."""
-    global _cached_bytes
+def decode_shared(data: bytes, step: int | None = None) -> dict[str, Any]:
+    """``decode`` with a per-process cache; the result must be treated as read-only.
+    ``step``: the receiver's control step; a new one retires the step before last (None:
+    the current step's)."""
+    global _CACHE, _LAST, _cached_bytes, _cache_step
+    if step is not None and step != _cache_step:
+        _LAST, _CACHE, _cached_bytes, _cache_step = _CACHE, {}, 0, step
     msg = _CACHE.get(data)
     if msg is None:
-        try:
-            msg = decode(data)
-        except MalformedPacket as exc:
-            msg = exc
+        msg = _LAST.get(data)
+        if msg is None:
+            try:
+                msg = decode(data)
+            except MalformedPacket as exc:
+                msg = exc
         if len(_CACHE) >= _CACHE_MAX or _cached_bytes > _CACHE_BYTES:
             _CACHE.clear()
             _cached_bytes = 0

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from runtime.neighbors import Neighbors
-from runtime.packet import MalformedPacket, Outbox, decode_shared
+from runtime.packet import MalformedPacket, Outbox, decode, decode_shared
 from runtime.robot import Deferred, Robot, resolve
 from runtime.script import Pose, Script
 from runtime.stigmergy import StigmergyHub
@@ -120,6 +120,11 @@ _STATUS_TYPES = (int, float, str, bool, type(None))
 
 class VM:
     """One robot's script runtime (see the module docs)."""
+
+    # packets decoded through the process's cache (runtime.packet.decode_shared), which pays
+    # where several VMs of one process hear the same packet; a host of one robot, which
+    # hears each packet once, turns it off (a class default: a checkpointed VM has none)
+    shared_decode = True
 
     def __init__(self, robot_id: int, script: Script, *, role: str, seed: int, params: dict,
                  localization: bool, config: VMConfig = VMConfig()) -> None:
@@ -250,9 +255,10 @@ class VM:
         heard = self.swarms.table.heard
         deliver = self.neighbors.vm_deliver
         me = self.id
+        shared = self.shared_decode
         for pkt in inbox:
             try:
-                msg = decode_shared(pkt)
+                msg = decode_shared(pkt, step) if shared else decode(pkt)
             except MalformedPacket:
                 stats["malformed"] += 1
                 continue

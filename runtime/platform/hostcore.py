@@ -107,6 +107,7 @@ class HostCore:
             )
         for vm in self.vms:
             vm.defer = True  # goto_by commands computed per law for all the robots (step)
+            vm.shared_decode = len(self.vms) > 1  # alone, a VM hears each packet once
         self._rids = self.ids.tolist()
         self.medium = medium if medium is not None else Medium(seed=int(seed))
         self._localized = np.array([bool(r.get("localization")) for r in self.robots], dtype=bool)

@@ -127,6 +127,30 @@ def test_measure_process_tree():
     assert measure.pss_kib(child.pid) == 0  # gone: counted as nothing, no error
 
 
+
+def test_pss_sampler_reads_a_few_hosts_in_turn(monkeypatch):
+    # 6 hosts of 100-105 MiB and two other processes of 50: reading 2 hosts per sample
+    # estimates the 6 from those read, and every host is read over three samples
+    pss = {1: 100, 2: 101, 3: 102, 4: 103, 5: 104, 6: 105, 7: 50, 8: 50}
+    read = []
+
+    def fake_pss(pid):
+        read.append(pid)
+        return pss[pid]
+
+    monkeypatch.setattr(measure, "pss_kib", fake_pss)
+    monkeypatch.setattr(measure, "role_of", lambda pid: "host" if pid <= 6 else "other")
+    s = measure.Sampler(lambda: list(pss), hosts=2)
+    totals = [s.sample() for _ in range(3)]
+    assert sorted(p for p in read if p <= 6) == [1, 2, 3, 4, 5, 6]
+    assert read.count(7) == read.count(8) == 3
+    assert totals == [round(201 * 3) + 100, round(205 * 3) + 100, round(209 * 3) + 100]
+    assert s.estimated and s.peak_kib == max(totals)
+    read.clear()
+    everyone = measure.Sampler(lambda: list(pss))
+    assert everyone.sample() == sum(pss.values()) and not everyone.estimated
+    assert sorted(read) == sorted(pss)
+
 @pytest.mark.integration
 def test_process_and_packed_records():
     for mode in ("process", "packed"):

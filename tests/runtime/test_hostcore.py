@@ -50,6 +50,28 @@ def test_host_core_steps_vms_in_id_order(tmp_path):
     core.stop()
 
 
+
+def test_a_lone_robot_decodes_its_packets_without_the_shared_cache(tmp_path):
+    """The process's packet cache pays only where several VMs hear the same packet."""
+    from runtime import packet
+
+    f = tmp_path / "walker.py"
+    f.write_text(SCRIPT)
+    many = HostCore("h0", [{"id": i, "script": str(f)} for i in (1, 2)], seed=1)
+    alone = HostCore("h1", [{"id": 3, "script": str(f)}], seed=1)
+    assert [vm.shared_decode for vm in many.vms] == [True, True]
+    assert alone.vms[0].shared_decode is False
+    alone.start()
+    heard = [packet.encode(s, b=[["hi", s]]) for s in (5, 6)] + [b"\x01junk"]
+    nbr = (np.array([5, 6], np.int32), np.ones(2, np.float32), np.zeros(2, np.float32))
+    act = alone.step(wire.TickBatch(t=2 * 10**6, time=0.1, ids=np.array([3], np.int32),
+                                    pose=np.full((1, 3), np.nan, np.float32), nbr=[nbr],
+                                    inbox=[heard]))
+    assert act.errors == [] and not any(p in packet._CACHE for p in heard)
+    stats = alone.vms[0].stats
+    assert stats["packets_in"] == 3 and stats["malformed"] == 1
+    alone.stop()
+
 def test_view_routes_this_hosts_robots_from_the_state(tmp_path):
     """A host's view of the world's state: the medium's tables for its robots only, each
     packet its robots hear once, NaN poses for robots without localization."""

@@ -135,3 +135,30 @@ def test_relaying_an_entry_larger_than_our_budget_drops_it_quietly():
     out = tick(small, 0, [tick(big, 0).packet])
     assert out.error is None and small.robot.stigmergy(1).get("k") == "x" * 3000
     assert small.snapshot()["stats"]["relay_oversize_dropped"] == 1
+
+
+def test_the_packet_cache_holds_two_steps_and_no_more():
+    # A one-robot host hears every packet once: a cache kept until it filled grew to 16,384
+    # entries and was then cleared at once, in the same period in every host of a swarm.
+    from runtime import packet
+
+    def beacon(sender, step):
+        return encode(sender, b=[["hi", step]])
+
+    vm = lone_vm(0)
+    base = 10**6  # steps no other test used: the cache is the process's
+    for step in range(base, base + 600):
+        tick(vm, step, inbox=[beacon(s, step) for s in range(1, 61)], nbrs=range(1, 61))
+        if step > base:  # from the second step on, only this test's packets are held
+            assert len(packet._CACHE) + len(getattr(packet, "_LAST", {})) <= 120
+    assert vm.stats["packets_in"] == 600 * 60 and vm.stats["malformed"] == 0
+    # the same bytes within a step and in the next step: one decode, shared
+    same = beacon(7, -1)
+    first = packet.decode_shared(same, 10**7)
+    assert packet.decode_shared(same, 10**7) is first
+    assert packet.decode_shared(same, 10**7 + 1) is first
+    assert packet.decode_shared(same, 10**7 + 2) is first   # carried forward each step it is heard
+    packet.decode_shared(beacon(8, -1), 10**7 + 3)
+    packet.decode_shared(beacon(8, -1), 10**7 + 4)
+    again = packet.decode_shared(same, 10**7 + 4)            # unheard for two steps: decoded anew
+    assert again is not first and again == first
