@@ -81,4 +81,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from deploy.pipes import run_tool
+
+    raise SystemExit(run_tool(main))

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import signal
 import sys
+
+from deploy.pipes import run_tool
 
 # Subcommand modules, in the order `smartswarm --help` lists them.
 COMMANDS: list[str] = [
@@ -82,19 +83,13 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        code = int(args.func(args) or 0)
-        sys.stdout.flush()  # here, not at exit: a closed pipe is then the error below
-        return code
+        # whoever reads the output may stop (`| head`): end quietly as other tools do
+        return run_tool(lambda: args.func(args))
     except UsageError as exc:
         print(f"smartswarm {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
-    except BrokenPipeError:
-        # whoever read the output stopped (`| head`): end quietly as other tools do, stdout
-        # sent to /dev/null so the interpreter's last flush does not fail again
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 141  # 128 + SIGPIPE, what a shell reports for a tool its pipe stopped
 
 
 if __name__ == "__main__":

@@ -165,11 +165,13 @@ def test_faults_lists_cases_and_rejects_bad_ones(capsys, tmp_path):
     assert "| kill-world | world killed (signal 9) | False | - | - | - | 1.23 | 3.00 | 4 |" in md
 
 
-def test_output_into_a_closed_pipe_ends_quietly():
+@pytest.mark.parametrize("argv", [["deploy", "bench", "--list"],
+                                  ["bench.formed", "4", "1", "--max-time", "0.5"]])
+def test_output_into_a_closed_pipe_ends_quietly(argv):
     r, w = os.pipe()
     os.close(r)  # nobody reads: every write fails, as after `| head` has exited
     try:
-        p = subprocess.run([sys.executable, "-m", "deploy", "bench", "--list"], stdout=w,
+        p = subprocess.run([sys.executable, "-m", *argv], stdout=w,
                            stderr=subprocess.PIPE, text=True, timeout=60)
     finally:
         os.close(w)
