@@ -190,10 +190,10 @@ class Sampler(threading.Thread):
     ``pids`` is called at each sample, so processes that start or end during the run are
     followed. ``hosts``: read at most this many robot hosts per sample (in turn, so every
     host is read over the run) and count each unread host as the mean of those read; None
-    reads them all. Reading a process's PSS walks its page tables: on 2 cores, a sample of 90
-    robot processes took 0.2-0.3 s of CPU at once, a stall that a real-time run counts as
-    missed deadlines. One-robot hosts forked from one launcher are alike, so a few stand
-    for the rest (``estimated`` says a sample did).
+    reads them all. Reading a process's PSS walks its page tables, CPU taken at once from
+    the run being measured, which a real-time run counts as missed deadlines (figures:
+    bench/README.md). One-robot hosts forked from one launcher are alike, so a few stand for
+    the rest (``estimated`` says a sample did).
     """
 
     def __init__(self, pids, period: float = 0.5, hosts: int | None = None) -> None:

@@ -276,9 +276,9 @@ class Items(list):
 # One broadcast packet reaches every neighbour: in a process that runs many VMs (a packed
 # host, LocalSwarm) the same bytes are decoded once and the read-only result shared. The
 # cache keeps two steps' packets: this step's and the last one's (a packet sent unchanged
-# step after step moves forward and stays). Kept longer, a one-robot host (every packet new,
-# heard once) filled it in a few hundred steps and then cleared 16,384 entries at once, and
-# the collector scanned them meanwhile: every host of a swarm stalled in the same period.
+# step after step moves forward and stays). Two steps, not until full: where most packets
+# are new every step, a cache kept until full is cleared all at once every few hundred
+# steps, in the same step in every host of a swarm, and the collector scans it meanwhile.
 _CACHE: dict[bytes, Any] = {}   # this step's packets
 _LAST: dict[bytes, Any] = {}    # the previous step's
 _CACHE_MAX = 16384          # entries in one step's cache
