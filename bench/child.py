@@ -146,12 +146,16 @@ def cpprop(workers: int, guides: int, seed: int) -> dict:
 KINDS: dict[str, Callable[..., dict]] = {"inprocess": inprocess, "cpprop": cpprop}
 
 
-def _exit_with_parent(parent: int, period: float = 0.5) -> None:
+def _exit_with_parent(period: float = 0.5) -> None:
     """Exit when the bench that started us is gone: never linger as an orphan."""
     import threading
 
+    from runtime.platform.supervised import Supervisor
+
+    parent = Supervisor()
+
     def watch() -> None:
-        while os.getppid() == parent:
+        while not parent.gone():
             time.sleep(period)
         os._exit(3)
 
@@ -160,7 +164,7 @@ def _exit_with_parent(parent: int, period: float = 0.5) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    _exit_with_parent(os.getppid())
+    _exit_with_parent()
     if len(argv) != 1 or argv[0] not in KINDS:
         print(f"usage: python -m bench.child {{{','.join(KINDS)}}} < ARGS.json", file=sys.stderr)
         return 2

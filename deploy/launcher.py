@@ -128,7 +128,9 @@ def main(argv: list[str] | None = None) -> int:
     logs = os.path.join(os.path.dirname(os.path.abspath(args.config)), "logs")
     os.makedirs(logs, exist_ok=True)
     exits = open(os.path.join(logs, "exits.jsonl"), "w")
-    parent = os.getppid()
+    from runtime.platform.supervised import Supervisor  # after OPENBLAS_NUM_THREADS is set
+
+    parent = Supervisor()
     stop: list[int] = []
     signal.signal(signal.SIGTERM, lambda s, _f: stop.append(s))
     signal.signal(signal.SIGINT, lambda s, _f: stop.append(s))
@@ -143,10 +145,10 @@ def main(argv: list[str] | None = None) -> int:
     starting = 0
     limit = STARTING_PER_CORE * (os.cpu_count() or 1)
     for name in names:
-        if stop or os.getppid() != parent:
+        if stop or parent.gone():
             break
         waited = time.monotonic()
-        while starting >= limit and not stop and os.getppid() == parent:
+        while starting >= limit and not stop and not parent.gone():
             got = _wait_up(up_r, kids, exits)
             starting -= got
             if got:
@@ -180,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
         _reap(kids, exits)
         if not kids:
             break
-        if term_at is None and (stop or os.getppid() != parent):
+        if term_at is None and (stop or parent.gone()):
             term_at = time.monotonic()
             _signal_all(kids, signal.SIGTERM)
         elif term_at is not None and time.monotonic() - term_at > TERM_GRACE:

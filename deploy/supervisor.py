@@ -109,7 +109,7 @@ class _Children:
         self.procs: dict[str, subprocess.Popen] = {}
         self.key = key
         # A pipe never written: a child given its read end (``--parent-fd``) sees its end of
-        # file when this process dies (world.supervised)
+        # file when this process dies (runtime.platform.supervised)
         self.alive_r, self.alive_w = os.pipe()
 
     def spawn(self, name: str, argv: list[str], host: bool = False,

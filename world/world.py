@@ -36,7 +36,7 @@ from runtime.platform.idlegc import IdleGC
 from world.checkpoint import roundtrip_physics
 from world.core import WorldCore
 from world.recording import Recorder
-from world.supervised import Supervisor, check_fd
+from runtime.platform.supervised import Supervisor, check_fd
 from world.viewout import ViewOut
 
 PROGRESS_EVERY = 0.5  # s wall

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import threading
 import time as _time
@@ -29,6 +28,7 @@ from runtime.platform.hostcore import HostCore, ScriptError
 from runtime.platform.idlegc import IdleGC
 from runtime.medium import Medium
 from runtime.platform.rtclock import PeriodClock, merge_ticks, quiet
+from runtime.platform.supervised import Supervisor
 
 POLL = 0.5  # s: how often the host checks that its parent and the world are still there
 
@@ -87,7 +87,7 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
 
     run = cfg["run"]
     realtime = cfg.get("clock", "lockstep") == "realtime"
-    parent = os.getppid()
+    parent = Supervisor()
     lock = threading.Lock()  # snapshot queries arrive on zenoh's threads
     lease = cfg["world"].get("lease")
     # A host of a split swarm names its own router (hosts[i].connect), else the run's.
@@ -109,7 +109,7 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
                           f"or this host was cut off or paused past the {lease} s lease and the "
                           "world declared it lost); exiting", file=sys.stderr, flush=True)
                     stop()
-            if os.getppid() != parent and not stopping.is_set():
+            if parent.gone() and not stopping.is_set():
                 print(f"host {host}: the supervisor is gone; exiting", file=sys.stderr, flush=True)
                 stop()  # do not linger as an orphan
 

@@ -10,7 +10,7 @@ import pytest
 from runtime.platform import auth
 from world.core import WorldCore
 from world.recording import Recorder
-from world.supervised import Supervisor
+from runtime.platform.supervised import Supervisor
 from world.viewout import ViewOut
 from world.world import WorldProcess
 

@@ -1,4 +1,6 @@
-"""Whether the supervisor that started this process is gone (the world's ``supervisor gone``).
+"""Whether the process that started this one is gone: every process of a run that must not
+outlive its starter asks here (the world, for its ``supervisor gone`` ending; the robot hosts;
+the forking launcher; the bench's child).
 
 Two signs, either enough: this process was reparented (``os.getppid()`` changed), or the read
 end of a pipe whose write end only the supervisor holds (``--parent-fd``) reached end of file.
@@ -18,7 +20,8 @@ import time
 
 
 class Supervisor:
-    """The process that started this one; ``fd``: the read end of its pipe, or None."""
+    """The process that started this one (its id read now); ``fd``: the read end of its
+    pipe, or None (then reparenting is the only sign)."""
 
     POLL = 0.02  # s: reparenting is polled this often while waiting
 
