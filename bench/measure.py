@@ -140,6 +140,17 @@ def role_of(pid: int) -> str:
     return "other"
 
 
+def cached_role(pid: int, cache: dict[int, str]) -> str:
+    """:func:`role_of`, remembered in ``cache`` once known ("other" may be a child caught
+    between fork and exec: looked at again next time)."""
+    role = cache.get(pid)
+    if role is None:
+        role = role_of(pid)
+        if role != "other":
+            cache[pid] = role
+    return role
+
+
 @dataclass
 class CpuSnapshot:
     """CPU seconds per process and thread class of a process tree at one instant."""
@@ -154,13 +165,9 @@ class CpuSnapshot:
         pid's role across snapshots (a command line read once, not at every snapshot)."""
         snap = cls(time.perf_counter())
         roles = {} if roles is None else roles
-        for pid in [root] + descendants(root):
-            role = roles.get(pid)
-            if role is None:
-                role = "supervisor" if pid == root else role_of(pid)
-                if role != "other":  # "other" may be a child caught between fork and exec
-                    roles[pid] = role
-            snap.per_pid[pid] = (role, cpu_by_class(pid))
+        snap.per_pid[root] = ("supervisor", cpu_by_class(root))
+        for pid in descendants(root):
+            snap.per_pid[pid] = (cached_role(pid, roles), cpu_by_class(pid))
         return snap
 
     @property
@@ -211,9 +218,7 @@ class Sampler(threading.Thread):
         pids = self.pids()
         total = 0
         if self.hosts is not None:
-            roles = {p: self._roles.get(p) or role_of(p) for p in pids}
-            # "other" may be a host caught between fork and exec: looked at again next time
-            self._roles.update((p, r) for p, r in roles.items() if r != "other")
+            roles = {p: cached_role(p, self._roles) for p in pids}
             hosts = [p for p in pids if roles[p] == "host"]
             if len(hosts) > self.hosts:
                 start = (self.samples * self.hosts) % len(hosts)
