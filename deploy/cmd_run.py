@@ -60,12 +60,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--inprocess", action="store_true",
                    help="run every robot inside this process, without zenoh (same results)")
     p.add_argument("--checkpoint-every", metavar="SECONDS",
-                   help="simulated seconds between checkpoints (> 0): with --inprocess the "
-                   "run's state is saved in --out as checkpoint.pkl and --resume goes on from "
-                   "it; the trajectory is the same whether the run is interrupted or not")
+                   help="simulated seconds between checkpoints (> 0; lockstep): the run's "
+                   "state is saved in --out as checkpoint.pkl (a run of processes: each host "
+                   "its share, the world the whole) and --resume goes on from it; the "
+                   "trajectory is the same whether the run is interrupted or not")
     p.add_argument("--resume", metavar="DIR",
-                   help="go on with the in-process run recorded in DIR from its last "
-                   "checkpoint (its config is the checkpoint's; no mission or other options)")
+                   help="go on with the run recorded in DIR from its last checkpoint, as it "
+                   "ran (processes or --inprocess; its config is the checkpoint's; no mission "
+                   "or other options)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.add_argument("--view", action="store_true",
                    help="serve the live web viewer of the run on localhost (URL printed at start)")
@@ -317,7 +319,8 @@ def formation_lines(summary: dict, out_dir: str) -> list[str]:
 
 
 def _resume(args: argparse.Namespace) -> int:
-    """``--resume DIR``: the in-process run in DIR from its checkpoint, to its end."""
+    """``--resume DIR``: the run in DIR from its checkpoint, to its end: in this process, or
+    as processes if it ran so (``--inprocess``: in this process, its hosts kept apart)."""
     given = [f"--{k.replace('_', '-')}" for k in ("shape", "workers", "guides", "seed", "robot",
                                                   "loss", "max_time", "pack", "clock", "out",
                                                   "checkpoint_every", "router", "routers",
@@ -342,7 +345,10 @@ def _resume(args: argparse.Namespace) -> int:
             print(progress_line(info), end="\r" if tty else "\n", flush=True)
 
     cfg = head["config"]
-    print(f"run {cfg['run']}: {len(cfg['robots'])} robots in this process, resumed at "
+    # a run of processes goes on as processes (its hosts as they were), unless --inprocess
+    processes = head.get("mode") == checkpoint.PROCESSES and not args.inprocess
+    where = (f"on {len(cfg['hosts'])} host process(es)" if processes else "in this process")
+    print(f"run {cfg['run']}: {len(cfg['robots'])} robots {where}, resumed at "
           f"{head['step'] * cfg['dt']:.1f} s (step {head['step']}), out {out_dir}", flush=True)
     from world.environment import source
 
@@ -351,7 +357,13 @@ def _resume(args: argparse.Namespace) -> int:
         print(f"note: the code differs from the checkpoint's (git {before.get('git')} -> "
               f"{now['git']}); summary.json lists both under sources", flush=True)
     try:
-        summary = run_inprocess(cfg, out_dir, progress=show, resume=True)
+        if processes:
+            from deploy.supervisor import run
+
+            summary = run(cfg, out_dir, progress=show, resume=True)
+        else:
+            summary = run_inprocess(cfg, out_dir, progress=show, resume=True,
+                                    split_hosts=head.get("mode") == checkpoint.PROCESSES)
     except checkpoint.CheckpointError as exc:
         raise UsageError(f"--resume: {exc}") from None
     except KeyboardInterrupt:

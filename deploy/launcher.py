@@ -46,6 +46,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--config", required=True, help="the run's config.json")
     p.add_argument("--hosts", required=True, help="comma-separated host names of the config")
     p.add_argument("--zenoh-config", default=None, help="a zenoh JSON5 config file for the hosts")
+    p.add_argument("--resume", action="store_true",
+                   help="every host goes on from its share of the out dir's checkpoint")
     return p.parse_args(argv)
 
 
@@ -80,7 +82,7 @@ def preload(cfg: dict, hosts: set[str]) -> None:
 
 
 def _child(cfg: dict, name: str, config_path: str, zenoh_config: str | None, logs: str,
-           up: int) -> int:
+           up: int, resume: bool = False) -> int:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGINT, signal.SIG_DFL)
     # With the scheduler's autogroups (the Linux default) a session gets one share of the
@@ -94,7 +96,7 @@ def _child(cfg: dict, name: str, config_path: str, zenoh_config: str | None, log
         os.nice(REALTIME_HOST_NICE)
     else:
         os.setsid()
-    extra = ["--zenoh-config", zenoh_config] if zenoh_config else []
+    extra = (["--zenoh-config", zenoh_config] if zenoh_config else []) + (["--resume"] if resume else [])
     set_cmdline([sys.executable, "-m", "runtime.platform.host", "--config", config_path, "--host", name, *extra])
     fd = os.open(os.path.join(logs, f"{name}.log"), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
     os.dup2(fd, 1)
@@ -109,7 +111,8 @@ def _child(cfg: dict, name: str, config_path: str, zenoh_config: str | None, log
             pass  # the launcher has forked every host already and closed its end
         os.close(up)
 
-    return run_host(cfg, name, zenoh_config=zenoh_config, ready=ready)
+    return run_host(cfg, name, zenoh_config=zenoh_config, ready=ready,
+                    out_dir=os.path.dirname(config_path), resume=resume)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -162,7 +165,8 @@ def main(argv: list[str] | None = None) -> int:
             code = 1
             os.close(up_r)
             try:
-                code = _child(cfg, name, os.path.abspath(args.config), args.zenoh_config, logs, up_w)
+                code = _child(cfg, name, os.path.abspath(args.config), args.zenoh_config, logs, up_w,
+                              args.resume)
             except BaseException:  # noqa: BLE001  (a child never returns into the launcher)
                 traceback.print_exc()
             finally:

@@ -240,6 +240,8 @@ def run(
     launch: str = "fork",
     routers: int = 1,
     host_routers: list[str] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+    resume: bool = False,
 ) -> dict:
     """Run ``config`` (partial or full run config) as processes; returns the summary dict.
 
@@ -256,6 +258,16 @@ def run(
     contiguous groups (:func:`world.config.split_hosts`), the world and the first group on the
     first router (``router`` with ``host_routers``). Without either, host entries of
     ``config`` that name their ``connect`` keep it.
+
+    ``should_stop()`` is asked after every progress message (and every 0.25 s without one):
+    once it is true the world is told to stop and the run ends as after Ctrl-C, its reason
+    ``"interrupted"`` (as :func:`world.inprocess.run_inprocess`'s ``should_stop``).
+
+    With ``world.checkpoint_every`` > 0 (lockstep) the world and the hosts checkpoint into
+    ``out_dir`` (``world.checkpoint``); ``resume=True`` goes on from its checkpoint, which
+    must be of this run with the same hosts (``world.checkpoint.same_run``; else
+    ``world.checkpoint.CheckpointError``): the summary's ``wall_seconds`` then adds the
+    earlier sessions'.
     """
     if launch not in LAUNCH_MODES:
         raise ValueError(f"launch: {launch!r}; accepted: {', '.join(LAUNCH_MODES)}")
@@ -269,6 +281,10 @@ def run(
     cfg = resolve(config, pack=pack)
     py = python or sys.executable
     os.makedirs(out_dir, exist_ok=True)
+    if resume:
+        cfg["run"] = _checkpoint_of(cfg, out_dir)["config"]["run"]
+    else:  # a fresh run holds no one else's checkpoint
+        _clear_checkpoint(out_dir, cfg)
     summary_path = os.path.join(out_dir, "summary.json")
     if os.path.exists(summary_path):
         os.remove(summary_path)  # an earlier run's: this run's ending writes its own
@@ -304,7 +320,8 @@ def run(
         def control(msg: dict) -> None:
             tx.put(keys.control(cfg["run"]), sealer.seal("control", wire.pack(msg)))
 
-        extra = ["--zenoh-config", zenoh_config] if zenoh_config else []
+        extra = (["--zenoh-config", zenoh_config] if zenoh_config else []) + \
+            (["--resume"] if resume else [])
         world = children.spawn("world", [py, "-m", "world", "--config", path,
                                          "--startup-timeout", str(startup_timeout), *extra],
                                watch=True)
@@ -317,7 +334,8 @@ def run(
                                            "--host", h["name"], *extra], host=True)
         started = False
         failed: str | None = None
-        sent = -1e9
+        sent = asked = -1e9
+        stop_asked = False
         try:
             while world.poll() is None:
                 msg = prog.recv(timeout=0.25)
@@ -327,6 +345,13 @@ def run(
                     if progress is not None:
                         progress(info)
                 children.alive()  # reaps hosts that exited (a killed robot is no zombie)
+                if should_stop is not None and (stop_asked or should_stop()):
+                    stop_asked = True
+                    now = _time.monotonic()
+                    if now - asked >= 1.0:  # again until the world ends: a put can be lost
+                        control({"cmd": "stop"})
+                        asked = now
+                    continue
                 if not started:
                     failed = failed or _failed_host(children, cfg)
                     now = _time.monotonic()
@@ -357,6 +382,42 @@ def run(
                     t.close()
             restore()
     return _summary(out_dir, cfg, children, interrupted, crashed, rejects)
+
+
+def resumable(config: dict, out_dir: str, pack: int | None = None) -> bool:
+    """Whether ``out_dir`` holds a checkpoint of the run ``config`` packed ``pack`` VMs per
+    host (as :func:`run` packs it: then ``run(config, out_dir, pack=pack, resume=True)``
+    goes on from it)."""
+    from world import checkpoint
+
+    if pack is None and "hosts" not in config:
+        pack = default_pack(len(config.get("robots") or ()), clock=config.get("clock") or "lockstep")
+    try:
+        _checkpoint_of(resolve(config, pack=pack), out_dir)
+    except checkpoint.CheckpointError:
+        return False
+    return True
+
+
+def _checkpoint_of(cfg: dict, out_dir: str) -> dict:
+    """The header of ``out_dir``'s checkpoint of the run ``cfg``; raises CheckpointError."""
+    from world import checkpoint
+
+    head = checkpoint.header(out_dir)
+    if not checkpoint.same_run(head["config"], cfg):
+        raise checkpoint.CheckpointError(
+            f"{os.path.join(out_dir, checkpoint.FILE)}: the checkpoint of another run (or of "
+            "other hosts); accepted: the config and packing it was written with")
+    return head
+
+
+def _clear_checkpoint(out_dir: str, cfg: dict) -> None:
+    from world import checkpoint
+
+    for path in [os.path.join(out_dir, checkpoint.FILE),
+                 *(checkpoint.part_path(out_dir, h["name"]) for h in cfg["hosts"])]:
+        if os.path.exists(path):
+            os.remove(path)
 
 
 def _progress(sealer: auth.Sealer, rejects: auth.Rejects, data: bytes) -> dict | None:

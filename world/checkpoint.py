@@ -11,33 +11,42 @@ bit-identical to one that ran straight through. A distributed world (its hosts a
 processes) round-trips its physics at the same steps, so its trajectory stays the in-process
 one. ``world.checkpoint_every = 0`` (the default): no checkpoints, no round trips.
 
+A distributed lockstep run checkpoints too, in shares: at a checkpoint step every host
+process pickles its host core into ``checkpoint.<host>.part`` before it answers that step
+(``runtime.platform.shares.save_part``: the file's format is there, the part a host process
+needs), so the world, once it holds every answer, finds every share and writes
+``checkpoint.pkl`` with the shares embedded as they are (:func:`save_distributed`). The file
+reads as an in-process one (:func:`load`: the same run, resumed in this process with the
+hosts of its config), and a resumed run of processes reads only its part of it
+(:func:`load_core` in the world, ``runtime.platform.shares.load_share`` in each host). The shares are files in the
+out dir: hosts whose directory the world does not see (another machine) write none there,
+and the world then skips the checkpoint, saying so.
+
 The file holds Python objects: load only checkpoints you wrote (pickle runs code on load).
 It names the versions it was written with; resuming under others is refused, since pymunk
 refuses a space of another version and numpy's random streams may differ.
 """
 from __future__ import annotations
 
+import contextlib
 import gc
+import json
 import os
 import pickle
-import platform
 from typing import Any
 
-import numpy as np
 import pymunk
 
-FILE = "checkpoint.pkl"
-FORMAT = 1
+from runtime.platform.shares import (FILE, FORMAT, CheckpointError, Embedded,  # noqa: F401
+                                     load_share, load_state, open_checkpoint, part_path, pickled,
+                                     read_header, runtime_versions, save_part, write_file)
 
-
-class CheckpointError(RuntimeError):
-    """A checkpoint cannot be written or resumed; the message says why."""
+PROCESSES = "processes"  # the header's "mode" of a distributed run's checkpoint (else in-process)
 
 
 def versions() -> dict[str, str]:
     """The library versions a checkpoint's objects depend on."""
-    return {"python": platform.python_version(), "numpy": np.__version__,
-            "pymunk": pymunk.version}
+    return {**runtime_versions(), "pymunk": pymunk.version}
 
 
 def _replaced() -> None:
@@ -54,6 +63,24 @@ def roundtrip_physics(core: Any) -> None:
     core.physics = pickle.loads(pickle.dumps(core.physics, protocol=pickle.HIGHEST_PROTOCOL))
 
 
+def _run_pickled(core: Any, hosts: dict) -> bytes:
+    """The world core (without its recorder, which stays with the run) and ``hosts``."""
+    recorder = core.recorder
+    core.recorder = None
+    try:
+        return pickled({"core": core, "hosts": hosts}, core.t)
+    finally:
+        core.recorder = recorder
+
+
+def _header(core: Any, recorder: Any, *, wall: float, cpu: float, resumed: int,
+            sources: list | None) -> dict:
+    return {"format": FORMAT, "step": core.t, "config": core.config, "wall": float(wall),
+            "cpu": float(cpu), "sources": list(sources or []),
+            "resumed": int(resumed), "versions": versions(),
+            "recording": None if recorder is None else recorder.position()}
+
+
 def save(out_dir: str | None, core: Any, hosts: dict, *, wall: float, resumed: int,
          cpu: float = 0.0, sources: list | None = None) -> tuple[Any, dict]:
     """Checkpoint an in-process run at the core's current step: returns the world core and
@@ -62,28 +89,10 @@ def save(out_dir: str | None, core: Any, hosts: dict, *, wall: float, resumed: i
     ``sources``: the code fingerprints (``world.environment.source``) the run has run with,
     one per change, first its own."""
     recorder = core.recorder
-    core.recorder = None
-    try:
-        blob = pickle.dumps({"core": core, "hosts": hosts}, protocol=pickle.HIGHEST_PROTOCOL)
-    except (pickle.PicklingError, TypeError, AttributeError) as exc:
-        raise CheckpointError(f"checkpoint at step {core.t}: the run's state does not pickle "
-                              f"({exc}); accepted: scripts holding picklable values (listeners "
-                              "as methods, not lambdas or local functions)") from None
-    finally:
-        core.recorder = recorder
+    blob = _run_pickled(core, hosts)
     if out_dir is not None:
-        header = {"format": FORMAT, "step": core.t, "config": core.config, "wall": float(wall),
-                  "cpu": float(cpu), "sources": list(sources or []),
-                  "resumed": int(resumed), "versions": versions(),
-                  "recording": None if recorder is None else recorder.position()}
-        path = os.path.join(out_dir, FILE)
-        tmp = f"{path}.{os.getpid()}.tmp"
-        with open(tmp, "wb") as f:
-            pickle.dump(header, f, protocol=pickle.HIGHEST_PROTOCOL)
-            f.write(blob)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        write_file(os.path.join(out_dir, FILE),
+               _header(core, recorder, wall=wall, cpu=cpu, resumed=resumed, sources=sources), blob)
     state = pickle.loads(blob)
     del blob
     new = state["core"]
@@ -92,60 +101,100 @@ def save(out_dir: str | None, core: Any, hosts: dict, *, wall: float, resumed: i
     return new, state["hosts"]
 
 
-def _read_header(f: Any, path: str) -> dict:
-    """The header at the start of the open checkpoint ``f``; raises CheckpointError."""
-    try:
-        head = pickle.load(f)
-    except (pickle.UnpicklingError, EOFError, ValueError) as exc:
-        raise CheckpointError(f"{path}: not a checkpoint ({exc})") from None
-    if not isinstance(head, dict) or head.get("format") != FORMAT:
-        raise CheckpointError(f"{path}: checkpoint format {head.get('format') if isinstance(head, dict) else '?'}; "
-                              f"accepted: format {FORMAT}")
-    return head
+def run_sources(out_dir: str | None, head: dict | None) -> list[dict]:
+    """The code fingerprints (``world.environment.source``) a checkpointed run has run with,
+    one per change, first its own, this code last: from ``head`` (the checkpoint gone on
+    from; None for a fresh run), else from the run's ``config.json``."""
+    from world.environment import source
+
+    sources = list((head or {}).get("sources") or (_started_with(out_dir) if head else []))
+    here = source()
+    if not sources or sources[-1].get("sha256") != here["sha256"]:
+        sources.append(here)
+    return sources
 
 
-def _open(out_dir: str) -> tuple[Any, str]:
-    path = os.path.join(out_dir, FILE)
+def _started_with(out_dir: str | None) -> list[dict]:
+    """The code a run started with, from its ``config.json`` (a checkpoint that does not name
+    it); empty if the file does not say."""
+    if out_dir is None:
+        return []
     try:
-        return open(path, "rb"), path
-    except FileNotFoundError:
-        raise CheckpointError(f"{path}: no checkpoint; accepted: the out dir of a run with "
-                              "world.checkpoint_every > 0") from None
+        with open(os.path.join(out_dir, "config.json")) as f:
+            src = json.load(f)["environment"]["source"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    return [src] if isinstance(src, dict) and "sha256" in src else []
+
+
+# ---- a distributed run's checkpoint, in shares ---------------------------------------------
+
+def save_distributed(out_dir: str, core: Any, hosts: list[str], *, wall: float, cpu: float,
+                     resumed: int, sources: list | None = None) -> str | None:
+    """The world's side of a distributed checkpoint at the core's step: ``checkpoint.pkl``
+    with the world core and every host's share of this step embedded (``cpu``: the world's
+    CPU s, the shares' are added); the shares are removed. Returns None, or why nothing was
+    written (a host's share missing or of another step: the checkpoint before stays)."""
+    shares = {}
+    for name in hosts:
+        path = part_path(out_dir, name)
+        try:
+            with open(path, "rb") as f:
+                head = pickle.load(f)
+                blob = f.read()
+        except (OSError, pickle.UnpicklingError, EOFError, ValueError) as exc:
+            return f"host {name}'s share: {exc}"
+        if not isinstance(head, dict) or head.get("step") != core.t:
+            return (f"host {name}'s share is of step {head.get('step') if isinstance(head, dict) else '?'}, "
+                    f"not {core.t}")
+        shares[name] = Embedded(blob)
+        cpu += float(head.get("cpu", 0.0))
+    recorder = core.recorder
+    blob = _run_pickled(core, shares)
+    header = _header(core, recorder, wall=wall, cpu=cpu, resumed=resumed, sources=sources)
+    write_file(os.path.join(out_dir, FILE), {**header, "mode": PROCESSES}, blob)
+    for name in hosts:
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(part_path(out_dir, name))
+    return None
 
 
 def header(out_dir: str) -> dict:
     """The header of ``out_dir``'s checkpoint (config, step, wall and CPU seconds so far,
     recording length, versions) without loading the run's state; raises CheckpointError."""
-    f, path = _open(out_dir)
+    f, path = open_checkpoint(out_dir)
     with f:
-        return _read_header(f, path)
+        return read_header(f, path)
 
 
 def load(out_dir: str) -> tuple[dict, Any, dict]:
     """``(header, core, hosts)`` of ``out_dir``'s checkpoint (``core.recorder`` is None: the
     caller reopens the recording at ``header["recording"]``); raises CheckpointError."""
-    f, path = _open(out_dir)
-    with f:
-        head = _read_header(f, path)
-        now = versions()
-        if head.get("versions") != now:
-            diff = ", ".join(f"{k} {head.get('versions', {}).get(k)} (here {v})"
-                             for k, v in now.items() if head.get("versions", {}).get(k) != v)
-            raise CheckpointError(f"{path}: written with {diff}; accepted: the same versions")
-        # a .py script's module is registered under a name made from its path: load every
-        # script first so the pickle finds their classes
-        from runtime.platform.hostcore import ScriptError, load_script
-
-        for spec in sorted({r["script"] for r in head["config"]["robots"]}):
-            try:
-                load_script(spec)
-            except ScriptError as exc:
-                raise CheckpointError(f"{path}: {exc}") from None
-        state = pickle.load(f)
+    head, state = load_state(out_dir, versions())
     return head, state["core"], state["hosts"]
 
 
+def load_core(out_dir: str) -> tuple[dict, Any]:
+    """``(header, world core)`` of ``out_dir``'s checkpoint, the hosts' shares of a
+    distributed one left pickled; raises CheckpointError."""
+    head, state = load_state(out_dir, versions(), shares_left_pickled=True)
+    return head, state["core"]
+
+
+def load_host(out_dir: str, name: str) -> Any:
+    """Host ``name``'s host core from ``out_dir``'s checkpoint; raises CheckpointError."""
+    return load_share(out_dir, name, versions())
+
+
 def same_run(a: dict, b: dict) -> bool:
-    """Whether two resolved run configs describe the same run (the run id aside, which
-    ``world.config.resolve`` draws at random when a config does not set it)."""
-    return {k: v for k, v in a.items() if k != "run"} == {k: v for k, v in b.items() if k != "run"}
+    """Whether two resolved run configs describe the same run: all but the run id (which
+    ``world.config.resolve`` draws at random when a config does not set it), the
+    ``environment`` a ``config.json`` names and the zenoh endpoints (the world's, each
+    host's ``connect``): where and how it ran, not what."""
+    def what(c: dict) -> dict:
+        out = {k: v for k, v in c.items() if k not in ("run", "environment", "zenoh")}
+        if isinstance(out.get("hosts"), list):
+            out["hosts"] = [{k: v for k, v in h.items() if k != "connect"}
+                            if isinstance(h, dict) else h for h in out["hosts"]]
+        return out
+    return what(a) == what(b)

@@ -128,6 +128,9 @@ def resolve(partial: dict, *, pack: int | None = None, run: str | None = None) -
     if 0 < world["checkpoint_every"] < cfg["dt"]:
         raise ConfigError(f"world.checkpoint_every: {world['checkpoint_every']} s; accepted: 0 "
                           f"(no checkpoints) or at least one step (dt = {cfg['dt']} s)")
+    if world["checkpoint_every"] > 0 and cfg["clock"] != "lockstep":
+        raise ConfigError(f"world.checkpoint_every: {world['checkpoint_every']} s; accepted: 0 "
+                          f"with clock {cfg['clock']!r} (only a lockstep run is checkpointed)")
     cfg["world"] = world
     robots = cfg.get("robots")
     if not isinstance(robots, list) or not robots:

@@ -14,7 +14,6 @@ The recording (``robots.csv``) still names the config's hosts.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import shutil
 import tempfile
@@ -26,7 +25,7 @@ from runtime.platform import wire
 from runtime.platform.idlegc import IdleGC, collect_due
 from runtime.platform.hostcore import HostCore
 from runtime.medium import Medium
-from world import checkpoint, environment
+from world import checkpoint
 from world.config import resolve
 from world.core import WorldCore
 from world.recording import Recorder
@@ -99,17 +98,6 @@ def inprocess_swarm(cfg: dict, out_dir: str | None = None, *, split_hosts: bool 
             shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _started_with(out_dir: str) -> list[dict]:
-    """The code a run started with, from its ``config.json`` (a checkpoint that does not name
-    it); empty if the file does not say."""
-    try:
-        with open(os.path.join(out_dir, "config.json")) as f:
-            src = json.load(f)["environment"]["source"]
-    except (OSError, ValueError, KeyError, TypeError):
-        return []
-    return [src] if isinstance(src, dict) and "sha256" in src else []
-
-
 def resumable(config: dict, out_dir: str, *, split_hosts: bool = False) -> bool:
     """Whether ``out_dir`` holds a checkpoint of the run ``config`` describes (then
     ``run_inprocess(config, out_dir, resume=True)`` goes on from it)."""
@@ -141,7 +129,7 @@ def run_inprocess(
     ``resumed`` says how many times the run was resumed.
     """
     cfg = resolve(config)
-    restore, wall0, cpu0, resumed, sources = None, 0.0, 0.0, 0, []
+    restore, head, wall0, cpu0, resumed = None, None, 0.0, 0.0, 0
     if resume:
         if out_dir is None:
             raise checkpoint.CheckpointError("resume: no out dir to resume from")
@@ -153,18 +141,14 @@ def run_inprocess(
         restore = checkpoint.load(out_dir)
         wall0, resumed = float(head["wall"]), int(head["resumed"]) + 1
         cpu0 = float(head.get("cpu", 0.0))
-        sources = list(head.get("sources") or _started_with(out_dir))
         cfg = {**cfg, "run": head["config"]["run"]}
         with contextlib.suppress(FileNotFoundError):  # an interrupted session's
             os.remove(os.path.join(out_dir, "summary.json"))
     elif out_dir is not None:
         with contextlib.suppress(FileNotFoundError):  # a fresh run holds no one else's
             os.remove(os.path.join(out_dir, checkpoint.FILE))
-    if cfg["world"]["checkpoint_every"] > 0:
-        # the code the run goes on with, noted where it changes: a resumed run says so
-        here = environment.source()
-        if not sources or sources[-1].get("sha256") != here["sha256"]:
-            sources.append(here)
+    # the code the run goes on with, noted where it changes: a resumed run says so
+    sources = checkpoint.run_sources(out_dir, head) if cfg["world"]["checkpoint_every"] > 0 else []
     with inprocess_swarm(cfg, out_dir, split_hosts=split_hosts, restore=restore) as (core, hosts, recorder):
         t0, c0 = _time.perf_counter(), _time.process_time()
         last = t0

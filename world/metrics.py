@@ -89,12 +89,19 @@ class Recording:
         return max(last)
 
 
-def load_recording(out_dir: str | Path) -> Recording:
-    """Read a recording directory (CONTRACTS.md section 6) into a :class:`Recording`."""
+def load_recording(out_dir: str | Path, trajectory: bool = True) -> Recording:
+    """Read a recording directory (CONTRACTS.md section 6) into a :class:`Recording`.
+    ``trajectory=False``: the config, roles, events and summary only (no frames: what the
+    guide-state metrics read, without parsing a trajectory of millions of rows)."""
     out = Path(out_dir)
     config = _read_json(out / "config.json")
     roles = _read_roles(out, config)
-    steps, times, ids, xy, theta = _read_trajectory(out / "trajectory.csv")
+    if trajectory:
+        steps, times, ids, xy, theta = _read_trajectory(out / "trajectory.csv")
+    else:
+        none = np.zeros(0)
+        steps, times, ids = none.astype(np.int64), none, np.array(sorted(roles), dtype=np.int64)
+        xy, theta = np.zeros((0, len(ids), 2)), np.zeros((0, len(ids)))
     events = _read_events(out / "events.jsonl")
     summary_path = out / "summary.json"
     summary = _read_json(summary_path) if summary_path.exists() else None

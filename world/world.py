@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import contextlib
 import json
 import os
 import sys
@@ -33,13 +34,16 @@ import numpy as np
 
 from runtime.platform import auth, keys, signals, wire
 from runtime.platform.idlegc import IdleGC
-from world.checkpoint import roundtrip_physics
+from world import checkpoint
 from world.core import WorldCore
 from world.recording import Recorder
 from runtime.platform.supervised import Supervisor, check_fd
 from world.viewout import ViewOut
 
 PROGRESS_EVERY = 0.5  # s wall
+# s wall more for the answers of a checkpoint step: each host pickles and writes its share
+# first (seconds for thousands of robots), and a late answer would change the run
+CHECKPOINT_GRACE = 60.0
 
 
 class _DeadlineTimer(threading.Thread):
@@ -85,6 +89,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--zenoh-config", default=None, help="a zenoh JSON5 config file to use instead")
     p.add_argument("--startup-timeout", type=float, default=120.0,
                    help="seconds to wait for every host to come up (default 120)")
+    p.add_argument("--resume", action="store_true",
+                   help="go on from the out dir's checkpoint (world.checkpoint) instead of "
+                        "starting the run; the config must be the checkpoint's")
     p.add_argument("--parent-fd", type=int, default=None, metavar="FD",
                    help="the read end of a pipe the supervisor holds open while it lives "
                         "(given by the supervisor; its end means 'supervisor gone')")
@@ -102,8 +109,10 @@ class WorldProcess:
     ANSWER_WINDOW = 20  # steps of answers remembered
 
     def __init__(self, cfg: dict, out_dir: str, transport: object, stopping: threading.Event,
-                 supervisor: Supervisor | None = None) -> None:
+                 supervisor: Supervisor | None = None,
+                 restore: tuple[dict, WorldCore] | None = None) -> None:
         self.cfg = cfg
+        self.out_dir = out_dir
         self.run = cfg["run"]
         self.tx = transport
         self.stopping = stopping
@@ -114,7 +123,15 @@ class WorldProcess:
         self.sealer = auth.Sealer(auth.key_from_env())
         self.rejects = auth.Rejects("world")
         self.host_rejects: dict[str, dict] = {}  # per host, what it dropped (from its acts)
-        self.core = self.make_core(cfg, Recorder(out_dir, cfg, config_written=True))
+        # a run resumed from a checkpoint (world.checkpoint): its core, its recording cut back
+        # to the checkpoint's step and appended to; the wall and CPU s and the code so far
+        head = None
+        if restore is None:
+            self.core = self.make_core(cfg, Recorder(out_dir, cfg, config_written=True))
+        else:
+            head, self.core = restore
+            self.core.recorder = Recorder.resume(out_dir, head["recording"])
+        self.session(head)
         self.stop_reason = "interrupted"
         self.supervisor = supervisor or Supervisor()
         # The hot path: a channel read in this thread. Anything that must interrupt the wait
@@ -129,6 +146,17 @@ class WorldProcess:
         self.up: set[str] = set()
         self.misses: dict[str, int] = {}
         self.idle = IdleGC()
+
+    def session(self, head: dict | None) -> None:
+        """This session's accounting: the sessions before it from the checkpoint's ``head``
+        (None: the first), this one's wall and CPU clocks started."""
+        self.resumed = 0 if head is None else int(head["resumed"]) + 1
+        self.wall0 = 0.0 if head is None else float(head["wall"])
+        self.cpu0 = 0.0 if head is None else float(head.get("cpu", 0.0))
+        self.sources = (checkpoint.run_sources(self.out_dir, head)
+                        if self.core.checkpoint_steps else [])
+        self.t0 = _time.perf_counter()
+        self.c0 = _time.process_time()
 
     def make_core(self, cfg: dict, recorder: Recorder) -> WorldCore:
         return WorldCore(cfg, recorder)
@@ -228,6 +256,8 @@ class WorldProcess:
         waiting = set(core.live_hosts())
         got: dict[str, wire.ActBatch | None] = {}
         end = sent + self.step_deadline()
+        if core.checkpoint_steps and (core.t + 1) % core.checkpoint_steps == 0:
+            end += CHECKPOINT_GRACE
         self.waiting = True
         self.timer.arm(end)
         self._events()  # anything that came before the wait could be woken for
@@ -256,11 +286,26 @@ class WorldProcess:
         for host in got:
             self.misses[host] = 0
         core.apply(got)
-        if core.checkpoint_due():  # the hosts are other processes: only the physics here
-            roundtrip_physics(core)
+        if core.checkpoint_due():
+            self.checkpoint()
         for host, n in self.misses.items():
             if n >= self.misses_lost and host in core.live_hosts():
                 core.mark_lost(host, f"missed {n} deadlines")
+
+    def checkpoint(self) -> None:
+        """The checkpoint of this step: the hosts' shares (written before their answers,
+        all in by now) and this core into ``checkpoint.pkl`` (``world.checkpoint``), then the
+        physics' round trip that keeps the trajectory the in-process one. A share missing (a
+        host lost, or one on another machine) skips the file, not the round trip."""
+        core = self.core
+        lost = sorted(set(core.hosts) - set(core.live_hosts()))
+        why = (f"host {lost[0]} was lost" if lost else checkpoint.save_distributed(
+            self.out_dir, core, sorted(core.hosts), wall=self.wall0 + _time.perf_counter() - self.t0,
+            cpu=self.cpu0 + _time.process_time() - self.c0, resumed=self.resumed,
+            sources=self.sources))
+        if why is not None:
+            print(f"world: no checkpoint at step {core.t}: {why}", file=sys.stderr, flush=True)
+        checkpoint.roundtrip_physics(core)
 
     def _take(self, data: bytes, waiting: set[str], got: dict) -> bool:
         """Take an act for this step; True if it was a late answer to an earlier one."""
@@ -288,8 +333,8 @@ class WorldProcess:
             if not self.wait_hosts(startup_timeout):
                 reason = self.stop_reason if self.stopping.is_set() else "hosts did not start"
             else:
-                t0 = _time.perf_counter()
-                self.put_progress(self.core.progress(0.0))  # started
+                t0 = self.t0 = _time.perf_counter()
+                self.put_progress(self.core.progress(self.wall0))  # started
                 end = self.run_clock(t0)
                 if end is not None:
                     completed, reason = end
@@ -333,7 +378,7 @@ class WorldProcess:
         now = _time.perf_counter()
         if now - last < PROGRESS_EVERY:
             return last
-        self.put_progress(self.core.progress(now - t0))
+        self.put_progress(self.core.progress(self.wall0 + now - t0))
         return now
 
     def end(self, completed: bool, reason: str, t0: float, extra: dict | None = None) -> dict:
@@ -343,13 +388,36 @@ class WorldProcess:
         self.put_tick(core.state(stop=True))
         core.record()
         wall = _time.perf_counter() - t0
-        base = core.summary(completed, reason, wall)
+        base = core.summary(completed, reason, self.wall0 + wall)
+        if self.resumed:
+            base["resumed"] = self.resumed
+        if len(self.sources) > 1:  # resumed with other code than it started with
+            base["sources"] = self.sources
         base["rejected"] = auth.merge(self.rejects.counts, *self.host_rejects.values())
         base["malformed_acts"] = base["rejected"].get("act", {}).get("malformed", 0)
         base.update(extra or {})
         summary = core.recorder.finish(base)
-        self.put_progress({**core.progress(wall), "final": True})
+        if reason != "interrupted" and core.checkpoint_steps:
+            # an ended run is not gone on from (and a stop mid-checkpoint leaves shares)
+            for path in [os.path.join(self.out_dir, checkpoint.FILE),
+                         *(checkpoint.part_path(self.out_dir, h) for h in core.hosts)]:
+                with contextlib.suppress(FileNotFoundError):
+                    os.remove(path)
+        self.put_progress({**core.progress(self.wall0 + wall), "final": True})
         return summary
+
+
+def resumed_core(cfg: dict, out_dir: str) -> tuple[dict, WorldCore]:
+    """``(header, world core)`` of the checkpoint in ``out_dir`` of the run ``cfg`` (a lockstep
+    run's); raises ``world.checkpoint.CheckpointError``."""
+    if cfg.get("clock", "lockstep") != "lockstep":
+        raise checkpoint.CheckpointError(f"clock {cfg.get('clock')!r}; accepted: a lockstep run")
+    head = checkpoint.header(out_dir)
+    if not checkpoint.same_run(head["config"], cfg) or head["config"]["run"] != cfg["run"]:
+        raise checkpoint.CheckpointError(
+            f"{os.path.join(out_dir, checkpoint.FILE)}: the checkpoint of another run; accepted: "
+            "the config it was written with (its hosts and run id too)")
+    return checkpoint.load_core(out_dir)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -369,11 +437,18 @@ def main(argv: list[str] | None = None) -> int:
     if bad_fd:
         print(f"world: error: --parent-fd: {bad_fd}", file=sys.stderr)
         return 2
+    out_dir = os.path.dirname(os.path.abspath(args.config))
+    restore = None
+    if args.resume:
+        try:
+            restore = resumed_core(cfg, out_dir)
+        except checkpoint.CheckpointError as exc:
+            print(f"world: error: --resume: {exc}", file=sys.stderr)
+            return 2
     stopping = threading.Event()
     signals.block()  # the main thread blocks in zenoh: signals go to a watch thread
     from runtime.platform.transport import Transport
 
-    out_dir = os.path.dirname(os.path.abspath(args.config))
     supervisor = Supervisor(args.parent_fd)
     tx = Transport.client(args.connect or cfg["zenoh"]["connect"], args.zenoh_config,
                           lease=cfg["world"].get("lease"))
@@ -385,7 +460,7 @@ def main(argv: list[str] | None = None) -> int:
 
             world = RealtimeWorld(cfg, out_dir, tx, stopping, supervisor)
         else:
-            world = WorldProcess(cfg, out_dir, tx, stopping, supervisor)
+            world = WorldProcess(cfg, out_dir, tx, stopping, supervisor, restore=restore)
 
         def on_signal() -> None:
             stopping.set()

@@ -62,10 +62,12 @@ def run_mission(params: dict[str, Any], out_dir: Path) -> dict[str, Any]:
 
 def run_mission_zenoh(params: dict[str, Any], out_dir: Path) -> dict[str, Any]:
     """Like :func:`run_mission`, but a full ``smartswarm run``: router, world and robot hosts
-    as processes over zenoh (select it with ``runner = "deploy.experiments.runner:run_mission_zenoh"``)."""
+    as processes over zenoh (select it with ``runner = "deploy.experiments.runner:run_mission_zenoh"``);
+    a run with a checkpoint of it in ``out_dir`` goes on from there, as processes."""
     from deploy import supervisor
 
-    return supervisor.run(_mission_config(params), str(out_dir))
+    cfg = _mission_config(params)
+    return supervisor.run(cfg, str(out_dir), resume=supervisor.resumable(cfg, str(out_dir)))
 
 
 def is_finished(run_dir: Path, spec: RunSpec) -> bool:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import threading
 import time as _time
@@ -28,6 +29,7 @@ from runtime.platform.hostcore import HostCore, ScriptError
 from runtime.platform.idlegc import IdleGC
 from runtime.medium import Medium
 from runtime.platform.rtclock import PeriodClock, merge_ticks, quiet
+from runtime.platform.shares import CheckpointError, load_share, save_part
 from runtime.platform.supervised import Supervisor
 
 POLL = 0.5  # s: how often the host checks that its parent and the world are still there
@@ -39,6 +41,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--host", required=True, help="host name in the config's hosts list")
     p.add_argument("--connect", default=None, help="router endpoint (default: the host's connect in the config, else zenoh.connect)")
     p.add_argument("--zenoh-config", default=None, help="a zenoh JSON5 config file to use instead")
+    p.add_argument("--resume", action="store_true",
+                   help="go on from this host's share of the checkpoint in the config's "
+                        "directory (world.checkpoint) instead of starting its robots")
     return p.parse_args(argv)
 
 
@@ -57,17 +62,21 @@ def main(argv: list[str] | None = None) -> int:
     cfg = read_config(args.config, f"host {args.host}")
     if cfg is None:
         return 2
-    return run_host(cfg, args.host, connect=args.connect, zenoh_config=args.zenoh_config)
+    return run_host(cfg, args.host, connect=args.connect, zenoh_config=args.zenoh_config,
+                    out_dir=os.path.dirname(os.path.abspath(args.config)), resume=args.resume)
 
 
 def run_host(cfg: dict, host: str, *, connect: str | None = None,
-             zenoh_config: str | None = None, ready: Callable[[], None] | None = None) -> int:
+             zenoh_config: str | None = None, ready: Callable[[], None] | None = None,
+             out_dir: str | None = None, resume: bool = False) -> int:
     """Serve ``host`` of the run config ``cfg`` until the run ends; the exit code.
 
     ``python -m runtime.platform.host`` and the forking launcher (``deploy.launcher``) both end here.
     The clock is the config's ``clock``: ``lockstep`` (the world's ticks) or ``realtime``
     (every host on its own ``dt`` period, :mod:`runtime.platform.rtclock`). ``ready()`` is called
-    once the host is up (its liveliness token declared).
+    once the host is up (its liveliness token declared). ``out_dir`` (the run's, where the
+    config is): where this host puts its share of each checkpoint (``world.checkpoint``; none
+    without it); ``resume``: go on from its share of the checkpoint there.
     """
     try:
         hosts = {h["name"]: h for h in cfg["hosts"]}
@@ -76,8 +85,11 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
             return 2
         mine = set(int(i) for i in hosts[host]["robots"])
         sealer = auth.Sealer(auth.key_from_env())
-        core = HostCore(host, [r for r in cfg["robots"] if int(r["id"]) in mine],
-                        seed=int(cfg["seed"]), medium=Medium.of_run(cfg))
+        if resume:
+            core = _resumed(out_dir, host, mine)
+        else:
+            core = HostCore(host, [r for r in cfg["robots"] if int(r["id"]) in mine],
+                            seed=int(cfg["seed"]), medium=Medium.of_run(cfg))
     except (OSError, ValueError, KeyError, ScriptError) as exc:
         print(f"host {host}: error: {exc}", file=sys.stderr)
         return 2
@@ -123,7 +135,8 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
         for rid in core.ids.tolist():
             transport.serve(keys.robot_state(run, rid), lambda rid=rid: snapshot(rid))
             transport.token(keys.alive_robot(run, rid))
-        core.start()
+        if not resume:  # a resumed host's scripts ran their init in the first session
+            core.start()
         watch = signals.SignalWatch(on_signal=stop, tick=check, poll=POLL)
         watch.start()
         transport.token(keys.alive_host(run, host))  # last: the world starts on it
@@ -136,7 +149,14 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
             if realtime:
                 _realtime_loop(core, inbox, ticks, put, stopping, lock, float(cfg["dt"]))
             else:
-                _lockstep_loop(core, inbox, ticks, put, stopping, lock)
+                every = round(float(cfg["world"].get("checkpoint_every", 0.0)) / float(cfg["dt"]))
+                c0 = _time.process_time()
+
+                def share(steps: int) -> None:  # before the answer: see world.checkpoint
+                    if out_dir is not None and every > 0 and steps % every == 0:
+                        save_part(out_dir, host, steps, core, _time.process_time() - c0)
+
+                _lockstep_loop(core, inbox, ticks, put, stopping, lock, share)
         except _Lost as lost:
             print(f"host {host}: {lost}; exiting", file=sys.stderr, flush=True)
         watch.stop()
@@ -145,6 +165,21 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
             core.stop()
         transport.close()
     return 0
+
+
+def _resumed(out_dir: str | None, host: str, mine: set[int]) -> HostCore:
+    """This host's core from its share of the checkpoint in ``out_dir``; ValueError if there
+    is none."""
+    try:
+        if out_dir is None:
+            raise CheckpointError("no out dir to resume from")
+        core = load_share(out_dir, host)
+    except CheckpointError as exc:
+        raise ValueError(f"--resume: {exc}") from None
+    if set(core.ids.tolist()) != mine:
+        raise ValueError(f"--resume: the checkpoint's host {host} holds robots "
+                         f"{core.ids.tolist()[:8]}, not the config's")
+    return core
 
 
 class _Lost(Exception):
@@ -195,9 +230,11 @@ class _Ticks:
 
 
 def _lockstep_loop(core: HostCore, inbox: _Ticks, ticks, put,  # noqa: ANN001
-                   stopping: threading.Event, lock: threading.Lock) -> None:
-    """One step per world tick, answered at once; garbage is collected after the answer,
-    while the world steps (``runtime.platform.idlegc``), not inside the step."""
+                   stopping: threading.Event, lock: threading.Lock,
+                   share: Callable[[int], None]) -> None:
+    """One step per world tick, answered at once (``share(steps done)`` first: this host's
+    part of a checkpoint due then); garbage is collected after the answer, while the world
+    steps (``runtime.platform.idlegc``), not inside the step."""
     with IdleGC() as idle:
         while not stopping.is_set():
             data = ticks.recv()
@@ -212,6 +249,7 @@ def _lockstep_loop(core: HostCore, inbox: _Ticks, ticks, put,  # noqa: ANN001
                 break
             with lock:
                 act = core.step(tick)
+                share(tick.t + 1)
             put(inbox.answer(act))
             idle.collect()
 

@@ -301,6 +301,57 @@ def test_formed_bench_stops_on_the_step_the_shape_is_formed(capsys):
     assert "--every: 0; accepted: a number > 0" in capsys.readouterr().err
 
 
+def test_formed_bench_packed_forms_at_the_in_process_step(tmp_path, capsys):
+    """``--mode packed``: the same clover as processes (the world, two hosts, an embedded
+    zenoh router) in lockstep forms its shape on the step the in-process run does (the
+    step read from the recorded guide states, not from the progress message that showed
+    it); the run is stopped there with every child process gone, and a stop asked before
+    the start ends it too. Checkpointed (the hosts' shares and the world's core), a packed
+    run stopped early goes on from its checkpoint to the same step."""
+    import io
+
+    from bench import formed
+
+    inproc = formed.run(6, 4, 2000.0, every=1e9, out=io.StringIO())
+    out = str(tmp_path / "p")
+    r = formed.run(6, 4, 2000.0, every=1e9, out=io.StringIO(), out_dir=out, mode="packed")
+    assert r["formed"] and r["mode"] == "packed" and r["hosts"] == 2 and r["pack"] == 5
+    assert r["steps"] == inproc["steps"] and r["sim_seconds"] == pytest.approx(inproc["sim_seconds"])
+    assert r["reason"] == "interrupted" and r["cpu_seconds"] > 0 and r["wall_seconds"] > 0
+    assert r["states"]["movement"] > 0   # the world ran on a little past the formed step
+    assert measure.descendants(os.getpid()) == []
+    log = io.StringIO()
+    assert formed.run(6, 4, 2000.0, every=1e9, out=log, out_dir=out, mode="packed") == r
+    assert "formed before" in log.getvalue()
+    # the in-process figures of the same DIR are not the packed ones
+    again = formed.run(6, 4, 2000.0, every=1e9, out=io.StringIO(), out_dir=out, stop=lambda: True)
+    assert not again["formed"] and again["mode"] == "inprocess"
+    stopped = formed.run(6, 4, 2000.0, every=1e9, out=io.StringIO(), stop=lambda: True,
+                         mode="packed")
+    assert not stopped["formed"] and stopped["reason"] == "interrupted"
+    assert measure.descendants(os.getpid()) == []
+    # stopped past its first checkpoint, the packed run goes on from it to the same step
+    cut = str(tmp_path / "c")
+    first = formed.run(6, 4, 2000.0, every=1e9, out=io.StringIO(), out_dir=cut, mode="packed",
+                       checkpoint_every=10.0,
+                       stop=lambda: os.path.exists(os.path.join(cut, "checkpoint.pkl")))
+    assert not first["formed"] and 100 <= first["steps"] < inproc["steps"]
+    log = io.StringIO()
+    again = formed.run(6, 4, 2000.0, every=1e9, out=log, out_dir=cut, mode="packed",
+                       checkpoint_every=10.0)
+    assert "resuming" in log.getvalue() and again["formed"] and again["resumed"] == 1
+    assert again["steps"] == inproc["steps"] and again["cpu_seconds"] > 0
+    assert measure.descendants(os.getpid()) == []
+    with pytest.raises(ValueError, match="mode: 'lan'; accepted: inprocess, packed"):
+        formed.run(6, 4, 2000.0, mode="lan")
+    for argv, says in ((["--pack", "3"], "--pack: 3; accepted: an integer >= 1 with --mode packed"),
+                       (["--mode", "packed", "--pack", "0"], "--pack: 0; accepted"),
+                       (["--mode", "lan"], "invalid choice: 'lan'")):
+        with pytest.raises(SystemExit):
+            formed.main(["6", "4", *argv])
+        assert says in capsys.readouterr().err
+
+
 def test_formed_bench_record_carries_the_machine(tmp_path):
     import json
 

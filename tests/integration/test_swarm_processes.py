@@ -67,7 +67,11 @@ def test_range_determinism_and_packing(tmp_path):
 def test_a_checkpointed_run_over_zenoh_is_the_inprocess_run(tmp_path):
     """world.checkpoint_every: the world process round-trips its physics where the in-process
     run checkpoints it whole; 40 aggregating robots push each other at every checkpoint, so
-    without the round trip the trajectories would part."""
+    without the round trip the trajectories would part. A run of processes stopped past a
+    checkpoint (the hosts' shares and the world's core in one file) goes on from it as
+    processes, or in this process, to the trajectory of the run straight through."""
+    from world import checkpoint
+
     rng = np.random.default_rng(5)
     robots = [{"id": i, "role": "worker", "script": "agents.examples.aggregate:Aggregate",
                "x": float(x), "y": float(y), "theta": float(rng.uniform(-3, 3))}
@@ -79,7 +83,56 @@ def test_a_checkpointed_run_over_zenoh_is_the_inprocess_run(tmp_path):
     plain = run_inprocess({**cfg, "world": {"record_every": 1}}, str(tmp_path / "plain"))
     assert zen["completed"] and zen["deadline_misses"] == 0
     assert zen["trajectory_sha256"] == local["trajectory_sha256"] != plain["trajectory_sha256"]
-    assert not (tmp_path / "zenoh" / "checkpoint.pkl").exists()  # the world saves none
+    assert not (tmp_path / "zenoh" / "checkpoint.pkl").exists()  # an ended run's is removed
+    straight = (tmp_path / "local" / "trajectory.csv").read_bytes()
+    for how in ("processes", "inprocess"):
+        out = tmp_path / f"cut-{how}"
+        cut = run(cfg, str(out), pack=10, should_stop=(out / "checkpoint.pkl").exists)
+        assert cut["reason"] == "interrupted" and 50 <= cut["steps"] < 300
+        head = checkpoint.header(str(out))
+        # the stop comes a few steps after the first checkpoint (maybe past a second)
+        assert head["mode"] == checkpoint.PROCESSES and head["step"] % 50 == 0
+        assert 50 <= head["step"] <= cut["steps"]
+        assert not list(out.glob("checkpoint.*.part"))  # the shares are in the file
+        assert processes_mentioning(str(out)) == []
+        if how == "processes":
+            with pytest.raises(checkpoint.CheckpointError, match="other hosts"):
+                run(cfg, str(out), pack=20, resume=True)
+            again = run(cfg, str(out), pack=10, resume=True)
+        else:
+            again = run_inprocess(head["config"], str(out), resume=True, split_hosts=True)
+        assert again["resumed"] == 1 and again["steps"] == 300 and again["completed"]
+        assert (out / "trajectory.csv").read_bytes() == straight
+        assert not (out / "checkpoint.pkl").exists()
+    assert processes_mentioning(str(tmp_path)) == []
+
+
+def test_smartswarm_run_interrupted_resumes_as_processes(tmp_path):
+    """``smartswarm run --checkpoint-every S`` as processes, Ctrl-C after a checkpoint, then
+    ``smartswarm run --resume DIR``: the run goes on as processes from the checkpoint and
+    ends with the trajectory of the in-process run straight through."""
+    out = tmp_path / "run"
+    args = ["--workers", "6", "--guides", "4", "--max-time", "400", "--checkpoint-every", "10",
+            "--quiet"]
+    sup = subprocess.Popen([sys.executable, "-m", "deploy", "run", "clover-50", *args,
+                            "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True)
+    try:
+        wait_for(lambda: (out / "checkpoint.pkl").exists(), 120, "the first checkpoint")
+    finally:
+        _interrupt(sup)
+    assert processes_mentioning(str(out)) == []
+    r = subprocess.run([sys.executable, "-m", "deploy", "run", "--resume", str(out), "--quiet"],
+                       capture_output=True, text=True, timeout=300)
+    assert "robots on 10 host process(es), resumed at" in r.stdout, r.stdout + r.stderr
+    resumed = json.load(open(out / "summary.json"))
+    local = subprocess.run([sys.executable, "-m", "deploy", "run", "clover-50", *args,
+                            "--inprocess", "--out", str(tmp_path / "local")],
+                           capture_output=True, text=True, timeout=300)
+    assert r.returncode == local.returncode, r.stdout + r.stderr  # the same ending
+    straight = json.load(open(tmp_path / "local" / "summary.json"))
+    assert resumed["resumed"] == 1 and resumed["steps"] == straight["steps"] == 4000
+    assert resumed["trajectory_sha256"] == straight["trajectory_sha256"]
     assert processes_mentioning(str(tmp_path)) == []
 
 

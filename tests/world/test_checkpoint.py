@@ -85,6 +85,47 @@ def test_the_distributed_worlds_physics_round_trip_gives_the_inprocess_trajector
     assert trajectory_sha256(str(tmp_path / "b")) == whole["trajectory_sha256"]
 
 
+def test_a_distributed_checkpoint_is_its_hosts_shares_and_the_world_core(cfg, tmp_path):
+    """save_part / save_distributed (what the host processes and the world write at a
+    checkpoint step, here with the hosts in this process): one file holding the world core
+    and every share as its host pickled it, read whole by ``load`` (as an in-process
+    checkpoint), or in part: the world core without unpickling a share, one host's core. A
+    share missing or of another step writes nothing."""
+    out = str(tmp_path / "d")
+    resolved = resolve(cfg, pack=10)
+    with inprocess_swarm(resolved, out, split_hosts=True) as (core, hosts, _):
+        lockstep(core, hosts)
+        while not core.checkpoint_due():
+            lockstep(core, hosts)
+        assert core.t == 50 and sorted(hosts) == ["h0", "h1", "h2"]
+        names = sorted(hosts)
+        for name in names[:2]:
+            checkpoint.save_part(out, name, core.t, hosts[name], cpu=1.0)
+        assert "host h2's share" in checkpoint.save_distributed(
+            out, core, names, wall=1.0, cpu=0.5, resumed=0)
+        checkpoint.save_part(out, "h2", core.t - 10, hosts["h2"], cpu=1.0)
+        assert "host h2's share is of step 40, not 50" in checkpoint.save_distributed(
+            out, core, names, wall=1.0, cpu=0.5, resumed=0)
+        assert not os.path.exists(os.path.join(out, checkpoint.FILE))
+        checkpoint.save_part(out, "h2", core.t, hosts["h2"], cpu=1.0)
+        assert checkpoint.save_distributed(out, core, names, wall=1.0, cpu=0.5, resumed=0) is None
+        ids = {n: h.ids.tolist() for n, h in hosts.items()}
+    assert not [f for f in os.listdir(out) if f.endswith(".part")]
+    head = checkpoint.header(out)
+    assert head["mode"] == checkpoint.PROCESSES and head["step"] == 50 and head["cpu"] == 3.5
+    _, world_core = checkpoint.load_core(out)
+    assert world_core.t == 50 and world_core.recorder is None
+    assert checkpoint.load_host(out, "h1").ids.tolist() == ids["h1"]
+    with pytest.raises(CheckpointError, match="no host 'h9'; accepted: h0, h1, h2"):
+        checkpoint.load_host(out, "h9")
+    _, _, whole = checkpoint.load(out)
+    assert {n: h.ids.tolist() for n, h in whole.items()} == ids
+    # and it goes on in this process, its hosts kept apart, as the run straight through
+    straight = run_inprocess(resolved, str(tmp_path / "s"), split_hosts=True)
+    again = run_inprocess(resolved, out, resume=True, split_hosts=True)
+    assert again["resumed"] == 1 and again["trajectory_sha256"] == straight["trajectory_sha256"]
+
+
 def test_resume_only_the_same_run_and_a_sweep_knows_which(cfg, make_config, tmp_path):
     out = str(tmp_path / "r")
     run_inprocess(cfg, out, should_stop=_stop_after(120))
@@ -159,6 +200,12 @@ def test_a_script_state_that_does_not_pickle_is_named(tmp_path):
 def test_checkpoint_every_is_validated(make_config, every, accepted):
     with pytest.raises(ConfigError, match=rf"world\.checkpoint_every.*{accepted}"):
         resolve(make_config(checkpoint_every=every))
+
+
+def test_only_a_lockstep_run_is_checkpointed(make_config):
+    with pytest.raises(ConfigError, match="world.checkpoint_every: 5.0 s; accepted: 0 with "
+                                          "clock 'realtime' \\(only a lockstep run"):
+        resolve({**make_config(checkpoint_every=5.0), "clock": "realtime"})
 
 
 def test_resume_usage_errors(tmp_path):

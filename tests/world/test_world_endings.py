@@ -48,6 +48,8 @@ def _world(cls, cfg, out, parent=None):
     w.hosts_alive, w.control = _Empty(), _Empty()
     w.up, w.misses = set(w.core.hosts), {}
     w.view = ViewOut(w.tx, w.run, w.sealer)
+    w.out_dir = str(out)
+    w.session(None)
     return w
 
 
