@@ -121,7 +121,8 @@ def test_smartswarm_run_interrupted_resumes_as_processes(tmp_path):
         wait_for(lambda: (out / "checkpoint.pkl").exists(), 120, "the first checkpoint")
     finally:
         _interrupt(sup)
-    assert processes_mentioning(str(out)) == []
+    # a host left by its launcher notices within a poll that its supervisor is gone
+    wait_for(lambda: processes_mentioning(str(out)) == [], 10, "every child to exit")
     r = subprocess.run([sys.executable, "-m", "deploy", "run", "--resume", str(out), "--quiet"],
                        capture_output=True, text=True, timeout=300)
     assert "robots on 10 host process(es), resumed at" in r.stdout, r.stdout + r.stderr

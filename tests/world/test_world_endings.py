@@ -140,3 +140,25 @@ def test_a_bad_parent_fd_is_one_line(config, tmp_path, capsys, monkeypatch):
             err = capsys.readouterr().err.strip().splitlines()
             assert len(err) == 1 and err[0].startswith("world: error: --parent-fd: ") \
                 and what in err[0]
+
+
+def test_a_world_without_every_share_writes_no_checkpoint_and_says_why(make_config, tmp_path,
+                                                                      capsys):
+    """The world's checkpoint step (world.checkpoint, a run of processes): a host lost, or a
+    share not in the out dir (a host on another machine), leaves the checkpoint before in
+    place and the world's log says why; the physics still goes round (the run stays the
+    in-process one)."""
+    from world import checkpoint
+
+    cfg = {**make_config(n=4, checkpoint_every=1.0), "hosts": [
+        {"name": "h0", "robots": [0, 1]}, {"name": "h1", "robots": [2, 3]}]}
+    w = _world(WorldProcess, cfg, tmp_path / "run")
+    w.core.t = 10
+    before = w.core.physics
+    w.checkpoint()
+    assert "world: no checkpoint at step 10: host h0's share" in capsys.readouterr().err
+    assert not (tmp_path / "run" / checkpoint.FILE).exists() and w.core.physics is not before
+    w.core.mark_lost("h1", "test")
+    w.checkpoint()
+    assert "world: no checkpoint at step 10: host h1 was lost" in capsys.readouterr().err
+
