@@ -154,7 +154,12 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
 
                 def share(steps: int) -> None:  # before the answer: see world.checkpoint
                     if out_dir is not None and every > 0 and steps % every == 0:
-                        save_part(out_dir, host, steps, core, _time.process_time() - c0)
+                        try:
+                            save_part(out_dir, host, steps, core, _time.process_time() - c0)
+                        except (CheckpointError, OSError) as exc:
+                            # the robots go on; the world, missing this share, skips the file
+                            print(f"host {host}: no share of the checkpoint at step {steps}: "
+                                  f"{exc}", file=sys.stderr, flush=True)
 
                 _lockstep_loop(core, inbox, ticks, put, stopping, lock, share)
         except _Lost as lost:

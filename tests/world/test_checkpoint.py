@@ -195,6 +195,22 @@ def test_a_script_state_that_does_not_pickle_is_named(tmp_path):
         run_inprocess(cfg, str(tmp_path / "out"))
 
 
+def test_a_host_process_whose_share_does_not_pickle_runs_on_without_checkpoints(tmp_path):
+    """As processes the same script does not end the run: the host says why it wrote no
+    share, the world why it wrote no checkpoint, and the run ends as it would without."""
+    from deploy.supervisor import run
+
+    cfg = _one_robot(tmp_path, "init", "robot.neighbors.listen('x', lambda *a: None)")
+    out = tmp_path / "zenoh"
+    summary = run(cfg, str(out))
+    assert summary["reason"] == "max_time" and summary["steps"] == 20 and summary["lost"] == []
+    host = (out / "logs" / "h0.log").read_text()
+    assert "host h0: no share of the checkpoint at step 10: checkpoint at step 10: the run's " \
+           "state does not pickle" in host
+    assert "world: no checkpoint at step 10: host h0's share:" in (out / "logs" / "world.log").read_text()
+    assert not (out / checkpoint.FILE).exists()
+
+
 @pytest.mark.parametrize("every, accepted", [(-1.0, ">= 0"), (0.05, "at least one step"),
                                              ("often", "number")])
 def test_checkpoint_every_is_validated(make_config, every, accepted):
