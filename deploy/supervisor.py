@@ -267,7 +267,7 @@ def run(
     ``out_dir`` (``world.checkpoint``); ``resume=True`` goes on from its checkpoint, which
     must be of this run with the same hosts (``world.checkpoint.same_run``; else
     ``world.checkpoint.CheckpointError``): the summary's ``wall_seconds`` then adds the
-    earlier sessions'.
+    earlier sessions', and their process logs move to ``logs.1``, ``logs.2``, ...
     """
     if launch not in LAUNCH_MODES:
         raise ValueError(f"launch: {launch!r}; accepted: {', '.join(LAUNCH_MODES)}")
@@ -283,6 +283,7 @@ def run(
     os.makedirs(out_dir, exist_ok=True)
     if resume:
         cfg["run"] = _checkpoint_of(cfg, out_dir)["config"]["run"]
+        _keep_logs(out_dir)
     else:  # a fresh run holds no one else's checkpoint
         _clear_checkpoint(out_dir, cfg)
     summary_path = os.path.join(out_dir, "summary.json")
@@ -409,6 +410,17 @@ def _checkpoint_of(cfg: dict, out_dir: str) -> dict:
             f"{os.path.join(out_dir, checkpoint.FILE)}: the checkpoint of another run (or of "
             "other hosts); accepted: the config and packing it was written with")
     return head
+
+
+def _keep_logs(out_dir: str) -> None:
+    """The earlier session's process logs to ``logs.N`` (the first free N): a resumed run's
+    processes write ``logs/`` afresh."""
+    logs = os.path.join(out_dir, "logs")
+    if os.path.isdir(logs):
+        n = 1
+        while os.path.exists(f"{logs}.{n}"):
+            n += 1
+        os.rename(logs, f"{logs}.{n}")
 
 
 def _clear_checkpoint(out_dir: str, cfg: dict) -> None:

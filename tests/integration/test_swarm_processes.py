@@ -99,6 +99,8 @@ def test_a_checkpointed_run_over_zenoh_is_the_inprocess_run(tmp_path):
             with pytest.raises(checkpoint.CheckpointError, match="other hosts"):
                 run(cfg, str(out), pack=20, resume=True)
             again = run(cfg, str(out), pack=10, resume=True)
+            # the first session's process logs are kept beside the second's
+            assert (out / "logs.1" / "world.log").exists() and (out / "logs" / "world.log").exists()
         else:
             again = run_inprocess(head["config"], str(out), resume=True, split_hosts=True)
         assert again["resumed"] == 1 and again["steps"] == 300 and again["completed"]
