@@ -360,7 +360,10 @@ def _resume(args: argparse.Namespace) -> int:
         if processes:
             from deploy.supervisor import run
 
-            summary = run(cfg, out_dir, progress=show, resume=True)
+            # on one embedded router: the endpoints of the first session's routers are gone
+            # (and the routers do not change the run)
+            hosts = [{k: v for k, v in h.items() if k != "connect"} for h in cfg["hosts"]]
+            summary = run({**cfg, "hosts": hosts}, out_dir, progress=show, resume=True)
         else:
             summary = run_inprocess(cfg, out_dir, progress=show, resume=True,
                                     split_hosts=head.get("mode") == checkpoint.PROCESSES)

@@ -110,15 +110,16 @@ def test_a_checkpointed_run_over_zenoh_is_the_inprocess_run(tmp_path):
 
 
 def test_smartswarm_run_interrupted_resumes_as_processes(tmp_path):
-    """``smartswarm run --checkpoint-every S`` as processes, Ctrl-C after a checkpoint, then
-    ``smartswarm run --resume DIR``: the run goes on as processes from the checkpoint and
-    ends with the trajectory of the in-process run straight through."""
+    """``smartswarm run --checkpoint-every S`` as processes over two linked routers, Ctrl-C
+    after a checkpoint, then ``smartswarm run --resume DIR``: the run goes on as processes
+    from the checkpoint (on one embedded router: the first session's are gone) and ends with
+    the trajectory of the in-process run straight through."""
     out = tmp_path / "run"
     args = ["--workers", "6", "--guides", "4", "--max-time", "400", "--checkpoint-every", "10",
             "--quiet"]
     sup = subprocess.Popen([sys.executable, "-m", "deploy", "run", "clover-50", *args,
-                            "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True)
+                            "--routers", "2", "--out", str(out)], stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
     try:
         wait_for(lambda: (out / "checkpoint.pkl").exists(), 120, "the first checkpoint")
     finally:
