@@ -7,9 +7,10 @@ whole run so far. ``--mode inprocess`` (the default) runs the swarm in this proc
 (``world.inprocess.run_inprocess``, one host core, one core) and sees the formed shape on the
 step it happens; ``--mode packed`` runs it as processes (``deploy.supervisor.run``: the world,
 host processes of ``--pack`` VMs each in lockstep, an embedded zenoh router) and sees it in the
-world's progress messages (about two a second: the figures are those of the message that
-first shows it; the run stops a few steps later). CPU time is this process's (in-process), or
-this process's and all its children's (packed: the router runs here). A progress line every ``--every`` wall seconds says how many
+world's progress messages (about two a second: the wall time is the first such message's, the
+step the recorded guide states', the same step as in-process; the run stops a few steps
+later). CPU time is this process's (in-process), or this process's and all its children's
+(packed: the router runs here). A progress line every ``--every`` wall seconds says how many
 guides are in each state, and Ctrl-C (SIGINT, also in a background job, or SIGTERM) stops
 it at the next step with the same summary, so a run stopped early tells how far it got.
 ``--json FILE`` writes the figures with the machine and versions (``world.environment``), as

@@ -285,7 +285,9 @@ def run(
         cfg["run"] = _checkpoint_of(cfg, out_dir)["config"]["run"]
         _keep_logs(out_dir)
     else:  # a fresh run holds no one else's checkpoint
-        _clear_checkpoint(out_dir, cfg)
+        from world import checkpoint
+
+        checkpoint.remove(out_dir, [h["name"] for h in cfg["hosts"]])
     summary_path = os.path.join(out_dir, "summary.json")
     if os.path.exists(summary_path):
         os.remove(summary_path)  # an earlier run's: this run's ending writes its own
@@ -421,15 +423,6 @@ def _keep_logs(out_dir: str) -> None:
         while os.path.exists(f"{logs}.{n}"):
             n += 1
         os.rename(logs, f"{logs}.{n}")
-
-
-def _clear_checkpoint(out_dir: str, cfg: dict) -> None:
-    from world import checkpoint
-
-    for path in [os.path.join(out_dir, checkpoint.FILE),
-                 *(checkpoint.part_path(out_dir, h["name"]) for h in cfg["hosts"])]:
-        if os.path.exists(path):
-            os.remove(path)
 
 
 def _progress(sealer: auth.Sealer, rejects: auth.Rejects, data: bytes) -> dict | None:

@@ -33,13 +33,14 @@ import gc
 import json
 import os
 import pickle
-from typing import Any
+from typing import Any, Iterable
 
 import pymunk
 
 from runtime.platform.shares import (FILE, FORMAT, CheckpointError, Embedded,  # noqa: F401
                                      load_share, load_state, open_checkpoint, part_path, pickled,
-                                     read_header, runtime_versions, save_part, write_file)
+                                     read_header, read_part, runtime_versions, save_part,
+                                     write_file)
 
 PROCESSES = "processes"  # the header's "mode" of a distributed run's checkpoint (else in-process)
 
@@ -137,26 +138,28 @@ def save_distributed(out_dir: str, core: Any, hosts: list[str], *, wall: float, 
     written (a host's share missing or of another step: the checkpoint before stays)."""
     shares = {}
     for name in hosts:
-        path = part_path(out_dir, name)
         try:
-            with open(path, "rb") as f:
-                head = pickle.load(f)
-                blob = f.read()
-        except (OSError, pickle.UnpicklingError, EOFError, ValueError) as exc:
+            head, blob = read_part(out_dir, name)
+        except CheckpointError as exc:
             return f"host {name}'s share: {exc}"
-        if not isinstance(head, dict) or head.get("step") != core.t:
-            return (f"host {name}'s share is of step {head.get('step') if isinstance(head, dict) else '?'}, "
-                    f"not {core.t}")
+        if head.get("step") != core.t:
+            return f"host {name}'s share is of step {head.get('step')}, not {core.t}"
         shares[name] = Embedded(blob)
         cpu += float(head.get("cpu", 0.0))
-    recorder = core.recorder
     blob = _run_pickled(core, shares)
-    header = _header(core, recorder, wall=wall, cpu=cpu, resumed=resumed, sources=sources)
+    header = _header(core, core.recorder, wall=wall, cpu=cpu, resumed=resumed, sources=sources)
     write_file(os.path.join(out_dir, FILE), {**header, "mode": PROCESSES}, blob)
-    for name in hosts:
-        with contextlib.suppress(FileNotFoundError):
-            os.remove(part_path(out_dir, name))
+    remove(out_dir, hosts, shares_only=True)
     return None
+
+
+def remove(out_dir: str, hosts: Iterable[str] = (), shares_only: bool = False) -> None:
+    """``out_dir``'s checkpoint (unless ``shares_only``) and these hosts' shares: an ended
+    run is not gone on from, a fresh one holds no one else's."""
+    paths = [part_path(out_dir, h) for h in hosts]
+    for path in paths if shares_only else [os.path.join(out_dir, FILE), *paths]:
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(path)
 
 
 def header(out_dir: str) -> dict:

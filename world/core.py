@@ -18,6 +18,7 @@ import math
 
 import numpy as np
 
+from runtime.platform.shares import checkpoint_at, checkpoint_steps
 from runtime.platform.wire import ActBatch, StateBatch
 from world.physics import Physics
 from world.recording import Recorder
@@ -32,8 +33,7 @@ class WorldCore:
         self.dt = float(config["dt"])
         self.max_steps = int(math.ceil(float(config["max_time"]) / self.dt - 1e-9))
         self.record_every = int(w["record_every"])
-        every = float(w.get("checkpoint_every", 0.0))
-        self.checkpoint_steps = max(1, round(every / self.dt)) if every > 0 else 0
+        self.checkpoint_steps = checkpoint_steps(config)
         robots = sorted(config["robots"], key=lambda r: int(r["id"]))
         self.robots = robots
         self.ids = np.array([int(r["id"]) for r in robots], dtype=np.int32)
@@ -82,9 +82,10 @@ class WorldCore:
                           np.array(send, dtype=np.int32), [pk[k] for k in send],
                           sorted(self.dead), stop)
 
-    def checkpoint_due(self) -> bool:
-        """Whether the step just taken is a checkpoint step (world.checkpoint)."""
-        return self.checkpoint_steps > 0 and self.t % self.checkpoint_steps == 0
+    def checkpoint_due(self, steps_done: int | None = None) -> bool:
+        """Whether the step just taken (or the one that makes ``steps_done``) is a
+        checkpoint step (world.checkpoint)."""
+        return checkpoint_at(self.t if steps_done is None else steps_done, self.checkpoint_steps)
 
     def live_hosts(self) -> list[str]:
         """Hosts with at least one robot not lost, in config order."""

@@ -145,8 +145,7 @@ def run_inprocess(
         with contextlib.suppress(FileNotFoundError):  # an interrupted session's
             os.remove(os.path.join(out_dir, "summary.json"))
     elif out_dir is not None:
-        with contextlib.suppress(FileNotFoundError):  # a fresh run holds no one else's
-            os.remove(os.path.join(out_dir, checkpoint.FILE))
+        checkpoint.remove(out_dir)  # a fresh run holds no one else's
     # the code the run goes on with, noted where it changes: a resumed run says so
     sources = checkpoint.run_sources(out_dir, head) if cfg["world"]["checkpoint_every"] > 0 else []
     with inprocess_swarm(cfg, out_dir, split_hosts=split_hosts, restore=restore) as (core, hosts, recorder):
@@ -186,6 +185,5 @@ def run_inprocess(
             summary = recorder.finish(summary)
             if reason != "interrupted" and out_dir is not None:
                 # an ended run is not gone on from: its checkpoint would only take room
-                with contextlib.suppress(FileNotFoundError):
-                    os.remove(os.path.join(out_dir, checkpoint.FILE))
+                checkpoint.remove(out_dir)
     return summary

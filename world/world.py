@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import contextlib
 import json
 import os
 import sys
@@ -256,7 +255,7 @@ class WorldProcess:
         waiting = set(core.live_hosts())
         got: dict[str, wire.ActBatch | None] = {}
         end = sent + self.step_deadline()
-        if core.checkpoint_steps and (core.t + 1) % core.checkpoint_steps == 0:
+        if core.checkpoint_due(core.t + 1):
             end += CHECKPOINT_GRACE
         self.waiting = True
         self.timer.arm(end)
@@ -399,10 +398,7 @@ class WorldProcess:
         summary = core.recorder.finish(base)
         if reason != "interrupted" and core.checkpoint_steps:
             # an ended run is not gone on from (and a stop mid-checkpoint leaves shares)
-            for path in [os.path.join(self.out_dir, checkpoint.FILE),
-                         *(checkpoint.part_path(self.out_dir, h) for h in core.hosts)]:
-                with contextlib.suppress(FileNotFoundError):
-                    os.remove(path)
+            checkpoint.remove(self.out_dir, core.hosts)
         self.put_progress({**core.progress(self.wall0 + wall), "final": True})
         return summary
 

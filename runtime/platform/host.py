@@ -29,7 +29,8 @@ from runtime.platform.hostcore import HostCore, ScriptError
 from runtime.platform.idlegc import IdleGC
 from runtime.medium import Medium
 from runtime.platform.rtclock import PeriodClock, merge_ticks, quiet
-from runtime.platform.shares import CheckpointError, load_share, save_part
+from runtime.platform.shares import (CheckpointError, checkpoint_at, checkpoint_steps,
+                                     load_share, save_part)
 from runtime.platform.supervised import Supervisor
 
 POLL = 0.5  # s: how often the host checks that its parent and the world are still there
@@ -149,11 +150,11 @@ def run_host(cfg: dict, host: str, *, connect: str | None = None,
             if realtime:
                 _realtime_loop(core, inbox, ticks, put, stopping, lock, float(cfg["dt"]))
             else:
-                every = round(float(cfg["world"].get("checkpoint_every", 0.0)) / float(cfg["dt"]))
+                every = checkpoint_steps(cfg)
                 c0 = _time.process_time()
 
                 def share(steps: int) -> None:  # before the answer: see world.checkpoint
-                    if out_dir is not None and every > 0 and steps % every == 0:
+                    if out_dir is not None and checkpoint_at(steps, every):
                         try:
                             save_part(out_dir, host, steps, core, _time.process_time() - c0)
                         except (CheckpointError, OSError) as exc:

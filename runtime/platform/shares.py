@@ -32,6 +32,19 @@ def runtime_versions() -> dict[str, str]:
     return {"python": platform.python_version(), "numpy": np.__version__}
 
 
+def checkpoint_steps(config: dict) -> int:
+    """Steps between checkpoints of the run ``config`` (``world.checkpoint_every`` over
+    ``dt``, at least one; 0: none): the world and every host count the same steps."""
+    every = float(config["world"].get("checkpoint_every", 0.0))
+    return max(1, round(every / float(config["dt"]))) if every > 0 else 0
+
+
+def checkpoint_at(steps_done: int, every: int) -> bool:
+    """Whether the run checkpoints once ``steps_done`` steps are done (``every``:
+    :func:`checkpoint_steps`)."""
+    return every > 0 and steps_done % every == 0
+
+
 def pickled(state: Any, step: int) -> bytes:
     """``state`` pickled; CheckpointError naming the cause if it does not pickle."""
     try:
@@ -64,6 +77,17 @@ def save_part(out_dir: str, name: str, step: int, host: Any, cpu: float) -> None
     the host answers the step (so a world holding every answer finds every share)."""
     write_file(part_path(out_dir, name), {"format": FORMAT, "step": int(step), "host": name,
                                           "cpu": float(cpu)}, pickled(host, step))
+
+
+def read_part(out_dir: str, name: str) -> tuple[dict, bytes]:
+    """Host ``name``'s share as :func:`save_part` wrote it: (header, its pickled host core);
+    raises CheckpointError."""
+    path = part_path(out_dir, name)
+    try:
+        with open(path, "rb") as f:
+            return read_header(f, path), f.read()
+    except OSError as exc:
+        raise CheckpointError(f"{path}: {exc.strerror or exc}") from None
 
 
 def load_embedded(blob: bytes) -> Any:
