@@ -53,12 +53,16 @@ def inprocess_hosts(cfg: dict, split_hosts: bool = False) -> tuple[dict, dict[st
 def lockstep(core: WorldCore, hosts: dict[str, HostCore]) -> None:
     """One control step: the world's state and every live host's act through the wire codec,
     as over zenoh; then the garbage collection due, between two steps (``collect_due``)."""
+    _step(core, hosts)
+    collect_due()  # after the step's state and acts are gone: fewer objects to scan
+
+
+def _step(core: WorldCore, hosts: dict[str, HostCore]) -> None:
     state = wire.decode_state(wire.encode_state(core.state()))
     acts = {}
     for name in core.live_hosts():
         acts[name] = wire.decode_act(wire.encode_act(hosts[name].step(hosts[name].view(state))))
     core.apply(acts)
-    collect_due()
 
 
 @contextmanager

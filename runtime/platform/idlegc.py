@@ -15,12 +15,31 @@ collection's scan, which otherwise grows with the swarm; each lockstep ends with
 :func:`collect_due`, and the swarm unfreezes on exit (``unfreeze=True``), so a test process
 running many swarms keeps a complete collector.
 
+A due collection is also paced: a generation runs again only once the process has spent
+its last collection's CPU time over :data:`BUDGET` since that collection ended (a
+generation that is not yet allowed gives way to the younger one). A swarm's steps make
+almost no cyclic garbage, but each step's live objects (inputs, commands, stigmergy
+entries) fill the young generation and are scanned, promoted and scanned again: a clover
+of 2,064 robots in one process spent a tenth of its CPU in collections that found nothing.
+The pace keeps the collector near :data:`BUDGET` of the CPU per generation, whatever the
+swarm's size; a script that does make cycles keeps them for at most a few of its
+collector's periods longer.
+
 Collection timing never changes results (scripts see no finalizer order we depend on); the
-only cost is that garbage cycles live up to one step longer.
+only cost is that garbage cycles live longer. :func:`paused` turns the automatic collector
+off around a bulk load (unpickling a checkpoint makes millions of objects, each young
+collection of them finding nothing).
 """
 from __future__ import annotations
 
 import gc
+import time
+from contextlib import contextmanager
+from typing import Iterator
+
+#: the share of this process's CPU time each generation's collections may take (paced
+#: collection); None in :func:`collect_due` collects whenever CPython's thresholds say
+BUDGET = 0.01
 
 
 class IdleGC:
@@ -30,9 +49,11 @@ class IdleGC:
     exit (also on an exception), so code after the loop runs as before.
     """
 
-    def __init__(self, freeze: bool = True, unfreeze: bool = False) -> None:
+    def __init__(self, freeze: bool = True, unfreeze: bool = False,
+                 budget: float | None = BUDGET) -> None:
         self.freeze = freeze
         self.unfreeze = unfreeze
+        self.budget = budget
         self.was_enabled = False
         self.collections = [0, 0, 0]  # per generation, for tests and the curious
 
@@ -54,20 +75,60 @@ class IdleGC:
 
     def collect(self) -> int:
         """:func:`collect_due`, counted in ``collections``."""
-        gen = collect_due()
+        gen = collect_due(self.budget)
         if gen >= 0:
             self.collections[gen] += 1
         return gen
 
 
-def collect_due() -> int:
-    """Run the collection CPython would have run by now, if one is due; its generation (-1 if
-    none). At most one per call: a young collection takes every young object, however many
-    steps' worth. Harmless with the automatic collector on (it would have run it)."""
+class _Pace:
+    """When each generation's last collection ended and what it cost (process CPU, s)."""
+
+    def __init__(self) -> None:
+        self.end = [0.0, 0.0, 0.0]
+        self.cost = [0.0, 0.0, 0.0]
+
+    def allows(self, gen: int, budget: float) -> bool:
+        """Whether ``gen``'s last collection's cost is ``budget`` of the CPU time since it."""
+        return time.process_time() - self.end[gen] >= self.cost[gen] / budget
+
+    def collect(self, gen: int) -> None:
+        start = time.process_time()
+        gc.collect(gen)
+        end = time.process_time()
+        self.cost[gen] = end - start
+        for g in range(gen + 1):  # an older collection also collected the younger ones
+            self.end[g] = end
+
+
+_PACE = _Pace()  # one per process, as the collector
+
+
+def collect_due(budget: float | None = BUDGET) -> int:
+    """Run the collection CPython would have run by now, if one is due and its pace
+    (``budget``, module docs) allows it; its generation (-1 if none). At most one per call: a
+    young collection takes every young object, however many steps' worth. Harmless with the
+    automatic collector on (it would have run it)."""
     c0, c1, c2 = gc.get_count()
     t0, t1, t2 = gc.get_threshold()
     if t0 <= 0 or c0 <= t0:
         return -1
-    gen = 2 if c2 > t2 else 1 if c1 > t1 else 0  # CPython's order and comparisons
-    gc.collect(gen)
-    return gen
+    # CPython's order and comparisons; a generation not yet allowed gives way to the next due
+    due = (2,) * (c2 > t2) + (1,) * (c1 > t1) + (0,)
+    for gen in due:
+        if budget is None or _PACE.allows(gen, budget):
+            _PACE.collect(gen)
+            return gen
+    return -1
+
+
+@contextmanager
+def paused() -> Iterator[None]:
+    """The automatic collector off in the block (as it was on exit)."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()

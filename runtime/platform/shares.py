@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from runtime.platform.idlegc import paused
+
 FILE = "checkpoint.pkl"
 FORMAT = 1
 
@@ -114,7 +116,8 @@ class Deferred:
         self.blob = blob
 
     def load(self) -> Any:
-        return pickle.loads(self.blob)
+        with paused():
+            return pickle.loads(self.blob)
 
 
 class _SharesLeftPickled(pickle.Unpickler):
@@ -168,7 +171,8 @@ def load_state(out_dir: str, versions: dict[str, str], *,
                 load_script(spec)
             except ScriptError as exc:
                 raise CheckpointError(f"{path}: {exc}") from None
-        state = (_SharesLeftPickled if shares_left_pickled else pickle.Unpickler)(f).load()
+        with paused():  # millions of new objects, none garbage: no collection among them
+            state = (_SharesLeftPickled if shares_left_pickled else pickle.Unpickler)(f).load()
     return head, state
 
 
