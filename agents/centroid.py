@@ -6,7 +6,12 @@ stigmergy, the sum and count of the world positions of the workers it hears (its
 plus their range and bearing); the estimate is Σ sums / Σ counts over the guides, falling
 back to the mission's hint while no guide hears a worker. Workers heard by several guides
 count several times: the estimate leans toward the best-observed side, which edge
-following around the cluster evens out.
+following around the cluster evens out. A guide shares again only what is news: every
+:data:`SHARE_PERIOD` steps, when the mean of the workers it hears moved more than
+:data:`SHARE_MOVE` or their number changed by more than :data:`SHARE_COUNT` since its last
+share (a guide standing at its target through the shaping re-shares little; each share is a
+version flooded through the whole swarm and repaired where the digests differ, so sharing
+every period made the shaping's traffic per robot grow with the guides).
 """
 from __future__ import annotations
 
@@ -16,7 +21,9 @@ from typing import Any, Sequence
 import numpy as np
 
 CENTROID_STIGMERGY = 4
-SHARE_PERIOD = 10  # steps between two puts of a guide's observation
+SHARE_PERIOD = 10  # steps between two puts of a guide's observation, at least
+SHARE_MOVE = 0.01  # m: the heard workers' mean moved this far since the last share: news
+SHARE_COUNT = 0.02  # or their number changed by this share of it
 
 
 def heard_workers_world(pose: Sequence[float], wxy: np.ndarray) -> np.ndarray:
@@ -41,6 +48,7 @@ class CentroidKnowledge:
         self.me = me
         self.guides = list(guides)
         self.stig = stig
+        self.shared: tuple[float, float, int] | None = None  # the last put: mean x, y, count
 
     def reset(self, hint: Sequence[float]) -> None:
         """A new stage: the centroid is expected at ``hint``."""
@@ -49,14 +57,20 @@ class CentroidKnowledge:
     def observe(self, step: int, pose: Sequence[float], wxy: np.ndarray,
                 share: bool = False) -> None:
         """Share this guide's observation: always in ``estimated`` mode, when ``share`` in
-        ``given`` mode; every :data:`SHARE_PERIOD` steps."""
+        ``given`` mode; every :data:`SHARE_PERIOD` steps if it is news (module docs)."""
         if self.stig is None or step % SHARE_PERIOD or not (share or self.mode == "estimated"):
             return
         if len(wxy) == 0:
-            value = [0.0, 0.0, 0]
+            value, mean = [0.0, 0.0, 0], (0.0, 0.0, 0)
         else:
             w = heard_workers_world(pose, wxy)
             value = [round(float(w[:, 0].sum()), 3), round(float(w[:, 1].sum()), 3), len(w)]
+            mean = (value[0] / len(w), value[1] / len(w), len(w))
+        last = getattr(self, "shared", None)  # None in a checkpoint of older code
+        if last is not None and (abs(mean[2] - last[2]) <= SHARE_COUNT * last[2]
+                                 and math.hypot(mean[0] - last[0], mean[1] - last[1]) <= SHARE_MOVE):
+            return
+        self.shared = mean
         self.stig.put(f"c{self.me}", value)
 
     def get(self) -> np.ndarray:

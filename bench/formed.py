@@ -135,6 +135,8 @@ def run(workers: int, guides: int, max_time: float, every: float = 60.0,
               "ms_per_robot_step": 1e3 * wall / max(1, steps * n),
               "cpu_seconds": round(cpu, 3),
               "cpu_ms_per_robot_step": 1e3 * cpu / max(1, steps * n)})
+    if summary.get("sources"):  # resumed with other code than it started with
+        r["sources"] = summary["sources"]
     if out_dir is not None and r["formed"]:
         with open(os.path.join(out_dir, FORMED_FILE), "w") as f:
             json.dump({"workers": workers, "guides": guides, **r}, f, indent=1)

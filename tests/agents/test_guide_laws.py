@@ -107,3 +107,39 @@ def test_estimated_centroid_pools_the_guides_observations():
     assert a.get() == pytest.approx([5.0 / 3.0, 2.0 / 3.0])
     given = CentroidKnowledge("given", [1.0, 2.0], 1, [1], None)
     assert given.get() == pytest.approx([1.0, 2.0])
+
+
+class Counting(Dict):
+    def __init__(self):
+        super().__init__()
+        self.puts = 0
+
+    def put(self, k, v):
+        self.puts += 1
+        return super().put(k, v)
+
+
+def test_a_guide_shares_its_observation_again_only_when_it_is_news():
+    from agents.centroid import SHARE_COUNT, SHARE_MOVE, SHARE_PERIOD
+
+    st = Counting()
+    know = CentroidKnowledge("estimated", [0.0, 0.0], 1, [1], st)
+    workers = np.array([[float(i % 10), float(i // 10)] for i in range(100)])
+    know.observe(0, (0.0, 0.0, 0.0), workers)
+    assert st.puts == 1
+    know.observe(SHARE_PERIOD // 2, (5.0, 0.0, 0.0), workers)  # not a share step
+    assert st.puts == 1
+    # the heard mean moved less than SHARE_MOVE, the count is the same: no news
+    know.observe(SHARE_PERIOD, (0.5 * SHARE_MOVE, 0.0, 0.0), workers)
+    assert st.puts == 1 and know.get() == pytest.approx([4.5, 4.5])
+    know.observe(2 * SHARE_PERIOD, (2 * SHARE_MOVE, 0.0, 0.0), workers)  # moved: news
+    assert st.puts == 2 and know.get() == pytest.approx([4.5 + 2 * SHARE_MOVE, 4.5])
+    # two opposite workers fewer (the mean stays) is no news while within SHARE_COUNT
+    assert SHARE_COUNT * len(workers) >= 2
+    know.observe(3 * SHARE_PERIOD, (2 * SHARE_MOVE, 0.0, 0.0), workers[1:99])
+    assert st.puts == 2
+    know.observe(4 * SHARE_PERIOD, (2 * SHARE_MOVE, 0.0, 0.0), workers[:90])
+    assert st.puts == 3 and st.get("c1")[2] == 90
+    know.observe(5 * SHARE_PERIOD, (0.0, 0.0, 0.0), workers[:0])  # hears none: news
+    know.observe(6 * SHARE_PERIOD, (1.0, 0.0, 0.0), workers[:0])  # still none: not
+    assert st.puts == 4 and st.get("c1") == [0.0, 0.0, 0]
