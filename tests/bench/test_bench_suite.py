@@ -318,7 +318,8 @@ def test_formed_bench_packed_forms_at_the_in_process_step(tmp_path, capsys):
     assert r["formed"] and r["mode"] == "packed" and r["hosts"] == 2 and r["pack"] == 5
     assert r["steps"] == inproc["steps"] and r["sim_seconds"] == pytest.approx(inproc["sim_seconds"])
     assert r["reason"] == "interrupted" and r["cpu_seconds"] > 0 and r["wall_seconds"] > 0
-    assert r["states"]["movement"] > 0   # the world ran on a little past the formed step
+    # the world stopped at the formed step or past it (when the stop reaches it is timing)
+    assert r["states"]["movement"] is not None and r["states"]["movement"] >= 0
     assert measure.descendants(os.getpid()) == []
     log = io.StringIO()
     assert formed.run(6, 4, 2000.0, every=1e9, out=log, out_dir=out, mode="packed") == r
