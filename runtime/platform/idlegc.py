@@ -19,11 +19,11 @@ A due collection is also paced: a generation runs again only once the process ha
 its last collection's CPU time over :data:`BUDGET` since that collection ended (a
 generation that is not yet allowed gives way to the younger one). A swarm's steps make
 almost no cyclic garbage, but each step's live objects (inputs, commands, stigmergy
-entries) fill the young generation and are scanned, promoted and scanned again: a clover
-of 2,064 robots in one process spent a tenth of its CPU in collections that found nothing.
-The pace keeps the collector near :data:`BUDGET` of the CPU per generation, whatever the
-swarm's size; a script that does make cycles keeps them for at most a few of its
-collector's periods longer.
+entries) fill the young generation and are scanned, promoted and scanned again, in
+collections that find nothing (bench/README.md, "The collector paced"). The pace keeps the
+collector near :data:`BUDGET` of the CPU per generation, whatever the swarm's size; a
+script that does make cycles keeps them up to 1 / :data:`BUDGET` times a collection's cost
+(CPU time) longer.
 
 Collection timing never changes results (scripts see no finalizer order we depend on); the
 only cost is that garbage cycles live longer. :func:`paused` turns the automatic collector
