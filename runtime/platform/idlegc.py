@@ -88,9 +88,9 @@ class _Pace:
         self.end = [0.0, 0.0, 0.0]
         self.cost = [0.0, 0.0, 0.0]
 
-    def allows(self, gen: int, budget: float) -> bool:
-        """Whether ``gen``'s last collection's cost is ``budget`` of the CPU time since it."""
-        return time.process_time() - self.end[gen] >= self.cost[gen] / budget
+    def allows(self, gen: int, budget: float, now: float) -> bool:
+        """Whether ``gen``'s last collection's cost is ``budget`` of the CPU time to ``now``."""
+        return now - self.end[gen] >= self.cost[gen] / budget
 
     def collect(self, gen: int) -> None:
         start = time.process_time()
@@ -115,8 +115,9 @@ def collect_due(budget: float | None = BUDGET) -> int:
         return -1
     # CPython's order and comparisons; a generation not yet allowed gives way to the next due
     due = (2,) * (c2 > t2) + (1,) * (c1 > t1) + (0,)
+    now = time.process_time() if budget is not None else 0.0  # one clock read per call
     for gen in due:
-        if budget is None or _PACE.allows(gen, budget):
+        if budget is None or _PACE.allows(gen, budget, now):
             _PACE.collect(gen)
             return gen
     return -1
