@@ -12,8 +12,10 @@ hearing versions they hold, or re-send them on mismatches, is where a swarm's co
 robot-step grows with its size (bench/README.md, "Task allocation by consensus").
 The items sent are also split by the cause that queued them: a robot's own put, the relay
 of a version just merged, the answer to an older one, the echo check's resend, a digest
-repair sending the versions newer than the neighbour's clock or, when none is, the whole
-replica, and the answer to a query.
+repair sending the versions a fingerprinted digest lacks, or (a digest without
+fingerprints) the versions newer than the neighbour's clock or, when none is, the whole
+replica, and the answer to a query. Packets dropped as malformed are counted (there should
+be none).
 
 ``python -m bench.flood --from DIR [--warmup W] [--steps N]`` measures the same from the
 checkpoint in DIR (``world.checkpoint``: a run with ``checkpoint_every``, the grid's long
@@ -32,8 +34,8 @@ from collections import Counter
 from typing import Any
 
 HUB_COUNTERS = ("duplicates", "digest_mismatch", "summary_mismatch", "resends")
-CAUSES = ("own put", "relay", "answer", "echo resend", "repair: newer", "repair: whole replica",
-          "query answer")
+CAUSES = ("own put", "relay", "answer", "echo resend", "repair: missing", "repair: newer",
+          "repair: whole replica", "query answer")
 
 
 def run(workers: int, guides: int, warmup: int, steps: int) -> dict[str, Any]:
@@ -85,7 +87,8 @@ def measure(core: Any, hosts: dict, warmup: int, steps: int) -> dict[str, Any]:
     on = [False]
     S, H, O = stigmergy.Stigmergy, stigmergy.StigmergyHub, packet.Outbox
     saved = {(cls, name): getattr(cls, name) for cls, name in (
-        (S, "merge"), (S, "_local"), (S, "repair"), (H, "answer"), (H, "resend"),
+        (S, "merge"), (S, "_local"), (S, "repair"), (S, "repair_missing"), (H, "answer"),
+        (H, "resend"),
         (H, "on_queries"), (O, "build"), (O, "push"), (O, "relay"))}
 
     def caused(cls: type, name: str, what: str) -> None:
@@ -137,6 +140,7 @@ def measure(core: Any, hosts: dict, warmup: int, steps: int) -> dict[str, Any]:
 
     try:
         caused(S, "_local", "own put")
+        caused(S, "repair_missing", "repair: missing")
         caused(H, "answer", "answer")
         caused(H, "resend", "echo resend")
         caused(H, "on_queries", "query answer")
@@ -149,6 +153,7 @@ def measure(core: Any, hosts: dict, warmup: int, steps: int) -> dict[str, Any]:
         def totals() -> dict[str, int]:
             out = {k: sum(vm.hub.stats[k] for vm in vms) for k in HUB_COUNTERS}
             out["packets_in"] = sum(vm.stats["packets_in"] for vm in vms)
+            out["malformed"] = sum(vm.stats["malformed"] for vm in vms)
             return out
 
         before, c0 = totals(), time.process_time()
@@ -212,7 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"CPU {r['cpu_s']:.2f} s ({r['cpu_ms_per_robot_step']:.3f} ms per robot-step), packets "
           f"sent {r['packets_sent']:.0f} ({r['bytes_sent'] / 1024:.0f} KiB), received "
           f"{r['packets_in']:.0f}, duplicate items received {r['duplicates']:.0f}, digest / "
-          f"summary mismatches {r['digest_mismatch']:.0f} / {r['summary_mismatch']:.0f}")
+          f"summary mismatches {r['digest_mismatch']:.0f} / {r['summary_mismatch']:.0f}, "
+          f"malformed {r['malformed']:.0f}")
     print("guides' phases at the end:", ", ".join(f"{k} {v}" for k, v in r["phases"].items()))
     for sid, n in r["items_sent"].items():
         print(f"  items sent per step {n:9.1f}  stigmergy {sid}")

@@ -8,11 +8,14 @@ Wire format (version 1), a msgpack map; every field but ``v`` and ``s`` is optio
      "b": [[topic, value], ...],  # neighbour broadcasts
      "g": [[sid, rule, key, stamp, writer, base, dtime, raw], ...]   # stigmergy entries
      "z": [count, hash],          # summary of all stigmergy replicas (anti-entropy)
-     "d": [[sid, rule, count, hash, clock], ...],                     # stigmergy digests
+     "d": [[sid, rule, count, hash, clock(, salt, filter)], ...],    # stigmergy digests
      "q": [[sid, key], ...]}      # stigmergy queries (answered, never forwarded)
 
 ``raw`` is the entry's value as msgpack bytes (so relays forward it without re-encoding);
-``dtime`` is the deletion time (s) of a tombstone, nil for a live value.
+``dtime`` is the deletion time (s) of a tombstone, nil for a live value. A digest's optional
+``filter`` is a bit set of the versions held (a Bloom filter with one hash, salted by
+``salt``, a uint32), little-endian, a power of two from 8 to 8192 bytes long (see
+``stigmergy.Stigmergy.repair_missing``).
 
 The outbox keeps one bounded queue per traffic class (broadcast, stigmergy, swarm, barrier)
 and fills the packet round-robin between the classes, one item at a time, so no class can
@@ -245,10 +248,17 @@ def decode(data: bytes) -> dict[str, Any]:
     if d is not None:
         _check(isinstance(d, list), "'d' is not a list")
         for it in d:
-            _check(isinstance(it, list) and len(it) == 5 and isinstance(it[0], _KEY_TYPES)
+            _check(isinstance(it, list) and len(it) in (5, 7) and isinstance(it[0], _KEY_TYPES)
                    and (it[1] is None or isinstance(it[1], str))
                    and type(it[2]) is int and type(it[3]) is int and type(it[4]) is int,
                    "'d' item malformed")
+            if len(it) == 7:
+                _check(type(it[5]) is int and 0 <= it[5] < 2**32, "'d' salt not a uint32")
+                f = it[6]
+                _check(isinstance(f, bytes) and 8 <= len(f) <= 8192 and not len(f) & (len(f) - 1),
+                       "'d' filter not bytes of a power of two from 8 to 8192")
+                # (bits, int): once per process, shared by every receiver
+                it[6] = (8 * len(f), int.from_bytes(f, "little"))
     q = msg.get("q")
     if q is not None:
         _check(isinstance(q, list), "'q' is not a list")

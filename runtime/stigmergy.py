@@ -46,8 +46,17 @@ Semantics:
   built before our copy reached them: ``StigmergyHub.send``).
 - Anti-entropy: robots exchange small digests (entry count, hash and Lamport clock per
   replica, and a summary over all replicas) on a Trickle timer, between ``VMConfig.digest_period`` and
-  ``digest_period_max`` steps apart; on a mismatch both sides re-send their entries, so late
-  joiners and robots that lost packets still learn every key (see ``StigmergyHub``).
+  ``digest_period_max`` steps apart; on a mismatch both sides re-send what the other lacks, so
+  late joiners and robots that lost packets still learn every key (see ``StigmergyHub``). A
+  digest of a replica small enough (``StigmergyHub.filter_max`` entries) carries a filter of
+  the versions it holds (one bit per version in 16 or more bits per version, salted by the
+  sender's step over ``SALT_STEPS``, so neighbours share a salt and each robot keeps its
+  filter up to date as it stores): a neighbour sends the versions whose bits are clear, the
+  ones its sender lacks. A version whose bit another one set is hidden from that
+  neighbour's digests until the salt changes, ``SALT_STEPS`` steps at most (about one
+  version in 16 of those it lacks; the flood and the echo check still send it). A digest without a filter
+  (a larger replica) gets the versions stamped above its clock, or, if there are none, the
+  whole replica at most once per ``digest_period`` steps.
 - ``get`` of an unknown key asks the neighbours, then again after ``VMConfig.query_backoff``
   steps and at doubling intervals; a query is answered by robots holding the key and never
   forwarded.
@@ -65,16 +74,42 @@ from collections import deque
 from typing import Any, Callable, Iterator
 
 from runtime.merge import LWW, Entry, Key, MergeFn, Rule, make_rule, version_hash
-from runtime.packet import Items, Outbox, pack
+from runtime.packet import HEADER_RESERVE, Items, Outbox, pack
 from runtime.trickle import Trickle
 
 __all__ = ["Entry", "Stigmergy", "StigmergyHub"]
 
 ECHO_ROUNDS = 2   # resends of a version that too few neighbours echoed
+SALT_STEPS = 16   # a digest filter's salt is the sender's step over this: robots share it
+_M64 = 0xFFFFFFFFFFFFFFFF
+
+
+def filter_mix(salt: int) -> int:
+    """The 64-bit value a digest's salt xors into every version hash it filters."""
+    return (salt * 0x9E3779B97F4A7C15 + 0x632BE59BD9B4E019) & _M64
+
+
+def filter_bit(h: int, mix: int, bits: int) -> int:
+    """A version's bit in a digest's filter of ``bits`` bits (a power of two <= 2**16): the
+    top bits of its mixed 64-bit hash."""
+    return ((((h ^ mix) * 0x2545F4914F6CDD1D) & _M64) >> 48) & (bits - 1)
+
+
+def filter_bits(count: int) -> int:
+    """The bits of a digest's filter of ``count`` versions: a power of two, 16 a version at
+    least (one version in about 16 shares its bit with another), 64 at least."""
+    bits = 64
+    while bits < 16 * count:
+        bits <<= 1
+    return bits
 
 
 class Stigmergy:
     """This robot's replica of one virtual stigmergy (see the module docs)."""
+
+    # [salt, bits, filter, keys by bit], see _filtered(), kept up to date by _store; a class
+    # default, so a replica unpickled from a checkpoint written before it existed has it too
+    _filter: list | None = None
 
     def __init__(self, hub: "StigmergyHub", sid: Key, rule: Rule, cls: str) -> None:
         self._hub = hub
@@ -184,6 +219,8 @@ class Stigmergy:
         e.hash = version_hash(e)
         self.digest_hash ^= e.hash
         self.live += e.dtime is None
+        if self._filter is not None:
+            self._refilter(key, cur, e)
 
     def merge(self, key: Key, stamp: int, writer: int, base: int, dtime: float | None,
               raw: bytes) -> bool:
@@ -227,6 +264,75 @@ class Stigmergy:
                 hub.on_error()
         return True
 
+    def repair_missing(self, salt: int, theirs: tuple[int, int], step: int) -> None:
+        """A neighbour's digest differs and carries its filter ``theirs`` (bits, bit set;
+        salted with ``salt``): send the versions whose bits are clear, which it lacks. Of a
+        replica this robot only relays, only the versions it is chosen for, as in
+        :meth:`repair`."""
+        bits, their_set = theirs
+        mine, by_bit = self._filtered(salt, bits)
+        missing = mine & ~their_set
+        if not missing:
+            return
+        hub = self._hub
+        send = hub.send
+        chosen = None if self.opened else hub.chosen
+        entries = self.entries
+        recent = hub.step - 1
+        while missing:
+            low = missing & -missing
+            missing ^= low
+            for k in by_bit[low.bit_length() - 1]:
+                e = entries[k]
+                # queued in this step or the last: on its way (send() would not queue it)
+                if e.sent < recent and (chosen is None or chosen(e, step)):
+                    send(self, k, e)
+
+    def _filtered(self, salt: int, bits: int) -> tuple[int, dict[int, list[Key]]]:
+        """The filter of the versions held (a ``bits``-bit set under ``salt``) and the keys
+        of each bit. Kept while the salt (the sender's step over ``SALT_STEPS``) and the
+        size hold: a store updates it (:meth:`_refilter`)."""
+        c = self._filter
+        if c is not None and c[0] == salt and c[1] == bits:
+            return c[2], c[3]
+        mix = filter_mix(salt)
+        by_bit: dict[int, list[Key]] = {}
+        for k, e in self.entries.items():
+            i = filter_bit(e.hash, mix, bits)
+            keys = by_bit.get(i)
+            if keys is None:
+                by_bit[i] = [k]
+            else:
+                keys.append(k)   # two versions held share a bit
+        mine = 0
+        for i in by_bit:
+            mine |= 1 << i
+        self._filter = [salt, bits, mine, by_bit, mix]
+        return mine, by_bit
+
+    def _refilter(self, key: Key, old: Entry | None, new: Entry) -> None:
+        """Version ``new`` of ``key`` replaced ``old`` (None: a new key): update the filter."""
+        c = self._filter
+        bits = c[1]
+        if old is None and filter_bits(len(self.entries)) != bits:
+            self._filter = None   # the filter's size changed: rebuilt when next asked
+            return
+        mix, by_bit = c[4], c[3]
+        if old is not None:
+            i = filter_bit(old.hash, mix, bits)
+            keys = by_bit[i]
+            keys.remove(key)
+            if not keys:
+                del by_bit[i]
+                c[2] &= ~(1 << i)
+        i = filter_bit(new.hash, mix, bits)
+        keys = by_bit.get(i)
+        if keys is None:
+            by_bit[i] = [key]
+            c[2] |= 1 << i
+        else:
+            keys.append(key)
+
     def repair(self, their_clock: int, step: int, period: int) -> None:
         """A neighbour's digest differs: send what it cannot have seen (stamps above its
         clock); if that is nothing, re-send every entry, at most once per ``period`` steps.
@@ -259,6 +365,8 @@ class Stigmergy:
             return  # no tombstone: nothing to scan (a swarm's replicas hold O(guides) keys)
         dead = [k for k, e in self.entries.items() if e.dtime is not None and now - e.dtime > ttl]
         held = self._hub.held
+        if dead:
+            self._filter = None
         for k in dead:
             e = self.entries.pop(k)
             self.digest_hash ^= e.hash
@@ -274,9 +382,16 @@ class Stigmergy:
             self._part = int.from_bytes(hashlib.blake2b(b, digest_size=8).digest(), "little")
         return self._part
 
-    def digest(self) -> bytes:
-        """``[sid, rule, count, hash, clock]`` as sent in the packet's "d" field."""
-        return pack([self.id, self.rule.name, len(self.entries), self.digest_hash, self.clock])
+    def digest(self, salt: int | None = None) -> bytes:
+        """``[sid, rule, count, hash, clock]`` as sent in the packet's "d" field; with a
+        ``salt``, followed by it and the filter of the versions held (see
+        :meth:`repair_missing`)."""
+        head = [self.id, self.rule.name, len(self.entries), self.digest_hash, self.clock]
+        if salt is None:
+            return pack(head)
+        bits = filter_bits(len(self.entries))
+        mine, _ = self._filtered(salt, bits)
+        return pack(head + [salt, mine.to_bytes(bits // 8, "little")])
 
     def snapshot(self) -> dict:
         return {"rule": self.rule.name or ("custom" if self.rule.fn else "lww"),
@@ -294,7 +409,8 @@ class StigmergyHub:
     of non-empty replicas and a hash over their digests). When the timer fires the robot
     sends the summary and the digests of up to ``digest_max`` replicas (rotating). A
     neighbour whose summary differs restarts its timer and answers with its own digests; a
-    per-replica digest that differs makes both sides re-send that replica's entries. A robot
+    per-replica digest that differs makes both sides re-send what the other lacks (told by
+    the digest's filter when the replica has at most ``filter_max`` entries). A robot
     holding nothing takes part too (its summary is empty), so a late joiner is noticed even
     where its neighbours' timers are suppressed by their other neighbours.
     """
@@ -343,6 +459,15 @@ class StigmergyHub:
         self.answered: dict[int, set[tuple]] = {}
         self.stats = {"merges": 0, "duplicates": 0, "digest_mismatch": 0,
                       "summary_mismatch": 0, "queries": 0, "resends": 0}
+
+    @property
+    def filter_max(self) -> int:
+        """Entries of the largest replica whose digest carries a filter: one of at most a
+        quarter of a packet (:func:`filter_bits`)."""
+        room = (self.outbox.budget - HEADER_RESERVE) // 4 * 8   # bits
+        if room < 64:
+            return 0
+        return (1 << (room.bit_length() - 1)) // 16   # the largest power of two that fits
 
     # -- replicas --
 
@@ -581,21 +706,31 @@ class StigmergyHub:
                 self._send_digest(s)
 
     def on_digests(self, items: list[list]) -> None:
-        for sid, rule, count, h, clock in items:
+        for it in items:
+            sid, rule, count, h, clock = it[0], it[1], it[2], it[3], it[4]
             s = self.stigs.get(sid)
             if s is None:
                 s = self._replica(sid, rule)
             if len(s.entries) == count and s.digest_hash == h:
                 continue
             self.stats["digest_mismatch"] += 1
-            s.repair(clock, self.step, self.digest_period)
+            if len(it) == 7:   # with a filter (decoded to (bits, int) by packet.decode)
+                s.repair_missing(it[5], it[6], self.step)
+            else:
+                s.repair(clock, self.step, self.digest_period)
             self._send_digest(s)  # so the other side re-sends what we lack
+
+    def digest(self, s: Stigmergy) -> bytes:
+        """``s``'s digest as this robot sends it (with a filter if ``s`` is small)."""
+        if len(s.entries) <= self.filter_max:
+            return s.digest((self.step // SALT_STEPS) & 0xFFFFFFFF)
+        return s.digest()
 
     def _send_digest(self, s: Stigmergy) -> None:
         """Queue ``s``'s digest, at most once per ``digest_period`` steps."""
         if self.step - self._digest_sent.get(s.id, -(10**9)) >= self.digest_period:
             self._digest_sent[s.id] = self.step
-            self.outbox.relay(s.cls, ("d", s.id), "d", s.digest())
+            self.outbox.relay(s.cls, ("d", s.id), "d", self.digest(s))
 
     def on_queries(self, items: list[list]) -> None:
         for sid, key in items:
@@ -661,7 +796,7 @@ class StigmergyHub:
             for i in range(n):
                 s = live[(first + i) % len(live)]
                 self._digest_sent[s.id] = step
-                self.outbox.relay(s.cls, ("d", s.id), "d", s.digest())
+                self.outbox.relay(s.cls, ("d", s.id), "d", self.digest(s))
 
     def snapshot(self) -> dict:
         return {str(sid): s.snapshot() for sid, s in self.stigs.items()}

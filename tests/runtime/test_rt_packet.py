@@ -53,6 +53,13 @@ def test_oversize_in_step_is_reported_as_that_robots_error():
     pack({"v": 1, "s": 1, "g": [[1, None, "k", 0, 1, 0, None, b"\x01"]]}),   # stamp 0
     pack({"v": 1, "s": 1, "g": [[1, None, "k", 1, 1, 0, None, 5]]}),         # raw not bytes
     pack({"v": 1, "s": 1, "d": [[1, None, "x", 0]]}),
+    pack({"v": 1, "s": 1, "d": [[1, None, 2, 0, 3, 7]]}),                      # 6 fields
+    pack({"v": 1, "s": 1, "d": [[1, None, 2, 0, 3, 7, b"\x00" * 12]]}),   # filter: 12 bytes
+    pack({"v": 1, "s": 1, "d": [[1, None, 2, 0, 3, 7, b"\x00" * 4]]}),    # 4 bytes
+    pack({"v": 1, "s": 1, "d": [[1, None, 2, 0, 3, 7, b"\x00" * 16384]]}),  # 16 KiB
+    pack({"v": 1, "s": 1, "d": [[1, None, 2, 0, 3, -1, b"\x00" * 8]]}),   # salt < 0
+    pack({"v": 1, "s": 1, "d": [[1, None, 2, 0, 3, 2**32, b"\x00" * 8]]}),  # salt > uint32
+    pack({"v": 1, "s": 1, "d": [[1, None, 2, 0, 3, 7, [1, 2]]]}),          # not bytes
     pack({"v": 1, "s": 1, "w": ["a"]}),
     b"",
 ])

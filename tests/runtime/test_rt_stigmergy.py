@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from runtime import VMConfig
-from runtime.packet import decode, encode, pack
+from runtime.packet import decode, encode, pack, unpack
 
 from rt_helpers import FnScript, line, lone_vm, make_swarm, tick
 
@@ -259,3 +259,68 @@ def test_an_entry_not_yet_read_keeps_its_value_through_a_pickle():
     assert [e.value for e in back] == [{"a": [1, 2]}, 5, None]
     assert [(e.key, e.stamp, e.writer, e.dtime, e.raw) for e in back] == \
         [(e.key, e.stamp, e.writer, e.dtime, e.raw) for e in (fresh, read, tomb)]
+
+
+def _two_replicas():
+    """Robot 0 holds k0..k9 (stamps 1..10); robot 1 holds k0..k8 and, from robot 7, a key
+    stamped 50: its clock is ahead of every stamp robot 0 holds, yet it lacks k9."""
+    a, b = lone_vm(0, VMConfig(echo_delay=0)), lone_vm(1, VMConfig(echo_delay=0))
+    sa = a.robot.stigmergy(1)
+    for k in range(10):
+        sa.put(f"k{k}", k)
+    b.hub.on_entries([[1, None, key, e.stamp, e.writer, e.base, None, e.raw]
+                      for key, e in sa.entries.items() if key != "k9"]
+                     + [[1, None, "far", 50, 7, 0, None, pack(0)]])
+    for vm in (a, b):
+        vm.outbox.queues["stigmergy"].items.clear()
+    return a, b
+
+
+def _sent_keys(vm) -> list:
+    return [key[2] for key in vm.outbox.queues["stigmergy"].items if key[0] == "g"]
+
+
+def test_a_digest_with_a_filter_gets_exactly_the_versions_its_sender_lacks():
+    a, b = _two_replicas()
+    b.hub.step = 3
+    d = decode(encode(1, d=[unpack(b.hub.digest(b.hub.stigs[1]))]))["d"]
+    assert len(d[0]) == 7 and d[0][6][0] == 256    # 10 versions: a filter of 256 bits
+    a.hub.step = 4
+    a.hub.on_digests(d)
+    assert _sent_keys(a) == ["k9"]                 # not the whole replica
+    # the same digest without its filter: nothing is stamped above robot 1's clock, so
+    # robot 0 falls back to re-sending its whole replica
+    a2, b2 = _two_replicas()
+    a2.hub.step = 4
+    a2.hub.on_digests([d[0][:5]])
+    assert sorted(_sent_keys(a2)) == sorted(f"k{k}" for k in range(10))
+
+
+def test_a_filter_collision_hides_a_version_for_one_salt_only():
+    from runtime.stigmergy import filter_bit, filter_mix
+    a, b = _two_replicas()
+    missing = a.hub.stigs[1].entries["k9"].hash
+    others = [e.hash for e in b.hub.stigs[1].entries.values()]
+
+    def filt(salt):
+        mix = filter_mix(salt)
+        return sum({1 << filter_bit(h, mix, 256) for h in others})
+    salt = next(s for s in range(1 << 16)         # a salt under which k9's bit is set
+                if filt(s) >> filter_bit(missing, filter_mix(s), 256) & 1)
+    for s, expect in ((salt, []), (salt + 1, ["k9"])):
+        a.outbox.queues["stigmergy"].items.clear()
+        a.hub.step += 2                            # past send()'s two-step dedup
+        a.hub.stigs[1].repair_missing(s, (256, filt(s)), a.hub.step)
+        assert _sent_keys(a) == expect
+
+
+def test_only_a_small_replica_s_digest_carries_a_filter():
+    vm = lone_vm(0, VMConfig(packet_budget=4096))
+    assert vm.hub.filter_max == 256                # 4096-bit filters: a quarter packet
+    s = vm.robot.stigmergy(1)
+    for k in range(257):
+        s.put(k, k)
+        if k in (0, 255, 256):
+            d = unpack(vm.hub.digest(s))
+            assert len(d) == (7 if k < 256 else 5) and (k == 256 or
+                                                        len(d[6]) * 8 == max(64, 16 * (k + 1)))
