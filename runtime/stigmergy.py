@@ -706,18 +706,18 @@ class StigmergyHub:
                 self._send_digest(s)
 
     def on_digests(self, items: list[list]) -> None:
-        for it in items:
-            sid, rule, count, h, clock = it[0], it[1], it[2], it[3], it[4]
-            s = self.stigs.get(sid)
+        stigs = self.stigs
+        for it in items:   # [sid, rule, count, hash, clock(, salt, filter)]
+            s = stigs.get(it[0])
             if s is None:
-                s = self._replica(sid, rule)
-            if len(s.entries) == count and s.digest_hash == h:
-                continue
+                s = self._replica(it[0], it[1])
+            if s.digest_hash == it[3] and len(s.entries) == it[2]:
+                continue   # the common case: the neighbour agrees
             self.stats["digest_mismatch"] += 1
             if len(it) == 7:   # with a filter (decoded to (bits, int) by packet.decode)
                 s.repair_missing(it[5], it[6], self.step)
             else:
-                s.repair(clock, self.step, self.digest_period)
+                s.repair(it[4], self.step, self.digest_period)
             self._send_digest(s)  # so the other side re-sends what we lack
 
     def digest(self, s: Stigmergy) -> bytes:
