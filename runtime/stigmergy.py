@@ -54,9 +54,9 @@ Semantics:
   filter up to date as it stores): a neighbour sends the versions whose bits are clear, the
   ones its sender lacks. A version whose bit another one set is hidden from that
   neighbour's digests until the salt changes, ``SALT_STEPS`` steps at most (about one
-  version in 16 of those it lacks; the flood and the echo check still send it). A digest without a filter
-  (a larger replica) gets the versions stamped above its clock, or, if there are none, the
-  whole replica at most once per ``digest_period`` steps.
+  version in 16 of those it lacks; the flood and the echo check still send it). A digest
+  without a filter (a larger replica) gets the versions stamped above its clock, or, if there
+  are none, the whole replica at most once per ``digest_period`` steps.
 - ``get`` of an unknown key asks the neighbours, then again after ``VMConfig.query_backoff``
   steps and at doubling intervals; a query is answered by robots holding the key and never
   forwarded.
@@ -107,8 +107,8 @@ def filter_bits(count: int) -> int:
 class Stigmergy:
     """This robot's replica of one virtual stigmergy (see the module docs)."""
 
-    # [salt, bits, filter, keys by bit], see _filtered(), kept up to date by _store; a class
-    # default, so a replica unpickled from a checkpoint written before it existed has it too
+    # [salt, bits, filter, keys by bit, the salt's mix], see _filtered(), kept up to date by
+    # _store; a class default, so a replica unpickled from an older checkpoint has it too
     _filter: list | None = None
 
     def __init__(self, hub: "StigmergyHub", sid: Key, rule: Rule, cls: str) -> None:
