@@ -41,6 +41,10 @@ class CentroidKnowledge:
     guides share their observations only while :meth:`observe` is asked to (``share``).
     """
 
+    # the last put: mean x, y (m) and count; a class default, so a guide unpickled from an
+    # older checkpoint has it too
+    shared: tuple[float, float, int] | None = None
+
     def __init__(self, mode: str, hint: Sequence[float], me: int, guides: Sequence[int],
                  stig: Any | None) -> None:
         self.mode = mode
@@ -48,7 +52,6 @@ class CentroidKnowledge:
         self.me = me
         self.guides = list(guides)
         self.stig = stig
-        self.shared: tuple[float, float, int] | None = None  # the last put: mean x, y, count
 
     def reset(self, hint: Sequence[float]) -> None:
         """A new stage: the centroid is expected at ``hint``."""
@@ -66,7 +69,7 @@ class CentroidKnowledge:
             w = heard_workers_world(pose, wxy)
             value = [round(float(w[:, 0].sum()), 3), round(float(w[:, 1].sum()), 3), len(w)]
             mean = (value[0] / len(w), value[1] / len(w), len(w))
-        last = getattr(self, "shared", None)  # None in a checkpoint of older code
+        last = self.shared
         if last is not None and (abs(mean[2] - last[2]) <= SHARE_COUNT * last[2]
                                  and math.hypot(mean[0] - last[0], mean[1] - last[1]) <= SHARE_MOVE):
             return

@@ -12,8 +12,8 @@ hearing versions they hold, or re-send them on mismatches, is where a swarm's co
 robot-step grows with its size (bench/README.md, "Task allocation by consensus").
 The items sent are also split by the cause that queued them: a robot's own put, the relay
 of a version just merged, the answer to an older one, the echo check's resend, a digest
-repair sending the versions a fingerprinted digest lacks, or (a digest without
-fingerprints) the versions newer than the neighbour's clock or, when none is, the whole
+repair sending the versions a digest's filter says its sender lacks, or (a digest without
+a filter) the versions newer than the neighbour's clock or, when none is, the whole
 replica, and the answer to a query. Packets dropped as malformed are counted (there should
 be none).
 

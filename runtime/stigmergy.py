@@ -98,18 +98,54 @@ def filter_bit(h: int, mix: int, bits: int) -> int:
 def filter_bits(count: int) -> int:
     """The bits of a digest's filter of ``count`` versions: a power of two, 16 a version at
     least (one version in about 16 shares its bit with another), 64 at least."""
-    bits = 64
-    while bits < 16 * count:
-        bits <<= 1
-    return bits
+    return max(64, 1 << (16 * count - 1).bit_length())
+
+
+class _Filter:
+    """A replica's filter under one salt and size: the bit set, and the keys of each bit."""
+
+    __slots__ = ("salt", "bits", "mix", "set", "keys")
+
+    def __init__(self, salt: int, bits: int, entries: dict[Key, Entry]) -> None:
+        self.salt, self.bits, self.mix = salt, bits, filter_mix(salt)
+        self.set = 0
+        self.keys: dict[int, list[Key]] = {}
+        for k, e in entries.items():
+            self.add(k, e)
+
+    def add(self, key: Key, e: Entry) -> None:
+        i = filter_bit(e.hash, self.mix, self.bits)
+        keys = self.keys.get(i)
+        if keys is None:
+            self.keys[i] = [key]
+            self.set |= 1 << i
+        else:
+            keys.append(key)   # two versions held share a bit
+
+    def remove(self, key: Key, e: Entry) -> None:
+        i = filter_bit(e.hash, self.mix, self.bits)
+        keys = self.keys[i]
+        keys.remove(key)
+        if not keys:
+            del self.keys[i]
+            self.set &= ~(1 << i)
 
 
 class Stigmergy:
     """This robot's replica of one virtual stigmergy (see the module docs)."""
 
-    # [salt, bits, filter, keys by bit, the salt's mix], see _filtered(), kept up to date by
-    # _store; a class default, so a replica unpickled from an older checkpoint has it too
-    _filter: list | None = None
+    # see _filtered(), kept up to date by _store; a class default, so a replica unpickled
+    # from an older checkpoint has it too
+    _filter: _Filter | None = None
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state.pop("_filter", None)   # a cache: rebuilt when next asked
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.__dict__.pop("_filter", None)   # a checkpoint's of older code is another shape
 
     def __init__(self, hub: "StigmergyHub", sid: Key, rule: Rule, cls: str) -> None:
         self._hub = hub
@@ -219,8 +255,14 @@ class Stigmergy:
         e.hash = version_hash(e)
         self.digest_hash ^= e.hash
         self.live += e.dtime is None
-        if self._filter is not None:
-            self._refilter(key, cur, e)
+        f = self._filter
+        if f is not None:
+            if cur is None and filter_bits(len(self.entries)) != f.bits:
+                self._filter = None   # a new key changed the filter's size: rebuilt when asked
+            else:
+                if cur is not None:
+                    f.remove(key, cur)
+                f.add(key, e)
 
     def merge(self, key: Key, stamp: int, writer: int, base: int, dtime: float | None,
               raw: bytes) -> bool:
@@ -270,10 +312,11 @@ class Stigmergy:
         replica this robot only relays, only the versions it is chosen for, as in
         :meth:`repair`."""
         bits, their_set = theirs
-        mine, by_bit = self._filtered(salt, bits)
-        missing = mine & ~their_set
+        f = self._filtered(salt, bits)
+        missing = f.set & ~their_set
         if not missing:
             return
+        by_bit = f.keys
         hub = self._hub
         send = hub.send
         chosen = None if self.opened else hub.chosen
@@ -288,50 +331,13 @@ class Stigmergy:
                 if e.sent < recent and (chosen is None or chosen(e, step)):
                     send(self, k, e)
 
-    def _filtered(self, salt: int, bits: int) -> tuple[int, dict[int, list[Key]]]:
-        """The filter of the versions held (a ``bits``-bit set under ``salt``) and the keys
-        of each bit. Kept while the salt (the sender's step over ``SALT_STEPS``) and the
-        size hold: a store updates it (:meth:`_refilter`)."""
-        c = self._filter
-        if c is not None and c[0] == salt and c[1] == bits:
-            return c[2], c[3]
-        mix = filter_mix(salt)
-        by_bit: dict[int, list[Key]] = {}
-        for k, e in self.entries.items():
-            i = filter_bit(e.hash, mix, bits)
-            keys = by_bit.get(i)
-            if keys is None:
-                by_bit[i] = [k]
-            else:
-                keys.append(k)   # two versions held share a bit
-        mine = 0
-        for i in by_bit:
-            mine |= 1 << i
-        self._filter = [salt, bits, mine, by_bit, mix]
-        return mine, by_bit
-
-    def _refilter(self, key: Key, old: Entry | None, new: Entry) -> None:
-        """Version ``new`` of ``key`` replaced ``old`` (None: a new key): update the filter."""
-        c = self._filter
-        bits = c[1]
-        if old is None and filter_bits(len(self.entries)) != bits:
-            self._filter = None   # the filter's size changed: rebuilt when next asked
-            return
-        mix, by_bit = c[4], c[3]
-        if old is not None:
-            i = filter_bit(old.hash, mix, bits)
-            keys = by_bit[i]
-            keys.remove(key)
-            if not keys:
-                del by_bit[i]
-                c[2] &= ~(1 << i)
-        i = filter_bit(new.hash, mix, bits)
-        keys = by_bit.get(i)
-        if keys is None:
-            by_bit[i] = [key]
-            c[2] |= 1 << i
-        else:
-            keys.append(key)
+    def _filtered(self, salt: int, bits: int) -> _Filter:
+        """The filter of the versions held, a ``bits``-bit set under ``salt``. Kept while the
+        salt (the sender's step over ``SALT_STEPS``) and the size hold: a store updates it."""
+        f = self._filter
+        if f is None or f.salt != salt or f.bits != bits:
+            f = self._filter = _Filter(salt, bits, self.entries)
+        return f
 
     def repair(self, their_clock: int, step: int, period: int) -> None:
         """A neighbour's digest differs: send what it cannot have seen (stamps above its
@@ -390,8 +396,7 @@ class Stigmergy:
         if salt is None:
             return pack(head)
         bits = filter_bits(len(self.entries))
-        mine, _ = self._filtered(salt, bits)
-        return pack(head + [salt, mine.to_bytes(bits // 8, "little")])
+        return pack(head + [salt, self._filtered(salt, bits).set.to_bytes(bits // 8, "little")])
 
     def snapshot(self) -> dict:
         return {"rule": self.rule.name or ("custom" if self.rule.fn else "lww"),

@@ -105,8 +105,8 @@ def test_a_loser_heard_again_is_answered_without_the_rule():
 def test_a_new_replica_floods_without_a_repair_storm():
     # 36 robots on a grid, Trickle at its fastest: while a new replica floods, the digests
     # of robots it has not reached yet mismatch everywhere; answering those with the entries
-    # just sent used to resend the replica (6879 bytes here; then 5304; 6032 now that each of
-    # the 56 digests lists its 10 versions' fingerprints, 13 bytes more)
+    # just sent used to resend the replica (6879 bytes here, digests without filters; then
+    # 5304; 6368 now that the 56 digests carry filters of the versions held, 1064 bytes)
     xy = [((i % 6) * 0.8, (i // 6) * 0.8) for i in range(36)]
     # (every robot relays at once here: with relay_fanout the robots that leave the relay to
     # their echo check answer these digests instead, which is test_rt_fanout's subject)

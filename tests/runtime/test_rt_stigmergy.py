@@ -324,3 +324,24 @@ def test_only_a_small_replica_s_digest_carries_a_filter():
             d = unpack(vm.hub.digest(s))
             assert len(d) == (7 if k < 256 else 5) and (k == 256 or
                                                         len(d[6]) * 8 == max(64, 16 * (k + 1)))
+
+
+def test_a_replica_pickles_without_its_filter_and_loads_one_of_older_code():
+    import pickle
+    a, b = _two_replicas()
+    s = a.hub.stigs[1]
+    d = decode(encode(1, d=[unpack(b.hub.digest(b.hub.stigs[1]))]))["d"]
+    a.hub.step = 4
+    a.hub.on_digests(d)                            # builds s's filter
+    assert s._filter is not None
+    assert "_filter" not in s.__getstate__()
+    back = pickle.loads(pickle.dumps(a.hub))       # the hub and its replicas, as a checkpoint
+    r = back.stigs[1]
+    assert r._filter is None
+    # what a replica in a checkpoint of older code holds: a filter of another shape
+    r.__setstate__({**r.__dict__, "_filter": [0, 256, 0, {}, 0]})
+    assert r._filter is None
+    back.outbox.queues["stigmergy"].items.clear()
+    back.step = 10                                 # past send()'s two-step dedup
+    back.on_digests(d)                             # the filter rebuilt: k9 again, alone
+    assert _sent_keys(back) == ["k9"]
