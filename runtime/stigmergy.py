@@ -54,7 +54,11 @@ Semantics:
   filter up to date as it stores): a neighbour sends the versions whose bits are clear, the
   ones its sender lacks. A version whose bit another one set is hidden from that
   neighbour's digests until the salt changes, ``SALT_STEPS`` steps at most (about one
-  version in 16 of those it lacks; the flood and the echo check still send it). A digest
+  version in 16 of those it lacks; the flood and the echo check still send it). A robot
+  answers a differing digest with its own (so the sender re-sends what this robot lacks)
+  only if the sender may hold a version it lacks (its count exceeds the versions of ours
+  its filter holds), and then only if drawn, about ``relay_fanout`` robots of the
+  neighbourhood in a step: what the sender re-sends reaches them all. A digest
   without a filter (a larger replica) gets the versions stamped above its clock, or, if there
   are none, the whole replica at most once per ``digest_period`` steps.
 - ``get`` of an unknown key asks the neighbours, then again after ``VMConfig.query_backoff``
@@ -306,30 +310,34 @@ class Stigmergy:
                 hub.on_error()
         return True
 
-    def repair_missing(self, salt: int, theirs: tuple[int, int], step: int) -> None:
+    def repair_missing(self, salt: int, theirs: tuple[int, int], step: int) -> int:
         """A neighbour's digest differs and carries its filter ``theirs`` (bits, bit set;
         salted with ``salt``): send the versions whose bits are clear, which it lacks. Of a
         replica this robot only relays, only the versions it is chosen for, as in
-        :meth:`repair`."""
+        :meth:`repair`. Returns how many versions held here it lacks (sent or not)."""
         bits, their_set = theirs
         f = self._filtered(salt, bits)
         missing = f.set & ~their_set
         if not missing:
-            return
+            return 0
         by_bit = f.keys
         hub = self._hub
         send = hub.send
         chosen = None if self.opened else hub.chosen
         entries = self.entries
         recent = hub.step - 1
+        lacked = 0
         while missing:
             low = missing & -missing
             missing ^= low
-            for k in by_bit[low.bit_length() - 1]:
+            keys = by_bit[low.bit_length() - 1]
+            lacked += len(keys)
+            for k in keys:
                 e = entries[k]
                 # queued in this step or the last: on its way (send() would not queue it)
                 if e.sent < recent and (chosen is None or chosen(e, step)):
                     send(self, k, e)
+        return lacked
 
     def _filtered(self, salt: int, bits: int) -> _Filter:
         """The filter of the versions held, a ``bits``-bit set under ``salt``. Kept while the
@@ -415,7 +423,9 @@ class StigmergyHub:
     sends the summary and the digests of up to ``digest_max`` replicas (rotating). A
     neighbour whose summary differs restarts its timer and answers with its own digests; a
     per-replica digest that differs makes both sides re-send what the other lacks (told by
-    the digest's filter when the replica has at most ``filter_max`` entries). A robot
+    the digest's filter when the replica has at most ``filter_max`` entries; the answering
+    digest comes from a few drawn robots of the neighbourhood, and with a filter only when
+    the sender holds something the receiver lacks). A robot
     holding nothing takes part too (its summary is empty), so a late joiner is noticed even
     where its neighbours' timers are suppressed by their other neighbours.
     """
@@ -531,11 +541,16 @@ class StigmergyHub:
         """Whether this robot is among the about ``relay_fanout`` of its neighbourhood that
         relay and answer with version ``e`` of a replica they never opened (a hash of the
         version and the robot id against the neighbour count)."""
+        return self._drawn(e.hash ^ salt)
+
+    def _drawn(self, h: int) -> bool:
+        """Whether this robot is among the about ``relay_fanout`` of its neighbourhood drawn
+        for the 64-bit value ``h`` (every neighbour draws the same ``h`` against its own id)."""
         fan = self.relay_fanout
         n = self._nbr_count
         if not fan or n <= fan:
             return True
-        mix = ((e.hash ^ self._salt ^ salt) * 0x2545F4914F6CDD1D) & 0xFFFFFFFFFFFFFFFF
+        mix = ((h ^ self._salt) * 0x2545F4914F6CDD1D) & 0xFFFFFFFFFFFFFFFF
         return (mix >> 32) % n < fan
 
     def relays_now(self, s: Stigmergy, key: Key, e: Entry) -> bool:
@@ -720,10 +735,20 @@ class StigmergyHub:
                 continue   # the common case: the neighbour agrees
             self.stats["digest_mismatch"] += 1
             if len(it) == 7:   # with a filter (decoded to (bits, int) by packet.decode)
-                s.repair_missing(it[5], it[6], self.step)
+                lacked = s.repair_missing(it[5], it[6], self.step)
+                # It holds it[2] versions, of which at most len - lacked are ours: no more
+                # than that and it holds nothing we lack (unless one of ours it lacks shares
+                # a bit with one of its own: the next salt tells), so no digest is owed.
+                if it[2] <= len(s.entries) - lacked:
+                    continue
             else:
                 s.repair(it[4], self.step, self.digest_period)
-            self._send_digest(s)  # so the other side re-sends what we lack
+            # So the other side re-sends what we lack: the neighbourhood heard the same
+            # digest, and the versions re-sent reach all of it, so about relay_fanout of
+            # it answer, drawn anew each step (a robot alone in lacking is drawn in turn,
+            # and its own timer's digests ask too).
+            if self._drawn(it[3] ^ (self.step * 0x9E3779B97F4A7C15)):
+                self._send_digest(s)
 
     def digest(self, s: Stigmergy) -> bytes:
         """``s``'s digest as this robot sends it (with a filter if ``s`` is small)."""

@@ -50,7 +50,8 @@ class VMConfig:
     echo_delay: int = 2              # steps before resending a version too few echoed; 0 = off
     relay_fanout: int = 4            # robots per neighbourhood that relay a new version of a
     #                                  stigmergy they never opened at once (the others relay it
-    #                                  at the echo check if too few echoed it); 0 = all do
+    #                                  at the echo check if too few echoed it), and that answer
+    #                                  a differing digest with their own; 0 = all do
     swarm_period: int = 20           # steps between swarm membership gossips
     swarm_max_age: int = 60          # steps before a silent neighbour's swarm list expires
     query_backoff: int = 50          # steps between queries of one unknown key; 0 = never

@@ -345,3 +345,57 @@ def test_a_replica_pickles_without_its_filter_and_loads_one_of_older_code():
     back.step = 10                                 # past send()'s two-step dedup
     back.on_digests(d)                             # the filter rebuilt: k9 again, alone
     assert _sent_keys(back) == ["k9"]
+
+
+def _digest_of(vm, step: int) -> list:
+    vm.hub.step = step
+    return decode(encode(vm.id, d=[unpack(vm.hub.digest(vm.hub.stigs[1]))]))["d"]
+
+
+def _asked(vm) -> bool:
+    """Whether ``vm`` queued its own digest of stigmergy 1 (to be re-sent what it lacks)."""
+    return ("d", 1) in vm.outbox.queues["stigmergy"].items
+
+
+def test_a_digest_is_answered_with_ours_only_if_its_sender_holds_what_we_lack():
+    a, _ = _two_replicas()                         # robot 0: k0..k9
+    behind = lone_vm(2, VMConfig(echo_delay=0))    # robot 2: k0..k8, nothing robot 0 lacks
+    behind.hub.on_entries([[1, None, k, e.stamp, e.writer, e.base, None, e.raw]
+                           for k, e in a.hub.stigs[1].entries.items() if k != "k9"])
+    behind.outbox.queues["stigmergy"].items.clear()
+    a.hub.step = 4
+    a.hub.on_digests(_digest_of(behind, 3))
+    assert _sent_keys(a) == ["k9"] and not _asked(a)   # what it lacks, and no digest back
+    behind.hub.step = 4
+    behind.hub.on_digests(_digest_of(a, 3))
+    assert _asked(behind)                          # robot 0 holds k9: robot 2 asks for it
+
+
+def test_a_dense_neighbourhood_lacking_a_version_asks_through_a_few_robots():
+    # 60 robots in one neighbourhood lack k9 and hear robot 0's digest every step: about
+    # relay_fanout (4) of them answer with their own in a step, not all 60 at once, and the
+    # draw is new every step, so the others are drawn in turn (each answers once here: the
+    # long digest period keeps their timers and the answers' rate limit out of the way)
+    a, _ = _two_replicas()
+    held = [[1, None, k, e.stamp, e.writer, e.base, None, e.raw]
+            for k, e in a.hub.stigs[1].entries.items() if k != "k9"]
+
+    def asking(fanout: int) -> list[int]:
+        cfg = VMConfig(echo_delay=0, relay_fanout=fanout, digest_period=1000)
+        vms = [lone_vm(i, cfg) for i in range(2, 62)]
+        for vm in vms:
+            vm.hub.on_entries(held)
+        counts = []
+        for step in range(5, 25):
+            d = _digest_of(a, step - 1)
+            n = 0
+            for vm in vms:
+                tick(vm, step, nbrs=[v.id for v in vms if v is not vm])
+                vm.outbox.queues["stigmergy"].items.clear()
+                vm.hub.on_digests(d)
+                n += _asked(vm)
+            counts.append(n)
+        return counts
+    few, every = asking(4), asking(0)
+    assert every[0] == 60 and sum(every) == 60     # without the draw: all of them at once
+    assert max(few) <= 12 and sum(few) >= 30
