@@ -9,8 +9,12 @@ step it happens; ``--mode packed`` runs it as processes (``deploy.supervisor.run
 host processes of ``--pack`` VMs each in lockstep, an embedded zenoh router) and sees it in the
 world's progress messages (about two a second: the wall time is the first such message's, the
 step the recorded guide states', the same step as in-process; the run stops a few steps
-later). CPU time is this process's (in-process), or this process's and all its children's
-(packed: the router runs here). A progress line every ``--every`` wall seconds says how many
+later). A packed run waits for a late host's step (``world.deadline`` = :data:`PACKED_DEADLINE`
+s, the lease twice that): with the default 2.5 s, a host slowed by a burst of work (the
+guides' allocation at 5,128 robots) or by a loaded machine missed the deadline, its robots
+held still and sent nothing that step, and the run was no longer the in-process one (the
+record's ``deadline_misses`` says whether that happened). CPU time is this process's
+(in-process), or this process's and all its children's (packed: the router runs here). A progress line every ``--every`` wall seconds says how many
 guides are in each state, and Ctrl-C (SIGINT, also in a background job, or SIGTERM) stops
 it at the next step with the same summary, so a run stopped early tells how far it got.
 ``--json FILE`` writes the figures with the machine and versions (``world.environment``), as
@@ -37,6 +41,7 @@ from typing import Any
 from bench import SWARM, at_least, swarm_parser
 
 MOVEMENT = "movement"
+PACKED_DEADLINE = 60.0  # s: world.deadline of a packed run (module docs)
 FORMED_FILE = "formed.json"  # in --out DIR: the figures of a run that formed its shape
 MODES = ("inprocess", "packed")
 
@@ -104,6 +109,7 @@ def run(workers: int, guides: int, max_time: float, every: float = 60.0,
         from world import checkpoint
         from world.metrics import all_in_state_time, load_recording
 
+        cfg["world"].update(deadline=PACKED_DEADLINE, lease=2 * PACKED_DEADLINE)
         pack = pack or default_pack(n)
         r.update(pack=pack, hosts=-(-n // pack))
         resume = out_dir is not None and packed_resumable(cfg, out_dir, pack)
@@ -132,6 +138,7 @@ def run(workers: int, guides: int, max_time: float, every: float = 60.0,
               "sim_seconds": sim, "steps": steps, "states": summary.get("states"),
               "checkpoint_every": float(checkpoint_every),
               "resumed": int(summary.get("resumed", 0)),
+              "deadline_misses": int(summary.get("deadline_misses") or 0),
               "ms_per_robot_step": 1e3 * wall / max(1, steps * n),
               "cpu_seconds": round(cpu, 3),
               "cpu_ms_per_robot_step": 1e3 * cpu / max(1, steps * n)})

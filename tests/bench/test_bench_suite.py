@@ -318,6 +318,10 @@ def test_formed_bench_packed_forms_at_the_in_process_step(tmp_path, capsys):
     assert r["formed"] and r["mode"] == "packed" and r["hosts"] == 2 and r["pack"] == 5
     assert r["steps"] == inproc["steps"] and r["sim_seconds"] == pytest.approx(inproc["sim_seconds"])
     assert r["reason"] == "interrupted" and r["cpu_seconds"] > 0 and r["wall_seconds"] > 0
+    # a late host is waited for (its robots would hold still and the runs part otherwise)
+    assert r["deadline_misses"] == 0
+    with open(os.path.join(out, "config.json")) as f:
+        assert json.load(f)["world"]["deadline"] == formed.PACKED_DEADLINE
     # the world stopped at the formed step or past it (when the stop reaches it is timing)
     assert r["states"]["movement"] is not None and r["states"]["movement"] >= 0
     assert measure.descendants(os.getpid()) == []
