@@ -5,7 +5,8 @@
 step ``t - 1``; each host routes its own robots from it with the run's
 :class:`runtime.medium.Medium`, the packets of step ``t - 1`` with the poses of step ``t``: one
 hop per step), then takes every host's :class:`~runtime.platform.wire.ActBatch` (or ``None`` for a host
-that missed the deadline: its robots get a zero command and send nothing), records and steps
+that missed the deadline: its robots get a zero command and send nothing; if that act comes
+later, what it reports is recorded at its own step, :meth:`WorldCore.late`), records and steps
 physics by ``dt``.
 
 Everything is ordered by robot id, so the result does not depend on how robots are spread
@@ -26,6 +27,9 @@ from world.recording import Recorder
 
 class WorldCore:
     """Lockstep world for a validated run config (see :func:`world.config.validate`)."""
+
+    MISSED_KEPT = 1024   # missed (host, step) acts whose late reports are still recorded
+    _missed: dict | None = None   # (host, step) -> True; a class default: older checkpoints
 
     def __init__(self, config: dict, recorder: Recorder | None = None) -> None:
         w = config["world"]
@@ -104,6 +108,11 @@ class WorldCore:
             idx = self.hosts[name]
             if act is None:
                 self.deadline_misses += 1
+                if self._missed is None:
+                    self._missed = {}
+                elif len(self._missed) > self.MISSED_KEPT:
+                    self._missed.clear()   # answers this late are not waited for
+                self._missed[(name, t)] = True
                 rows.append({"step": t, "time": time, "robot": None, "kind": "deadline_missed",
                              "host": name, "robots": self.ids[idx].tolist()})
                 continue
@@ -124,10 +133,28 @@ class WorldCore:
         self.t += 1
         self._packets = packets
 
-    def _absorb(self, act: ActBatch, idx: np.ndarray, rows: list[dict]) -> bool:
+    def late(self, act: ActBatch) -> bool:
+        """An act that missed its step's deadline and came afterwards: its reports (status
+        changes, events, done, errors) are recorded at their own step, since they happened,
+        while its commands and packets stay unused (the step went on without them). Only an
+        act whose step was recorded as missed, once; True if it was one."""
+        missed = self._missed
+        if missed is None or missed.pop((act.host, act.t), None) is None:
+            return False
+        rows: list[dict] = []
+        if self._absorb(act, self.hosts[act.host], rows, act.t) and self.recorder is not None:
+            self.record()
+        if self.recorder is not None:
+            self.recorder.events(rows)
+        return True
+
+    def _absorb(self, act: ActBatch, idx: np.ndarray, rows: list[dict],
+                t: int | None = None) -> bool:
         """Status changes, events, done and errors of ``act`` (robots ``idx``) as event rows
-        of the current step; True if a status that records a frame changed."""
-        t, time = self.t, self.time
+        of step ``t`` (default the current one); True if a status that records a frame
+        changed."""
+        t = self.t if t is None else t
+        time = t * self.dt
         status_changed = False
         for j, k in enumerate(idx):
             st = act.status[j]

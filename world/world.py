@@ -9,7 +9,8 @@ then per step publishes one ``tick`` (the state every host routes its robots fro
 for every ``act/<host>`` up to
 ``world.deadline`` seconds (longer for hosts whose recent answers took longer:
 ``WorldProcess.step_deadline``). A host that misses the deadline is reported (``deadline_missed``)
-and its robots get a zero command; a host whose token disappears (zenoh's liveliness lease,
+and its robots get a zero command (the act, when it comes, has its reports recorded at its
+step: ``WorldCore.late``); a host whose token disappears (zenoh's liveliness lease,
 ``world.lease``), or that misses ``world.misses_lost`` deadlines in a row, is declared lost.
 Progress goes out about twice a second on ``progress``; ``control`` ``{"cmd": "stop"}``, SIGINT or SIGTERM end the run early. At the end
 the hosts get a ``stop`` tick and ``summary.json`` is written (then the process exits), also
@@ -318,7 +319,10 @@ class WorldProcess:
                 q = self.answer[act.host] = collections.deque(maxlen=self.ANSWER_WINDOW)
             q.append(_time.monotonic() - sent)
         if act.t != self.core.t or act.host not in waiting:
-            return act.t < self.core.t  # a late answer to an earlier step (or a repeat)
+            if act.t < self.core.t:   # a late answer to an earlier step (or a repeat)
+                self.core.late(act)   # what it reports happened: recorded at its step
+                return True
+            return False
         got[act.host] = act
         waiting.discard(act.host)
         return False

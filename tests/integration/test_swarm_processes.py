@@ -206,9 +206,12 @@ def test_missed_deadlines_are_reported_then_the_host_is_lost(tmp_path):
 def test_a_host_that_slows_down_is_late_twice_then_waited_for(tmp_path):
     """Steps of 1 s against a 0.4 s deadline: the first two are missed; the late answers tell
     the world how slow the host has become, the deadline grows to twice that, and the host is
-    not declared lost (three misses in a row would)."""
+    not declared lost (three misses in a row would). What the late answers report (the
+    slow robot's status of those steps) is recorded at their steps all the same."""
     summary, events = _late_host(tmp_path, "slowdown.py", "slow")
     assert [e["step"] for e in events if e["kind"] == "deadline_missed"] == [5, 6]
+    slow = [(e["step"], e["slow"]) for e in events if e["kind"] == "status" and "slow" in e]
+    assert slow == [(k, k) for k in range(5, 13)]
     assert summary["completed"] and summary["lost"] == [] and summary["steps"] == 30
     wait_for(lambda: processes_mentioning(str(tmp_path)) == [], 10, "every child to exit")
 

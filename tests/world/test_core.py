@@ -101,6 +101,36 @@ def test_missed_deadline_zero_command_and_lost_host(config, tmp_path):
     assert "deadline_missed" in kinds and kinds.count("lost") == 6
 
 
+def test_a_late_act_s_reports_are_recorded_at_its_step(config, tmp_path):
+    """A host's act that missed its deadline and comes later: its robots held still that
+    step, but the status changes it reports happened and are recorded at their step, once."""
+    cfg = resolve(config, pack=6)
+    rec = Recorder(str(tmp_path), cfg)
+    core = WorldCore(cfg, rec)
+    hosts = _hosts(cfg)
+    for h in hosts.values():
+        h.start()
+
+    def act(name):
+        return hosts[name].step(hosts[name].view(core.state()))
+
+    for _ in range(5):
+        core.apply({n: act(n) for n in core.live_hosts()})
+    vm = hosts["h1"].vms[0]
+    vm.robot.status["probe"] = "late"
+    on_time, late = act("h0"), act("h1")
+    core.apply({"h0": on_time, "h1": None})
+    assert not core.late(on_time)                  # not missed: nothing to record again
+    assert core.late(late) and not core.late(late)
+    core.apply({n: act(n) for n in core.live_hosts()})
+    rec.close()
+    events = [json.loads(line) for line in open(tmp_path / "events.jsonl")]
+    probe = [e for e in events if e.get("probe") == "late"]
+    assert probe == [{"step": 5, "time": pytest.approx(0.5), "robot": vm.id, "kind": "status",
+                      "probe": "late"}]
+    assert [e["step"] for e in events if e["kind"] == "deadline_missed"] == [5]
+
+
 def test_finish_roles_end_the_run(make_config, tmp_path):
     cfg = make_config(n=4, max_time=100.0)
     for r in cfg["robots"]:
