@@ -68,8 +68,9 @@ def test_localization_only_for_robots_that_have_it(config):
     assert np.isnan(hosts["h1"].view(state).pose).all()
 
 
-def test_missed_deadline_zero_command_and_lost_host(config, tmp_path):
-    cfg = resolve(config, pack=6)
+def _started(cfg, tmp_path):
+    """A recorded core, its started hosts by name, and ``act(name)``: that host's answer to
+    the core's current state."""
     rec = Recorder(str(tmp_path), cfg)
     core = WorldCore(cfg, rec)
     hosts = _hosts(cfg)
@@ -78,7 +79,12 @@ def test_missed_deadline_zero_command_and_lost_host(config, tmp_path):
 
     def act(name):
         return hosts[name].step(hosts[name].view(core.state()))
+    return rec, core, hosts, act
 
+
+def test_missed_deadline_zero_command_and_lost_host(config, tmp_path):
+    cfg = resolve(config, pack=6)
+    rec, core, hosts, act = _started(cfg, tmp_path)
     for _ in range(5):
         core.apply({n: act(n) for n in core.live_hosts()})
     before = core.physics.xy.copy()
@@ -105,15 +111,7 @@ def test_a_late_act_s_reports_are_recorded_at_its_step(config, tmp_path):
     """A host's act that missed its deadline and comes later: its robots held still that
     step, but the status changes it reports happened and are recorded at their step, once."""
     cfg = resolve(config, pack=6)
-    rec = Recorder(str(tmp_path), cfg)
-    core = WorldCore(cfg, rec)
-    hosts = _hosts(cfg)
-    for h in hosts.values():
-        h.start()
-
-    def act(name):
-        return hosts[name].step(hosts[name].view(core.state()))
-
+    rec, core, hosts, act = _started(cfg, tmp_path)
     for _ in range(5):
         core.apply({n: act(n) for n in core.live_hosts()})
     vm = hosts["h1"].vms[0]
