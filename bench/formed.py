@@ -14,8 +14,8 @@ s, the lease twice that): with the default 2.5 s, a host slowed by a burst of wo
 guides' allocation at 5,128 robots) or by a loaded machine missed the deadline, its robots
 held still and sent nothing that step, and the run was no longer the in-process one (the
 record's ``deadline_misses`` says whether that happened). CPU time is this process's
-(in-process), or this process's and all its children's (packed: the router runs here). A progress line every ``--every`` wall seconds says how many
-guides are in each state, and Ctrl-C (SIGINT, also in a background job, or SIGTERM) stops
+(in-process), or this process's and all its children's (packed: the router runs here). A
+progress line every ``--every`` wall seconds says how many guides are in each state, and Ctrl-C (SIGINT, also in a background job, or SIGTERM) stops
 it at the next step with the same summary, so a run stopped early tells how far it got.
 ``--json FILE`` writes the figures with the machine and versions (``world.environment``), as
 the other bench records. A run longer than a sitting: ``--out DIR --checkpoint-every S``

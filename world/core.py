@@ -29,7 +29,7 @@ class WorldCore:
     """Lockstep world for a validated run config (see :func:`world.config.validate`)."""
 
     MISSED_KEPT = 1024   # missed (host, step) acts whose late reports are still recorded
-    _missed: dict | None = None   # (host, step) -> True; a class default: older checkpoints
+    _missed: set | None = None   # (host, step) of acts missed; a class default: older checkpoints
 
     def __init__(self, config: dict, recorder: Recorder | None = None) -> None:
         w = config["world"]
@@ -108,11 +108,9 @@ class WorldCore:
             idx = self.hosts[name]
             if act is None:
                 self.deadline_misses += 1
-                if self._missed is None:
-                    self._missed = {}
-                elif len(self._missed) > self.MISSED_KEPT:
-                    self._missed.clear()   # answers this late are not waited for
-                self._missed[(name, t)] = True
+                if self._missed is None or len(self._missed) > self.MISSED_KEPT:
+                    self._missed = set()   # answers this late are not waited for
+                self._missed.add((name, t))
                 rows.append({"step": t, "time": time, "robot": None, "kind": "deadline_missed",
                              "host": name, "robots": self.ids[idx].tolist()})
                 continue
@@ -138,14 +136,16 @@ class WorldCore:
         changes, events, done, errors) are recorded at their own step, since they happened,
         while its commands and packets stay unused (the step went on without them). Only an
         act whose step was recorded as missed, once; True if it was one."""
-        missed = self._missed
-        if missed is None or missed.pop((act.host, act.t), None) is None:
+        key = (act.host, act.t)
+        if self._missed is None or key not in self._missed:
             return False
+        self._missed.remove(key)
         rows: list[dict] = []
-        if self._absorb(act, self.hosts[act.host], rows, act.t) and self.recorder is not None:
-            self.record()
+        frame = self._absorb(act, self.hosts[act.host], rows, act.t)
         if self.recorder is not None:
             self.recorder.events(rows)
+            if frame:
+                self.record()
         return True
 
     def _absorb(self, act: ActBatch, idx: np.ndarray, rows: list[dict],
